@@ -1,0 +1,7 @@
+//! The offline analyses of the thesis (chapter 4) on top of the core.
+
+pub mod history;
+pub mod linear;
+
+pub use history::{simulate, Method, SimulationReport, SimulationSpec, SteadyState};
+pub use linear::{eigenvalues, flutter_analysis, static_equilibria, FlutterAnalysis, FlutterSearch};

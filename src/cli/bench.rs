@@ -1,0 +1,156 @@
+//! `freeplay bench`: the model benchmarks, printed as figures (never asserted).
+//!
+//! - ns per right-hand-side evaluation and per RK4 step (N = 9);
+//! - one thesis-length run (τ = 3e5, DP45, RelTol 1e-7, AbsTol 1e-6, cubic
+//!   C₁ = 0.01, C₃ = 50, V = 1.3) and the same run in SciPy's `solve_ivp`
+//!   (RK45, same tolerances, same equations), measured in this invocation
+//!   and reported as a ratio.
+//!
+//! `--quick` shortens every measurement (the CI smoke).
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use serde_json::{json, Value};
+
+use super::print_json;
+use freeplay::analysis::history::{simulate, SimulationSpec};
+use freeplay::integrate::{NoObserver, Rk4};
+use freeplay::model::{SectionParams, Section, StiffnessLaw};
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Short runs only (a smoke test of the benchmark, figures not meaningful).
+    #[arg(long)]
+    pub quick: bool,
+    /// Python with SciPy for the peer measurement (default: $FREEPLAY_PYTHON,
+    /// then .venv/bin/python, then python3).
+    #[arg(long, value_name = "PATH")]
+    pub python: Option<PathBuf>,
+    /// Skip the SciPy peer.
+    #[arg(long)]
+    pub no_scipy: bool,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn best_of<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, T) {
+    let mut best = f64::INFINITY;
+    let mut last = None;
+    for _ in 0..repeats {
+        let start = Instant::now();
+        let out = f();
+        best = best.min(start.elapsed().as_secs_f64());
+        last = Some(out);
+    }
+    (best, last.expect("at least one repeat"))
+}
+
+fn python_path(args: &BenchArgs) -> PathBuf {
+    if let Some(p) = &args.python {
+        return p.clone();
+    }
+    if let Some(p) = std::env::var_os("FREEPLAY_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = PathBuf::from(".venv/bin/python");
+    if venv.exists() {
+        return venv;
+    }
+    PathBuf::from("python3")
+}
+
+/// The SciPy peer script, embedded so the benchmark runs from any directory.
+const SCIPY_PEER: &str = include_str!("../../launch-scripts/bench_scipy.py");
+
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    let params = SectionParams::default();
+    let cubic: StiffnessLaw = "cubic:0.01,50".parse()?;
+    let mut section = Section::<13>::new(&params, cubic.compile()?, 1.3)?;
+    let mut x = section.initial_state((-3.0f64).to_radians());
+    section.reset_branch(&x);
+
+    // Right-hand side: evaluate on a state that changes, so nothing folds.
+    let rhs_evals: u64 = if args.quick { 200_000 } else { 20_000_000 };
+    let (rhs_s, _) = best_of(3, || {
+        let mut y = x;
+        let mut dy = y;
+        for _ in 0..rhs_evals {
+            section.derivative(black_box(&y), &mut dy);
+            y[1] = black_box(dy[4]) * 1e-300 + y[1];
+        }
+        y
+    });
+    let rhs_ns = rhs_s * 1e9 / rhs_evals as f64;
+
+    let rk4_steps: u64 = if args.quick { 100_000 } else { 10_000_000 };
+    let rk4 = Rk4 { substeps: 1 };
+    let (rk4_s, _) = best_of(3, || {
+        let mut y = x;
+        for _ in 0..rk4_steps {
+            rk4.advance(&mut section, black_box(&mut y), 0.01);
+        }
+        y
+    });
+    let rk4_ns = rk4_s * 1e9 / rk4_steps as f64;
+    x[0] = 0.0;
+
+    let duration = if args.quick { 3e3 } else { 3e5 };
+    let spec = SimulationSpec::thesis(cubic, 1.3, duration);
+    let (run_s, report) = best_of(if args.quick { 1 } else { 3 }, || simulate::<13, _>(&spec, &mut NoObserver));
+    let report = report?;
+
+    let scipy: Value = if args.no_scipy {
+        json!({"skipped": "--no-scipy"})
+    } else {
+        let python = python_path(args);
+        let script = std::env::temp_dir().join(format!("freeplay-bench-scipy-{}.py", std::process::id()));
+        std::fs::write(&script, SCIPY_PEER).with_context(|| format!("writing {}", script.display()))?;
+        let output = Command::new(&python)
+            .arg(&script)
+            .args(["--speed", "1.3", "--duration", &duration.to_string(), "--rtol", "1e-7", "--atol", "1e-6"])
+            .output();
+        let _ = std::fs::remove_file(&script);
+        match output {
+            Ok(o) if o.status.success() => serde_json::from_slice(&o.stdout).context("parsing the SciPy peer's JSON")?,
+            Ok(o) => json!({"skipped": format!("{} failed: {}", python.display(), String::from_utf8_lossy(&o.stderr).trim())}),
+            Err(e) => json!({"skipped": format!("cannot run {}: {e}", python.display())}),
+        }
+    };
+    let ratio = scipy.get("elapsed_s").and_then(Value::as_f64).map(|t| t / run_s);
+    let result = json!({
+        "quick": args.quick,
+        "rhs_ns": rhs_ns,
+        "rk4_step_ns": rk4_ns,
+        "thesis_run": {
+            "case": "cubic C1=0.01 C3=50, V=1.3, DP45 rtol 1e-7 atol 1e-6",
+            "duration_tau": duration,
+            "elapsed_s": run_s,
+            "steps": report.stats.accepted_steps,
+            "rejected": report.stats.rejected_steps,
+            "rhs_evaluations": report.stats.derivative_evaluations,
+            "amplitude_rad": report.steady.amplitude,
+        },
+        "scipy": scipy,
+        "speedup_vs_scipy": ratio,
+    });
+    if args.json {
+        return print_json(&result);
+    }
+    println!("freeplay model benchmarks{}", if args.quick { " (quick smoke: figures not meaningful)" } else { "" });
+    println!("  right-hand side, N = 9          {rhs_ns:8.1} ns/evaluation");
+    println!("  RK4 step, N = 9                 {rk4_ns:8.1} ns/step");
+    println!("  thesis-length run (τ = {duration:e})  {run_s:8.3} s  ({} steps, {} rejected, amplitude {:.6} rad)",
+        report.stats.accepted_steps, report.stats.rejected_steps, report.steady.amplitude);
+    match (scipy.get("elapsed_s").and_then(Value::as_f64), ratio) {
+        (Some(t), Some(r)) => println!("  same run in SciPy solve_ivp RK45 {t:8.3} s  (amplitude {:.6} rad)  → freeplay is {r:.0}× faster",
+            scipy.get("amplitude_rad").and_then(Value::as_f64).unwrap_or(f64::NAN)),
+        _ => println!("  SciPy peer skipped: {}", scipy.get("skipped").and_then(Value::as_str).unwrap_or("unknown")),
+    }
+    Ok(())
+}

@@ -1,0 +1,210 @@
+//! `freeplay simulate` (one time history) and `freeplay fit-cubic`.
+
+use std::io::Write;
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use nalgebra::SVector;
+use serde_json::json;
+
+use super::{print_json, ModelArgs, UsageError};
+use freeplay::analysis::history::{simulate, Method, SimulationReport, SimulationSpec};
+use freeplay::integrate::{DenseStep, Observer};
+use freeplay::model::{best_fit_cubic, ModalBasis, PetersInflow, STRUCTURAL_STATES};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MethodName {
+    /// Adaptive Dormand–Prince 5(4) (the thesis' ode45 baseline).
+    Dp45,
+    /// Classic fixed-step RK4.
+    Rk4,
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Reduced velocity V = U/(b ω_θ).
+    #[arg(long)]
+    pub speed: f64,
+    /// Length of the run in τ = ω_θ t (the thesis ran 3e5).
+    #[arg(long, default_value_t = 3e5)]
+    pub duration: f64,
+    /// Start of the steady-state window in τ (default: the last half).
+    #[arg(long, value_name = "TAU")]
+    pub transient: Option<f64>,
+    /// Integrator.
+    #[arg(long, value_enum, default_value_t = MethodName::Dp45)]
+    pub method: MethodName,
+    /// Relative tolerance (dp45).
+    #[arg(long, default_value_t = 1e-7)]
+    pub rtol: f64,
+    /// Absolute tolerance (dp45).
+    #[arg(long, default_value_t = 1e-6)]
+    pub atol: f64,
+    /// Largest step in τ (dp45).
+    #[arg(long, default_value_t = f64::INFINITY)]
+    pub max_step: f64,
+    /// Fixed step in τ (rk4; the thesis needed 0.01 at V = 1.17).
+    #[arg(long, default_value_t = 0.01)]
+    pub step: f64,
+    /// Write τ, h̄, θ, h̄′, θ′, λ̄₀ sampled every `--csv-interval` to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
+    /// Sampling interval of the CSV in τ.
+    #[arg(long, default_value_t = 0.1)]
+    pub csv_interval: f64,
+    /// Print one JSON object instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Writes samples on a fixed τ grid from the dense output.
+struct CsvSampler<const S: usize, W: Write> {
+    out: W,
+    interval: f64,
+    next_tau: f64,
+    lambda0_weight: SVector<f64, S>,
+    error: Option<std::io::Error>,
+}
+
+impl<const S: usize, W: Write> Observer<S> for CsvSampler<S, W> {
+    fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
+        while self.error.is_none() && self.next_tau <= step.t_end() {
+            let s = ((self.next_tau - step.t0) / step.h).clamp(0.0, step.s_end);
+            let x = step.state_at(s);
+            let lambda0 = self.lambda0_weight.dot(&x);
+            if let Err(e) = writeln!(self.out, "{},{},{},{},{},{}", self.next_tau, x[0], x[1], x[2], x[3], lambda0) {
+                self.error = Some(e);
+            }
+            self.next_tau += self.interval;
+        }
+        if self.error.is_some() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
+fn run_sized<const S: usize>(spec: &SimulationSpec, csv: Option<(&PathBuf, f64)>) -> anyhow::Result<SimulationReport> {
+    match csv {
+        None => Ok(simulate::<S, _>(spec, &mut freeplay::integrate::NoObserver)?),
+        Some((path, interval)) => {
+            let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+            let mut out = std::io::BufWriter::new(file);
+            writeln!(out, "tau,plunge,pitch_rad,plunge_rate,pitch_rate,induced_flow")?;
+            let basis = ModalBasis::new(&PetersInflow::new(spec.params.inflow_states)?)?;
+            let mut weight = SVector::<f64, S>::zeros();
+            for j in 0..(S - STRUCTURAL_STATES) {
+                weight[STRUCTURAL_STATES + j] = basis.lambda0_weight[j];
+            }
+            let mut sampler = CsvSampler { out, interval, next_tau: 0.0, lambda0_weight: weight, error: None };
+            let report = simulate::<S, _>(spec, &mut sampler)?;
+            if let Some(e) = sampler.error {
+                return Err(e).with_context(|| format!("writing {}", path.display()));
+            }
+            sampler.out.flush().with_context(|| format!("writing {}", path.display()))?;
+            Ok(report)
+        }
+    }
+}
+
+pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
+    let params = args.model.params()?;
+    if !(args.csv_interval > 0.0) {
+        return Err(UsageError("--csv-interval must be positive".into()).into());
+    }
+    let method = match args.method {
+        MethodName::Dp45 => Method::Dp45 { rtol: args.rtol, atol: args.atol, max_step: args.max_step },
+        MethodName::Rk4 => Method::Rk4 { step: args.step },
+    };
+    let spec = SimulationSpec {
+        params,
+        law: args.model.stiffness,
+        speed: args.speed,
+        theta0_rad: args.model.theta0_deg.to_radians(),
+        duration_tau: args.duration,
+        transient_tau: args.transient,
+        method,
+        blowup_limit: 1e3,
+    };
+    let started = Instant::now();
+    let csv = args.csv.as_ref().map(|p| (p, args.csv_interval));
+    let report = freeplay::dispatch_state_size!(params.inflow_states, run_sized(&spec, csv),
+        else Err(UsageError(format!("unsupported N = {}", params.inflow_states)).into()))
+    .map_err(|e: anyhow::Error| match e.downcast::<freeplay::Error>() {
+        Ok(lib @ (freeplay::Error::InvalidParameter { .. } | freeplay::Error::InvalidIntegratorOption { .. })) => {
+            UsageError(lib.to_string()).into()
+        }
+        Ok(other) => other.into(),
+        Err(e) => e,
+    })?;
+    let elapsed_s = started.elapsed().as_secs_f64();
+    if args.json {
+        return print_json(&json!({
+            "speed": report.speed,
+            "stiffness": args.model.stiffness.to_string(),
+            "params": params,
+            "theta0_deg": args.model.theta0_deg,
+            "method": spec.method,
+            "duration": spec.duration_tau,
+            "tau_end": report.tau_end,
+            "termination": report.termination,
+            "final_state": report.final_state,
+            "steady": report.steady,
+            "stats": report.stats,
+            "elapsed_s": elapsed_s,
+        }));
+    }
+    let s = &report.steady;
+    println!("Time history at V = {} ({})", report.speed, args.model.describe());
+    println!("  integrated to τ = {} ({:?}) in {:.3} s: {} steps, {} rejected, {} switches",
+        report.tau_end, report.termination, elapsed_s, report.stats.accepted_steps, report.stats.rejected_steps, report.stats.switches);
+    println!("  steady window τ ∈ [{}, {}]: pitch {:.6} … {:.6} rad, amplitude {:.6} rad ({:.4}°)",
+        s.window_tau[0], s.window_tau[1], s.pitch_min, s.pitch_max, s.amplitude, s.amplitude.to_degrees());
+    let shown: Vec<String> = s.pitch_peaks.iter().take(8).map(|p| format!("{p:.8}")).collect();
+    println!("  fixed points: {} distinct of {} extrema{}: {}{}", s.pitch_peaks.len(), s.extrema_count,
+        if s.extrema_count == 0 { " (no extremum: final pitch)" } else { "" },
+        shown.join(", "), if s.pitch_peaks.len() > 8 { ", …" } else { "" });
+    if let Some(path) = &args.csv {
+        println!("  samples written to {}", path.display());
+    }
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct FitCubicArgs {
+    /// Free play δ (half-width of the dead band), degrees.
+    #[arg(long)]
+    pub freeplay_deg: f64,
+    /// Fit over −R ≤ x ≤ R degrees (the thesis used 3).
+    #[arg(long, default_value_t = 3.0)]
+    pub range_deg: f64,
+    /// Print one JSON object instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn fit_cubic(args: &FitCubicArgs) -> anyhow::Result<()> {
+    let (c1, c3_per_deg2) = best_fit_cubic(args.freeplay_deg, args.range_deg).map_err(|e| UsageError(e.to_string()))?;
+    let deg_per_rad = 180.0 / std::f64::consts::PI;
+    let c3_per_rad2 = c3_per_deg2 * deg_per_rad * deg_per_rad;
+    if args.json {
+        return print_json(&json!({
+            "freeplay_deg": args.freeplay_deg,
+            "range_deg": args.range_deg,
+            "c1": c1,
+            "c3_per_deg2": c3_per_deg2,
+            "c3_per_rad2": c3_per_rad2,
+            "stiffness": format!("cubic:{c1},{c3_per_rad2}"),
+        }));
+    }
+    println!("Best-fit cubic of a {}° dead band over ±{}° (continuous least squares):", args.freeplay_deg, args.range_deg);
+    println!("  M(x) ≈ C1 x + C3 x³ with C1 = {c1:.5}, C3 = {c3_per_deg2:.5} per deg² = {c3_per_rad2:.4} per rad²");
+    println!("  as a stiffness law: --stiffness cubic:{c1},{c3_per_rad2}  (or --stiffness bestfit:{})", args.freeplay_deg);
+    Ok(())
+}

@@ -1,0 +1,191 @@
+//! Dense output of one step, its observers, and the location of guard roots.
+
+use std::ops::ControlFlow;
+
+use nalgebra::SVector;
+
+use crate::model::GUARD_COUNT;
+
+/// One accepted step [t0, t0 + s_end·h] with a polynomial interpolant
+/// x(t0 + s h) = x0 + h (q₀ s + q₁ s² + q₂ s³ + q₃ s⁴), s ∈ [0, s_end].
+/// Dormand–Prince gives its 4th-order continuous extension; RK4 a cubic Hermite.
+#[derive(Debug, Clone, Copy)]
+pub struct DenseStep<const S: usize> {
+    pub t0: f64,
+    pub h: f64,
+    /// Fraction of `h` actually taken (< 1 when the step ended at a switch).
+    pub s_end: f64,
+    pub x0: SVector<f64, S>,
+    pub q: [SVector<f64, S>; 4],
+}
+
+impl<const S: usize> DenseStep<S> {
+    /// Cubic Hermite interpolant of a step from (x0, f0) to (x1, f1).
+    pub fn hermite(t0: f64, h: f64, x0: &SVector<f64, S>, f0: &SVector<f64, S>, x1: &SVector<f64, S>, f1: &SVector<f64, S>) -> Self {
+        let slope = (x1 - x0) / h;
+        Self {
+            t0,
+            h,
+            s_end: 1.0,
+            x0: *x0,
+            q: [*f0, slope * 3.0 - f0 * 2.0 - f1, f0 + f1 - slope * 2.0, SVector::zeros()],
+        }
+    }
+
+    /// End time of the step.
+    pub fn t_end(&self) -> f64 {
+        self.t0 + self.s_end * self.h
+    }
+
+    /// Interpolated state at fraction `s`.
+    pub fn state_at(&self, s: f64) -> SVector<f64, S> {
+        let mut x = self.x0;
+        let c = [s, s * s, s * s * s, s * s * s * s];
+        for k in 0..4 {
+            x.axpy(self.h * c[k], &self.q[k], 1.0);
+        }
+        x
+    }
+
+    /// One interpolated component at fraction `s` (Horner; cheap).
+    #[inline]
+    pub fn component_at(&self, i: usize, s: f64) -> f64 {
+        let poly = ((self.q[3][i] * s + self.q[2][i]) * s + self.q[1][i]) * s + self.q[0][i];
+        self.x0[i] + self.h * s * poly
+    }
+
+    /// Derivative d/dτ of component `i` of the interpolant at fraction `s`.
+    pub fn component_rate_at(&self, i: usize, s: f64) -> f64 {
+        ((4.0 * self.q[3][i] * s + 3.0 * self.q[2][i]) * s + 2.0 * self.q[1][i]) * s + self.q[0][i]
+    }
+
+    /// The time at fraction `s`.
+    pub fn time_at(&self, s: f64) -> f64 {
+        self.t0 + s * self.h
+    }
+
+    /// Roots s ∈ (0, s_end] where component `i` crosses `level`, in order,
+    /// with the direction (+1 upward). Sampled on 8 sub-intervals so a double
+    /// crossing within one step is still seen, then refined.
+    pub fn crossings(&self, i: usize, level: f64, mut on_root: impl FnMut(f64, f64)) {
+        const SAMPLES: usize = 8;
+        let mut s_prev = 0.0;
+        let mut g_prev = self.component_at(i, 0.0) - level;
+        for k in 1..=SAMPLES {
+            let s = self.s_end * k as f64 / SAMPLES as f64;
+            let g = self.component_at(i, s) - level;
+            // A root at s_prev exactly (g_prev == 0) was reported by the previous step or sample.
+            if (g_prev < 0.0 && g >= 0.0) || (g_prev > 0.0 && g <= 0.0) {
+                let root = illinois(|u| self.component_at(i, u) - level, s_prev, s, g_prev, g);
+                on_root(root, if g > g_prev { 1.0 } else { -1.0 });
+            }
+            s_prev = s;
+            g_prev = g;
+        }
+    }
+}
+
+/// Receives every accepted step of an integration.
+pub trait Observer<const S: usize> {
+    /// Looks at one step; `Break` stops the integration after it.
+    fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()>;
+}
+
+/// Observes nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoObserver;
+
+impl<const S: usize> Observer<S> for NoObserver {
+    fn observe(&mut self, _step: &DenseStep<S>) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
+}
+
+impl<const S: usize, A: Observer<S>, B: Observer<S>> Observer<S> for (A, B) {
+    fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
+        let first = self.0.observe(step);
+        let second = self.1.observe(step);
+        if first.is_break() || second.is_break() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
+impl<const S: usize, O: Observer<S> + ?Sized> Observer<S> for &mut O {
+    fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
+        (**self).observe(step)
+    }
+}
+
+/// Illinois (modified regula falsi) root of `g` on [a, b] with g(a), g(b) of
+/// opposite sign (or zero). Converges superlinearly; stops at 1e-15 of the
+/// bracket or after 100 iterations.
+pub fn illinois(mut g: impl FnMut(f64) -> f64, mut a: f64, mut b: f64, mut ga: f64, mut gb: f64) -> f64 {
+    if ga == 0.0 {
+        return a;
+    }
+    if gb == 0.0 {
+        return b;
+    }
+    let mut side = 0i8;
+    for _ in 0..100 {
+        let c = (a * gb - b * ga) / (gb - ga);
+        if !(c > a.min(b) && c < a.max(b)) || (b - a).abs() <= 1e-15 {
+            return if c.is_finite() { c.clamp(a.min(b), a.max(b)) } else { 0.5 * (a + b) };
+        }
+        let gc = g(c);
+        if gc == 0.0 {
+            return c;
+        }
+        if (gc > 0.0) == (gb > 0.0) {
+            b = c;
+            gb = gc;
+            if side == 1 {
+                ga *= 0.5;
+            }
+            side = 1;
+        } else {
+            a = c;
+            ga = gc;
+            if side == -1 {
+                gb *= 0.5;
+            }
+            side = -1;
+        }
+    }
+    0.5 * (a + b)
+}
+
+/// The earliest fraction s ∈ [0, s_end] at which a guard drops below zero,
+/// and which guard. A guard ≤ 0 at the start (just crossed) counts as zero
+/// there: it fires only if it goes negative.
+pub fn first_guard_crossing<const S: usize>(
+    step: &DenseStep<S>,
+    guards: impl Fn(&SVector<f64, S>) -> [f64; GUARD_COUNT],
+) -> Option<(f64, usize)> {
+    const SAMPLES: usize = 8;
+    let at = |s: f64| guards(&step.state_at(s));
+    let mut prev = at(0.0).map(|g| g.max(0.0));
+    let mut s_prev = 0.0;
+    for k in 1..=SAMPLES {
+        let s = step.s_end * k as f64 / SAMPLES as f64;
+        let now = at(s);
+        let mut best: Option<(f64, usize)> = None;
+        for i in 0..GUARD_COUNT {
+            if now[i] < 0.0 {
+                let root = illinois(|u| at(u)[i], s_prev, s, prev[i], now[i]);
+                if best.map_or(true, |(b, _)| root < b) {
+                    best = Some((root, i));
+                }
+            }
+        }
+        if best.is_some() {
+            return best;
+        }
+        prev = now;
+        s_prev = s;
+    }
+    None
+}

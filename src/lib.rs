@@ -1,0 +1,27 @@
+//! freeplay: a nonlinear aeroelastic wing section (pitch/plunge, control-surface
+//! free play, Peters finite-state inflow) as a pure, deterministic core, with
+//! the offline analyses of the thesis it comes from (Panchal 2020).
+//!
+//! # Layout
+//!
+//! Imports point inward; the core never touches I/O, clocks or middleware.
+//!
+//! - [`model`]: the physics of `MODEL.md`: [`model::SectionParams`],
+//!   [`model::PetersInflow`] and its block-modal realisation, the
+//!   [`model::StiffnessLaw`]s, the dense [`model::LinearModel`] for
+//!   eigen-analysis and the allocation-free [`model::Section`] right-hand side.
+//! - [`integrate`]: fixed-step RK4 (real time) and adaptive Dormand–Prince 5(4)
+//!   with dense output; both locate the switching points of non-smooth laws.
+//! - [`analysis`]: linear flutter/divergence, best-fit cubics, time histories
+//!   with steady-state fixed points.
+//! - [`error`]: the one error type of the library.
+//!
+//! The binary (`src/main.rs`, `src/cli/`) is the command line; it alone maps
+//! errors to exit codes.
+
+pub mod analysis;
+pub mod error;
+pub mod integrate;
+pub mod model;
+
+pub use error::{Error, Result};

@@ -1,0 +1,53 @@
+//! The `freeplay` command line. This is the one place that turns an outcome
+//! into a process exit code: 0 success, 1 failure, 2 usage error (a malformed
+//! or out-of-range flag).
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+/// freeplay: a nonlinear aeroelastic wing section (pitch/plunge, control-surface
+/// free play, Peters finite-state inflow) and the thesis' analyses.
+///
+/// Speeds are reduced velocities V = U/(b ω_θ), times τ = ω_θ t; angles in
+/// degrees on flags whose names say so, radians elsewhere.
+#[derive(Debug, Parser)]
+#[command(name = "freeplay", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Linear flutter and divergence speeds of the linearised section.
+    Flutter(cli::flutter::FlutterArgs),
+    /// One time history; summarises the steady state by its fixed points.
+    Simulate(cli::simulate::SimulateArgs),
+    /// Best-fit cubic of a free play (thesis Table 4.3).
+    FitCubic(cli::simulate::FitCubicArgs),
+    /// Model benchmarks (ns per evaluation, thesis-length run vs SciPy).
+    Bench(cli::bench::BenchArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let outcome = match &cli.command {
+        Command::Flutter(args) => cli::flutter::run(args),
+        Command::Simulate(args) => cli::simulate::run(args),
+        Command::FitCubic(args) => cli::simulate::fit_cubic(args),
+        Command::Bench(args) => cli::bench::run(args),
+    };
+    let code = match outcome {
+        Ok(()) => 0,
+        Err(error) => {
+            eprintln!("freeplay: error: {error:#}");
+            if error.downcast_ref::<cli::UsageError>().is_some() {
+                2
+            } else {
+                1
+            }
+        }
+    };
+    std::process::exit(code);
+}

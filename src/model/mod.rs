@@ -1,0 +1,13 @@
+//! The physics (MODEL.md): section constants, Peters inflow, stiffness laws
+//! and the assembled state space. Pure: no I/O, no clock, no allocation in
+//! the per-step path ([`Section::derivative`]).
+
+pub mod inflow;
+pub mod params;
+pub mod stiffness;
+pub mod system;
+
+pub use inflow::{ModalBasis, PetersInflow};
+pub use params::{PhysicalScaling, SectionParams, MAX_INFLOW_STATES};
+pub use stiffness::{best_fit_cubic, Branch, Stiffness, StiffnessLaw, GUARD_COUNT, STIFFNESS_SYNTAX};
+pub use system::{LinearModel, Section, State, StructuralRows, STRUCTURAL_STATES};

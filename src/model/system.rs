@@ -1,0 +1,355 @@
+//! Assembly of x′ = A₀(V) x + ℓ(V) M(θ − θ_c) (MODEL.md §3).
+//!
+//! [`StructuralRows`] is the 2×2 algebra both realisations share: the
+//! structural equations solved for [h̄″, θ″]. [`LinearModel`] assembles the
+//! dense system in the thesis' λ̄ coordinates for eigen-analysis (any N,
+//! allocates). [`Section`] is the fast, allocation-free right-hand side in
+//! block-modal inflow coordinates, with the state size `S = N + 4` fixed at
+//! compile time (the `dispatch_state_size!` macro picks it from N).
+
+use std::sync::Arc;
+
+use nalgebra::{DMatrix, DVector, SVector};
+
+use crate::error::{Error, Result};
+use crate::model::inflow::{ModalBasis, PetersInflow};
+use crate::model::params::SectionParams;
+use crate::model::stiffness::{Branch, Stiffness, GUARD_COUNT};
+
+/// Number of structural states ahead of the inflow states: h̄, θ, h̄′, θ′.
+pub const STRUCTURAL_STATES: usize = 4;
+
+/// The structural rows solved for the accelerations:
+/// [h̄″, θ″] = `state`·[h̄, θ, h̄′, θ′] + `lambda0`·λ̄₀ + `spring`·M(θ − θ_c).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StructuralRows {
+    pub state: [[f64; 4]; 2],
+    pub lambda0: [f64; 2],
+    pub spring: [f64; 2],
+}
+
+impl StructuralRows {
+    /// M*⁻¹ applied to K̃*, B*, P* and the spring column, for reduced velocity
+    /// `v` and the constants in `params` (μ included, so a density change is
+    /// a new `params.mu`). Allocation-free.
+    pub fn new(params: &SectionParams, v: f64) -> Self {
+        let a = params.a;
+        let mu = params.mu;
+        let x_theta = params.x_theta();
+        let r2 = params.r2();
+        let sigma = params.sigma;
+        // M* (thesis eq. 3.56, apparent mass included).
+        let m11 = mu + 1.0;
+        let m12 = mu * x_theta - a;
+        let m22 = mu * r2 + 0.125 + a * a;
+        let det = m11 * m22 - m12 * m12;
+        let inv = [[m22 / det, -m12 / det], [-m12 / det, m11 / det]];
+        let apply = |col: [f64; 2]| -> [f64; 2] {
+            [inv[0][0] * col[0] + inv[0][1] * col[1], inv[1][0] * col[0] + inv[1][1] * col[1]]
+        };
+        // Columns of the right-hand side: h̄, θ (K̃*), h̄′, θ′ (B*), λ̄₀, spring.
+        let k_h = apply([-mu * sigma * sigma, 0.0]);
+        let k_theta = apply([-2.0 * v * v, v * v * (1.0 + 2.0 * a)]);
+        let b_h = apply([-2.0 * v, (1.0 + 2.0 * a) * v]);
+        let b_theta = apply([(2.0 * a - 2.0) * v, (a - 2.0 * a * a) * v]);
+        // P*·λ₀/U with λ₀/U = λ̄₀/V: the circulatory lift term 2V·λ̄₀ and its moment.
+        let lambda0 = apply([2.0 * v, -(1.0 + 2.0 * a) * v]);
+        let spring = apply([0.0, -mu * r2]);
+        Self {
+            state: [[k_h[0], k_theta[0], b_h[0], b_theta[0]], [k_h[1], k_theta[1], b_h[1], b_theta[1]]],
+            lambda0,
+            spring,
+        }
+    }
+}
+
+/// The linear part and the spring column in thesis coordinates
+/// x = [h̄, θ, h̄′, θ′, λ̄₁ … λ̄_N].
+#[derive(Debug, Clone)]
+pub struct LinearModel {
+    /// A₀(V): the linear system with the pitch spring removed.
+    pub a0: DMatrix<f64>,
+    /// ℓ(V): the column a unit spring moment produces.
+    pub ell: DVector<f64>,
+}
+
+impl LinearModel {
+    /// Assembles A₀(V) and ℓ(V) for reduced velocity `v`.
+    pub fn new(params: &SectionParams, v: f64) -> Result<Self> {
+        params.validate()?;
+        let inflow = PetersInflow::new(params.inflow_states)?;
+        let a_inv = inflow.a_inverse()?;
+        let n = params.inflow_states;
+        let size = n + STRUCTURAL_STATES;
+        let rows = StructuralRows::new(params, v);
+        let mut a0 = DMatrix::<f64>::zeros(size, size);
+        a0[(0, 2)] = 1.0;
+        a0[(1, 3)] = 1.0;
+        for r in 0..2 {
+            for c in 0..4 {
+                a0[(2 + r, c)] = rows.state[r][c];
+            }
+            for k in 0..n {
+                // λ̄₀ = ½ Σ bₖ λ̄ₖ.
+                a0[(2 + r, 4 + k)] = rows.lambda0[r] * 0.5 * inflow.b[k];
+            }
+        }
+        // Inflow rows: λ̄′ = [A]⁻¹({c} q − V λ̄), q = h̄″ + Vθ′ + (½ − a)θ″.
+        let half_minus_a = 0.5 - params.a;
+        let mut q_row = DVector::<f64>::zeros(size);
+        for c in 0..size {
+            q_row[c] = a0[(2, c)] + half_minus_a * a0[(3, c)];
+        }
+        q_row[3] += v;
+        let a_inv_c = &a_inv * &inflow.c;
+        for i in 0..n {
+            for c in 0..size {
+                a0[(4 + i, c)] = a_inv_c[i] * q_row[c];
+            }
+            for k in 0..n {
+                a0[(4 + i, 4 + k)] -= v * a_inv[(i, k)];
+            }
+        }
+        let mut ell = DVector::<f64>::zeros(size);
+        ell[2] = rows.spring[0];
+        ell[3] = rows.spring[1];
+        let q_spring = rows.spring[0] + half_minus_a * rows.spring[1];
+        for i in 0..n {
+            ell[4 + i] = a_inv_c[i] * q_spring;
+        }
+        Ok(Self { a0, ell })
+    }
+
+    /// The Jacobian A₀ + s·ℓ e_θᵀ of the system linearised with spring slope `s`.
+    pub fn jacobian(&self, slope: f64) -> DMatrix<f64> {
+        let mut j = self.a0.clone();
+        for r in 0..j.nrows() {
+            j[(r, 1)] += slope * self.ell[r];
+        }
+        j
+    }
+}
+
+/// A state of the fast model: [h̄, θ, h̄′, θ′, z₁ … z_N] (z modal inflow).
+pub type State<const S: usize> = SVector<f64, S>;
+
+/// One section in the fast realisation, at one flight condition, with its
+/// stiffness law, the branch in force and the commanded deflection θ_c.
+/// Changing airspeed, density or command is allocation-free.
+#[derive(Debug, Clone)]
+pub struct Section<const S: usize> {
+    params: SectionParams,
+    basis: Arc<ModalBasis>,
+    reduced_velocity: f64,
+    rows: StructuralRows,
+    half_minus_a: f64,
+    // Modal inflow coefficients (entries 4.. used), already times −V.
+    mode_diag: SVector<f64, S>,
+    mode_upper: SVector<f64, S>,
+    mode_lower: SVector<f64, S>,
+    mode_input: SVector<f64, S>,
+    lambda0_weight: SVector<f64, S>,
+    stiffness: Stiffness,
+    branch: Branch,
+    commanded_rad: f64,
+}
+
+impl<const S: usize> Section<S> {
+    /// Builds the section; `S` must equal `params.inflow_states + 4`.
+    pub fn new(params: &SectionParams, stiffness: Stiffness, reduced_velocity: f64) -> Result<Self> {
+        params.validate()?;
+        if S != params.inflow_states + STRUCTURAL_STATES {
+            return Err(Error::Numerical {
+                what: format!("state size {S} does not match N = {} inflow states", params.inflow_states),
+            });
+        }
+        let inflow = PetersInflow::new(params.inflow_states)?;
+        let basis = Arc::new(ModalBasis::new(&inflow)?);
+        Ok(Self::with_basis(params, basis, stiffness, reduced_velocity))
+    }
+
+    /// Builds the section from an already decomposed basis (cheap; sweeps and
+    /// fleets share one basis per N).
+    pub fn with_basis(params: &SectionParams, basis: Arc<ModalBasis>, stiffness: Stiffness, reduced_velocity: f64) -> Self {
+        let mut section = Self {
+            params: *params,
+            basis,
+            reduced_velocity: 0.0,
+            rows: StructuralRows::new(params, 0.0),
+            half_minus_a: 0.5 - params.a,
+            mode_diag: SVector::zeros(),
+            mode_upper: SVector::zeros(),
+            mode_lower: SVector::zeros(),
+            mode_input: SVector::zeros(),
+            lambda0_weight: SVector::zeros(),
+            stiffness,
+            branch: Branch::default(),
+            commanded_rad: 0.0,
+        };
+        for j in 0..(S - STRUCTURAL_STATES) {
+            section.mode_input[4 + j] = section.basis.input[j];
+            section.lambda0_weight[4 + j] = section.basis.lambda0_weight[j];
+        }
+        section.set_flight_condition(reduced_velocity, params.mu);
+        section
+    }
+
+    /// Sets V and μ (μ follows density: MODEL.md §6). Allocation-free.
+    pub fn set_flight_condition(&mut self, reduced_velocity: f64, mu: f64) {
+        self.reduced_velocity = reduced_velocity;
+        self.params.mu = mu;
+        self.rows = StructuralRows::new(&self.params, reduced_velocity);
+        for j in 0..(S - STRUCTURAL_STATES) {
+            self.mode_diag[4 + j] = -reduced_velocity * self.basis.diag[j];
+            self.mode_upper[4 + j] = -reduced_velocity * self.basis.upper[j];
+            self.mode_lower[4 + j] = -reduced_velocity * self.basis.lower[j];
+        }
+    }
+
+    /// Sets the commanded deflection θ_c; the branch is re-chosen for `x`.
+    pub fn set_command(&mut self, commanded_rad: f64, x: &State<S>) {
+        self.commanded_rad = commanded_rad;
+        self.reset_branch(x);
+    }
+
+    /// Chooses the stiffness branch from the state alone (start of a run, or
+    /// after an input jump).
+    pub fn reset_branch(&mut self, x: &State<S>) {
+        self.branch = self.stiffness.branch_at(x[1] - self.commanded_rad, x[3], self.branch);
+    }
+
+    /// The section constants (μ as currently set).
+    pub fn params(&self) -> &SectionParams {
+        &self.params
+    }
+    /// The modal basis (for coordinate conversions).
+    pub fn basis(&self) -> &Arc<ModalBasis> {
+        &self.basis
+    }
+    /// The reduced velocity V in force.
+    pub fn reduced_velocity(&self) -> f64 {
+        self.reduced_velocity
+    }
+    /// The compiled stiffness law.
+    pub fn stiffness(&self) -> &Stiffness {
+        &self.stiffness
+    }
+    /// The branch of the stiffness law in force.
+    pub fn branch(&self) -> Branch {
+        self.branch
+    }
+    /// The commanded deflection θ_c.
+    pub fn commanded_rad(&self) -> f64 {
+        self.commanded_rad
+    }
+
+    /// λ̄₀, the non-dimensional induced flow (λ₀ / (b ω_θ)).
+    #[inline]
+    pub fn induced_flow(&self, x: &State<S>) -> f64 {
+        let mut lambda0 = 0.0;
+        for j in STRUCTURAL_STATES..S {
+            lambda0 += self.lambda0_weight[j] * x[j];
+        }
+        lambda0
+    }
+
+    /// The spring moment M(θ − θ_c) on the current branch.
+    #[inline]
+    pub fn spring_moment(&self, x: &State<S>) -> f64 {
+        self.stiffness.moment_on(x[1] - self.commanded_rad, self.branch)
+    }
+
+    /// x′ = f(x) on the current branch. About 3N + 16 multiply-adds.
+    #[inline]
+    pub fn derivative(&self, x: &State<S>, dx: &mut State<S>) {
+        let m = self.spring_moment(x);
+        let lambda0 = self.induced_flow(x);
+        let r = &self.rows;
+        let h_acc = r.state[0][0] * x[0]
+            + r.state[0][1] * x[1]
+            + r.state[0][2] * x[2]
+            + r.state[0][3] * x[3]
+            + r.lambda0[0] * lambda0
+            + r.spring[0] * m;
+        let theta_acc = r.state[1][0] * x[0]
+            + r.state[1][1] * x[1]
+            + r.state[1][2] * x[2]
+            + r.state[1][3] * x[3]
+            + r.lambda0[1] * lambda0
+            + r.spring[1] * m;
+        let q = h_acc + self.reduced_velocity * x[3] + self.half_minus_a * theta_acc;
+        dx[0] = x[2];
+        dx[1] = x[3];
+        dx[2] = h_acc;
+        dx[3] = theta_acc;
+        for j in STRUCTURAL_STATES..S {
+            let next = if j + 1 < S { x[j + 1] } else { 0.0 };
+            dx[j] = self.mode_diag[j] * x[j]
+                + self.mode_upper[j] * next
+                + self.mode_lower[j] * x[j - 1]
+                + self.mode_input[j] * q;
+        }
+    }
+
+    /// Guard values of the stiffness law at `x` (all ≥ 0 while the branch holds).
+    #[inline]
+    pub fn guards(&self, x: &State<S>) -> [f64; GUARD_COUNT] {
+        self.stiffness.guards(x[1] - self.commanded_rad, x[3], self.branch)
+    }
+
+    /// Moves to the branch beyond guard `guard`, crossed at state `x`.
+    pub fn cross(&mut self, guard: usize, x: &State<S>) {
+        self.branch = self.stiffness.cross(self.branch, guard, x[1] - self.commanded_rad);
+    }
+
+    /// The fast state for thesis coordinates [h̄, θ, h̄′, θ′, λ̄…].
+    pub fn state_from_thesis(&self, thesis: &[f64]) -> State<S> {
+        let mut x = State::<S>::zeros();
+        for i in 0..STRUCTURAL_STATES.min(thesis.len()) {
+            x[i] = thesis[i];
+        }
+        let n = S - STRUCTURAL_STATES;
+        if thesis.len() == S {
+            let lambda = DVector::from_fn(n, |i, _| thesis[STRUCTURAL_STATES + i]);
+            let z = &self.basis.from_thesis * lambda;
+            for i in 0..n {
+                x[STRUCTURAL_STATES + i] = z[i];
+            }
+        }
+        x
+    }
+
+    /// Thesis coordinates [h̄, θ, h̄′, θ′, λ̄…] of a fast state.
+    pub fn state_to_thesis(&self, x: &State<S>) -> Vec<f64> {
+        let n = S - STRUCTURAL_STATES;
+        let z = DVector::from_fn(n, |i, _| x[STRUCTURAL_STATES + i]);
+        let lambda = &self.basis.to_thesis * z;
+        (0..STRUCTURAL_STATES).map(|i| x[i]).chain(lambda.iter().copied()).collect()
+    }
+
+    /// The thesis' initial condition: rest but for the pitch.
+    pub fn initial_state(&self, theta0_rad: f64) -> State<S> {
+        let mut x = State::<S>::zeros();
+        x[1] = theta0_rad;
+        x
+    }
+}
+
+/// Calls a function generic over the state size `S` with `S = N + 4` chosen
+/// at run time from N (1 ≤ N ≤ 16): `dispatch_state_size!(n, my_fn(args…))`
+/// expands to a match calling `my_fn::<S>(args…)`. Unsupported N evaluate
+/// the `else` expression.
+#[macro_export]
+macro_rules! dispatch_state_size {
+    ($n:expr, $f:ident ( $($arg:expr),* $(,)? ), else $fallback:expr) => {
+        match $n {
+            1 => $f::<5>($($arg),*), 2 => $f::<6>($($arg),*), 3 => $f::<7>($($arg),*),
+            4 => $f::<8>($($arg),*), 5 => $f::<9>($($arg),*), 6 => $f::<10>($($arg),*),
+            7 => $f::<11>($($arg),*), 8 => $f::<12>($($arg),*), 9 => $f::<13>($($arg),*),
+            10 => $f::<14>($($arg),*), 11 => $f::<15>($($arg),*), 12 => $f::<16>($($arg),*),
+            13 => $f::<17>($($arg),*), 14 => $f::<18>($($arg),*), 15 => $f::<19>($($arg),*),
+            16 => $f::<20>($($arg),*),
+            _ => $fallback,
+        }
+    };
+}
