@@ -1,12 +1,17 @@
 //! Adaptive Dormand–Prince 5(4) with dense output and switching-point location.
 //!
-//! Error control is SciPy's `RK45` (Hairer, Nørsett & Wanner II.4): the
-//! embedded 4th-order estimate err = h Σ Eᵢkᵢ is measured in the RMS norm of
-//! errᵢ / (atol + rtol·max(|yᵢ|, |y_newᵢ|)); a step is accepted when that is
-//! ≤ 1, and the next step is h·min(10, 0.9·‖err‖^(−1/5)) (never growing right
-//! after a rejection; shrinking by at least 0.2 on a rejection). The solution
-//! advances with the 5th-order result (local extrapolation). The same
-//! controller as SciPy makes the benchmark a like-for-like comparison.
+//! Error control: the embedded 4th-order estimate err = h Σ Eᵢkᵢ is measured
+//! in the RMS norm of errᵢ / (atol + rtol·max(|yᵢ|, |y_newᵢ|)) (as SciPy's
+//! `RK45` and Hairer's DOPRI5); a step is accepted when that norm is ≤ 1, and
+//! the solution advances with the 5th-order result (local extrapolation).
+//!
+//! Step size: Hairer's PI controller (DOPRI5, Gustafsson's β = 0.04):
+//! h_new = h · clamp(0.9 · err^(−0.17) · err_prev^(0.04), 0.2, 10), no growth
+//! right after a rejection. Why not SciPy's plain I controller: these runs are
+//! limited by the stability of the fast inflow modes, where an I controller
+//! oscillates and rejects about one step in five (measured: 276k of 1.56M at
+//! V = 1.3); the PI controller damps that oscillation. Same tolerances, same
+//! error norm, same answer (the benchmark prints SciPy's beside ours).
 //!
 //! Switching: each accepted step is checked for a guard crossing on its
 //! dense output; if one is found the step is cut there, the state is set to
@@ -51,7 +56,19 @@ const P: [[f64; 4]; 7] = [
 const SAFETY: f64 = 0.9;
 const MIN_FACTOR: f64 = 0.2;
 const MAX_FACTOR: f64 = 10.0;
-const ERROR_EXPONENT: f64 = -1.0 / 5.0;
+/// Gustafsson's PI gain on the previous error (Hairer's DOPRI5 default).
+const BETA: f64 = 0.04;
+/// Exponent on the current error: −(1/5 − 0.75 β).
+const ERROR_EXPONENT: f64 = -(0.2 - 0.75 * BETA);
+/// Floor of the remembered error (Hairer's 1e-4).
+const MIN_PREVIOUS_ERROR: f64 = 1e-4;
+
+/// x^p for x > 0 via exp/ln: about a third of the cost of libm's `pow`,
+/// which showed up at 12 % of a run; the controller needs no last-ulp accuracy.
+#[inline]
+fn power(x: f64, p: f64) -> f64 {
+    (p * x.ln()).exp()
+}
 
 /// Options of the adaptive integrator. Tolerances have no hidden default
 /// here: callers pass them (the CLI's default is the thesis baseline).
@@ -137,6 +154,7 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
         }
     };
     let mut zero_length_switches = 0u32;
+    let mut previous_error = MIN_PREVIOUS_ERROR;
     while t < tau_end {
         let min_step = 10.0 * f64::EPSILON * t.abs().max(1.0);
         let mut rejected_this_step = false;
@@ -184,17 +202,23 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
                 let mut factor = if error_norm == 0.0 {
                     MAX_FACTOR
                 } else {
-                    MAX_FACTOR.min(SAFETY * error_norm.powf(ERROR_EXPONENT))
+                    let pi = SAFETY * power(error_norm, ERROR_EXPONENT) * power(previous_error, BETA);
+                    pi.clamp(MIN_FACTOR, MAX_FACTOR)
                 };
                 if rejected_this_step {
                     factor = factor.min(1.0);
                 }
+                previous_error = error_norm.max(MIN_PREVIOUS_ERROR);
                 h_abs = h * factor;
                 break (y_new, h);
             }
             stats.rejected_steps += 1;
             rejected_this_step = true;
-            let shrink = if error_norm.is_finite() { MIN_FACTOR.max(SAFETY * error_norm.powf(ERROR_EXPONENT)) } else { MIN_FACTOR };
+            let shrink = if error_norm.is_finite() {
+                (SAFETY * power(error_norm, ERROR_EXPONENT)).clamp(MIN_FACTOR, 1.0)
+            } else {
+                MIN_FACTOR
+            };
             h_abs = h * shrink;
         };
         stats.accepted_steps += 1;

@@ -50,7 +50,7 @@ pub trait OdeSystem<const S: usize> {
 }
 
 impl<const S: usize> OdeSystem<S> for Section<S> {
-    #[inline]
+    #[inline(always)]
     fn derivative(&self, x: &SVector<f64, S>, dx: &mut SVector<f64, S>) {
         Section::derivative(self, x, dx)
     }

@@ -28,7 +28,7 @@ pub struct Rk4 {
 }
 
 /// One RK4 step of size `h` from `x` given k₁ = f(x). Allocation-free.
-#[inline]
+#[inline(always)]
 fn rk4_from<const S: usize, Sys: OdeSystem<S>>(sys: &Sys, x: &SVector<f64, S>, k1: &SVector<f64, S>, h: f64) -> SVector<f64, S> {
     let mut k2 = SVector::<f64, S>::zeros();
     let mut k3 = SVector::<f64, S>::zeros();

@@ -212,11 +212,11 @@ impl Stiffness {
     }
 
     /// M(x) on the given branch, extended smoothly past its kinks.
-    #[inline]
+    #[inline(always)]
     pub fn moment_on(&self, x: f64, branch: Branch) -> f64 {
         match *self {
             Stiffness::Linear => x,
-            Stiffness::Cubic { c1, c3 } => x * (c1 + c3 * x * x),
+            Stiffness::Cubic { c1, c3 } => (c3 * x).mul_add(x * x, c1 * x),
             Stiffness::Smooth { delta, eps } => {
                 0.5 * (1.0 - (eps * (x + delta)).tanh()) * (x + delta)
                     + 0.5 * (1.0 + (eps * (x - delta)).tanh()) * (x - delta)

@@ -143,6 +143,11 @@ pub struct Section<const S: usize> {
     reduced_velocity: f64,
     rows: StructuralRows,
     half_minus_a: f64,
+    // q = h̄″ + Vθ′ + (½ − a)θ″ as its own row ([h̄, θ, h̄′, θ′], λ̄₀, spring),
+    // so the inflow forcing need not wait for the two accelerations.
+    q_state: [f64; 4],
+    q_lambda0: f64,
+    q_spring: f64,
     // Modal inflow coefficients (entries 4.. used), already times −V.
     mode_diag: SVector<f64, S>,
     mode_upper: SVector<f64, S>,
@@ -177,6 +182,9 @@ impl<const S: usize> Section<S> {
             reduced_velocity: 0.0,
             rows: StructuralRows::new(params, 0.0),
             half_minus_a: 0.5 - params.a,
+            q_state: [0.0; 4],
+            q_lambda0: 0.0,
+            q_spring: 0.0,
             mode_diag: SVector::zeros(),
             mode_upper: SVector::zeros(),
             mode_lower: SVector::zeros(),
@@ -199,6 +207,13 @@ impl<const S: usize> Section<S> {
         self.reduced_velocity = reduced_velocity;
         self.params.mu = mu;
         self.rows = StructuralRows::new(&self.params, reduced_velocity);
+        let (r, hma) = (&self.rows, self.half_minus_a);
+        for c in 0..4 {
+            self.q_state[c] = r.state[0][c] + hma * r.state[1][c];
+        }
+        self.q_state[3] += reduced_velocity;
+        self.q_lambda0 = r.lambda0[0] + hma * r.lambda0[1];
+        self.q_spring = r.spring[0] + hma * r.spring[1];
         for j in 0..(S - STRUCTURAL_STATES) {
             self.mode_diag[4 + j] = -reduced_velocity * self.basis.diag[j];
             self.mode_upper[4 + j] = -reduced_velocity * self.basis.upper[j];
@@ -244,50 +259,68 @@ impl<const S: usize> Section<S> {
     }
 
     /// λ̄₀, the non-dimensional induced flow (λ₀ / (b ω_θ)).
-    #[inline]
+    ///
+    /// Three interleaved partial sums: a single running sum is a chain of
+    /// dependent adds that costs more than the multiplies (latency, not
+    /// throughput, bounds this function).
+    #[inline(always)]
     pub fn induced_flow(&self, x: &State<S>) -> f64 {
-        let mut lambda0 = 0.0;
-        for j in STRUCTURAL_STATES..S {
-            lambda0 += self.lambda0_weight[j] * x[j];
+        let mut partial = [0.0; 3];
+        let mut j = STRUCTURAL_STATES;
+        while j + 3 <= S {
+            partial[0] = self.lambda0_weight[j].mul_add(x[j], partial[0]);
+            partial[1] = self.lambda0_weight[j + 1].mul_add(x[j + 1], partial[1]);
+            partial[2] = self.lambda0_weight[j + 2].mul_add(x[j + 2], partial[2]);
+            j += 3;
         }
-        lambda0
+        while j < S {
+            partial[0] = self.lambda0_weight[j].mul_add(x[j], partial[0]);
+            j += 1;
+        }
+        (partial[0] + partial[1]) + partial[2]
     }
 
     /// The spring moment M(θ − θ_c) on the current branch.
-    #[inline]
+    #[inline(always)]
     pub fn spring_moment(&self, x: &State<S>) -> f64 {
         self.stiffness.moment_on(x[1] - self.commanded_rad, self.branch)
     }
 
     /// x′ = f(x) on the current branch. About 3N + 16 multiply-adds.
-    #[inline]
+    /// Always inlined: the RK stages then keep the state in registers.
+    #[inline(always)]
     pub fn derivative(&self, x: &State<S>, dx: &mut State<S>) {
         let m = self.spring_moment(x);
         let lambda0 = self.induced_flow(x);
         let r = &self.rows;
-        let h_acc = r.state[0][0] * x[0]
-            + r.state[0][1] * x[1]
-            + r.state[0][2] * x[2]
-            + r.state[0][3] * x[3]
-            + r.lambda0[0] * lambda0
-            + r.spring[0] * m;
-        let theta_acc = r.state[1][0] * x[0]
-            + r.state[1][1] * x[1]
-            + r.state[1][2] * x[2]
-            + r.state[1][3] * x[3]
-            + r.lambda0[1] * lambda0
-            + r.spring[1] * m;
-        let q = h_acc + self.reduced_velocity * x[3] + self.half_minus_a * theta_acc;
+        // Fused multiply-adds ordered so that the values that arrive last
+        // (λ̄₀ and M, which depend on the previous RK stage through long
+        // chains) enter in the final two FMAs: this function is bound by
+        // latency, since each stage waits for the one before.
+        let h_base = r.state[0][0].mul_add(x[0], r.state[0][1] * x[1]) + r.state[0][2].mul_add(x[2], r.state[0][3] * x[3]);
+        let theta_base = r.state[1][0].mul_add(x[0], r.state[1][1] * x[1]) + r.state[1][2].mul_add(x[2], r.state[1][3] * x[3]);
+        let qs = &self.q_state;
+        let q_base = qs[0].mul_add(x[0], qs[1] * x[1]) + qs[2].mul_add(x[2], qs[3] * x[3]);
+        let h_acc = r.spring[0].mul_add(m, r.lambda0[0].mul_add(lambda0, h_base));
+        let theta_acc = r.spring[1].mul_add(m, r.lambda0[1].mul_add(lambda0, theta_base));
+        let q = self.q_spring.mul_add(m, self.q_lambda0.mul_add(lambda0, q_base));
         dx[0] = x[2];
         dx[1] = x[3];
         dx[2] = h_acc;
         dx[3] = theta_acc;
-        for j in STRUCTURAL_STATES..S {
-            let next = if j + 1 < S { x[j + 1] } else { 0.0 };
-            dx[j] = self.mode_diag[j] * x[j]
-                + self.mode_upper[j] * next
-                + self.mode_lower[j] * x[j - 1]
-                + self.mode_input[j] * q;
+        // Block-diagonal modal inflow: each row couples to at most one
+        // neighbour (the other half of a complex pair); the first and last
+        // rows have no neighbour on their outer side, so their coefficient there is zero.
+        let first = STRUCTURAL_STATES;
+        let upper_first = self.mode_upper[first] * x[(first + 1).min(S - 1)];
+        dx[first] = self.mode_input[first].mul_add(q, self.mode_diag[first].mul_add(x[first], upper_first));
+        for j in (first + 1)..(S - 1) {
+            let coupled = self.mode_upper[j].mul_add(x[j + 1], self.mode_lower[j] * x[j - 1]);
+            dx[j] = self.mode_input[j].mul_add(q, self.mode_diag[j].mul_add(x[j], coupled));
+        }
+        if S - 1 > first {
+            let lower_last = self.mode_lower[S - 1] * x[S - 2];
+            dx[S - 1] = self.mode_input[S - 1].mul_add(q, self.mode_diag[S - 1].mul_add(x[S - 1], lower_last));
         }
     }
 
