@@ -10,9 +10,10 @@ use crate::error::{Error, Result};
 use crate::model::{LinearModel, SectionParams, Stiffness};
 
 /// Eigenvalues (d/dτ) of the system linearised with spring slope `slope`,
-/// sorted by real part, largest first.
+/// sorted by real part, largest first. Computed in the block-modal
+/// coordinates ([`LinearModel::modal`]), which keep their digits at large N.
 pub fn eigenvalues(params: &SectionParams, reduced_velocity: f64, slope: f64) -> Result<Vec<Complex<f64>>> {
-    let model = LinearModel::new(params, reduced_velocity)?;
+    let model = LinearModel::modal(params, reduced_velocity)?;
     let mut ev: Vec<Complex<f64>> = model.jacobian(slope).complex_eigenvalues().iter().copied().collect();
     ev.sort_by(|p, q| q.re.total_cmp(&p.re).then(q.im.total_cmp(&p.im)));
     Ok(ev)
@@ -62,7 +63,7 @@ fn oscillatory_growth(params: &SectionParams, v: f64, slope: f64) -> Result<(f64
 }
 
 fn jacobian_determinant(params: &SectionParams, v: f64, slope: f64) -> Result<f64> {
-    Ok(LinearModel::new(params, v)?.jacobian(slope).determinant())
+    Ok(LinearModel::modal(params, v)?.jacobian(slope).determinant())
 }
 
 /// Sweeps V for the first flutter and divergence speeds, then refines each by

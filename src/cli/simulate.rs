@@ -24,6 +24,7 @@ pub enum MethodName {
 }
 
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct SimulateArgs {
     #[command(flatten)]
     pub model: ModelArgs,

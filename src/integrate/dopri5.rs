@@ -63,11 +63,12 @@ const ERROR_EXPONENT: f64 = -(0.2 - 0.75 * BETA);
 /// Floor of the remembered error (Hairer's 1e-4).
 const MIN_PREVIOUS_ERROR: f64 = 1e-4;
 
-/// x^p for x > 0 via exp/ln: about a third of the cost of libm's `pow`,
-/// which showed up at 12 % of a run; the controller needs no last-ulp accuracy.
+/// The controller's powers go through one `ln` and one `exp` per step (the
+/// previous error is kept as its logarithm): libm's `pow` twice a step showed
+/// up at 12 % of a run.
 #[inline]
-fn power(x: f64, p: f64) -> f64 {
-    (p * x.ln()).exp()
+fn step_factor(ln_error: f64, ln_previous_error: f64) -> f64 {
+    SAFETY * (ERROR_EXPONENT * ln_error + BETA * ln_previous_error).exp()
 }
 
 /// Options of the adaptive integrator. Tolerances have no hidden default
@@ -154,7 +155,7 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
         }
     };
     let mut zero_length_switches = 0u32;
-    let mut previous_error = MIN_PREVIOUS_ERROR;
+    let mut ln_previous_error = MIN_PREVIOUS_ERROR.ln();
     while t < tau_end {
         let min_step = 10.0 * f64::EPSILON * t.abs().max(1.0);
         let mut rejected_this_step = false;
@@ -198,24 +199,24 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
                 scale[i] = tol.atol + tol.rtol * x[i].abs().max(y_new[i].abs());
             }
             let error_norm = rms_norm(&err, &scale);
+            let ln_error = error_norm.ln();
             if error_norm < 1.0 && error_norm.is_finite() {
                 let mut factor = if error_norm == 0.0 {
                     MAX_FACTOR
                 } else {
-                    let pi = SAFETY * power(error_norm, ERROR_EXPONENT) * power(previous_error, BETA);
-                    pi.clamp(MIN_FACTOR, MAX_FACTOR)
+                    step_factor(ln_error, ln_previous_error).clamp(MIN_FACTOR, MAX_FACTOR)
                 };
                 if rejected_this_step {
                     factor = factor.min(1.0);
                 }
-                previous_error = error_norm.max(MIN_PREVIOUS_ERROR);
+                ln_previous_error = ln_error.max(MIN_PREVIOUS_ERROR.ln());
                 h_abs = h * factor;
                 break (y_new, h);
             }
             stats.rejected_steps += 1;
             rejected_this_step = true;
             let shrink = if error_norm.is_finite() {
-                (SAFETY * power(error_norm, ERROR_EXPONENT)).clamp(MIN_FACTOR, 1.0)
+                step_factor(ln_error, 0.0).clamp(MIN_FACTOR, 1.0)
             } else {
                 MIN_FACTOR
             };

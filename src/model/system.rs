@@ -120,6 +120,57 @@ impl LinearModel {
         Ok(Self { a0, ell })
     }
 
+    /// A₀(V) and ℓ(V) in the block-modal inflow coordinates of [`Section`]
+    /// (same eigenvalues). This is what the eigen-analysis uses: in thesis
+    /// coordinates the |bₙ| (1.5·10⁸ at N = 16) cost so many digits that the
+    /// flutter speed drifts from N ≈ 13 on; here it stays within 1e-4 of a
+    /// 60-digit computation up to N = 14 (tests/model_reference.rs).
+    pub fn modal(params: &SectionParams, v: f64) -> Result<Self> {
+        params.validate()?;
+        let inflow = PetersInflow::new(params.inflow_states)?;
+        let basis = ModalBasis::new(&inflow)?;
+        let n = params.inflow_states;
+        let size = n + STRUCTURAL_STATES;
+        let rows = StructuralRows::new(params, v);
+        let half_minus_a = 0.5 - params.a;
+        let mut a0 = DMatrix::<f64>::zeros(size, size);
+        a0[(0, 2)] = 1.0;
+        a0[(1, 3)] = 1.0;
+        for r in 0..2 {
+            for c in 0..4 {
+                a0[(2 + r, c)] = rows.state[r][c];
+            }
+            for k in 0..n {
+                a0[(2 + r, 4 + k)] = rows.lambda0[r] * basis.lambda0_weight[k];
+            }
+        }
+        let mut q_row = DVector::<f64>::zeros(size);
+        for c in 0..size {
+            q_row[c] = a0[(2, c)] + half_minus_a * a0[(3, c)];
+        }
+        q_row[3] += v;
+        for j in 0..n {
+            for c in 0..size {
+                a0[(4 + j, c)] = basis.input[j] * q_row[c];
+            }
+            a0[(4 + j, 4 + j)] -= v * basis.diag[j];
+            if j + 1 < n {
+                a0[(4 + j, 5 + j)] -= v * basis.upper[j];
+            }
+            if j > 0 {
+                a0[(4 + j, 3 + j)] -= v * basis.lower[j];
+            }
+        }
+        let mut ell = DVector::<f64>::zeros(size);
+        ell[2] = rows.spring[0];
+        ell[3] = rows.spring[1];
+        let q_spring = rows.spring[0] + half_minus_a * rows.spring[1];
+        for j in 0..n {
+            ell[4 + j] = basis.input[j] * q_spring;
+        }
+        Ok(Self { a0, ell })
+    }
+
     /// The Jacobian A₀ + s·ℓ e_θᵀ of the system linearised with spring slope `s`.
     pub fn jacobian(&self, slope: f64) -> DMatrix<f64> {
         let mut j = self.a0.clone();

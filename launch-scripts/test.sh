@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Every test of the project, from a clean checkout: installs the Python peers
+# into .venv, builds, runs the Rust tests, then a fast smoke of every
+# benchmark and of the demo. This is the README's test command; .ci/run calls it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+log() { printf '\n== %s\n' "$*"; }
+
+log "python peers (.venv, from PyPI)"
+if [ ! -x .venv/bin/python ]; then
+  python3 -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r launch-scripts/requirements-test.txt
+export FREEPLAY_PYTHON="$PWD/.venv/bin/python"
+
+log "build"
+cargo build --release --all-targets
+
+log "cargo test"
+out=$(mktemp)
+trap 'rm -f "$out"' EXIT
+set +e
+timeout 1800 cargo test --release --tests 2>&1 | tee "$out"
+status=${PIPESTATUS[0]}
+set -e
+count() { awk -v what="$1" '/^test result:/ { for (i = 1; i < NF; i++) if ($(i + 1) ~ "^" what) n += $i } END { print n + 0 }' "$out"; }
+passed=$(count passed)
+failed=$(count failed)
+if [ "$status" -ne 0 ]; then
+  echo "tests: ${passed:-0} passed, ${failed:-?} failed"
+  exit "$status"
+fi
+
+log "benchmark smoke (figures not meaningful)"
+timeout 300 target/release/freeplay bench --quick --python "$FREEPLAY_PYTHON"
+
+log "demo smoke"
+timeout 300 bash launch-scripts/demo.sh --quick
+
+echo
+echo "tests: ${passed} passed, ${failed} failed"

@@ -1,0 +1,120 @@
+//! The command line as a user meets it: JSON outputs, human summaries, and
+//! exit code 2 with a clear message for a malformed or out-of-range flag.
+
+use std::process::{Command, Output};
+
+fn freeplay(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_freeplay")).args(args).output().expect("the binary runs")
+}
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let out = freeplay(args);
+    assert!(out.status.success(), "{args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{args:?}: not one JSON object ({e}): {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+#[test]
+fn flutter_json_prints_the_thesis_flutter_speed() {
+    let v = json(&["flutter", "--json"]);
+    let speed = v["flutter_speed"].as_f64().unwrap();
+    assert!((speed - 2.782970).abs() < 1e-6, "{speed}");
+    assert!(v["flutter_frequency"].as_f64().unwrap() > 0.0);
+    assert!((v["divergence_speed"].as_f64().unwrap() - 24f64.sqrt()).abs() < 1e-8);
+}
+
+#[test]
+fn flutter_reports_null_when_nothing_goes_unstable_below_the_limit() {
+    let v = json(&["flutter", "--json", "--max-speed", "2"]);
+    assert!(v["flutter_speed"].is_null() && v["divergence_speed"].is_null() && v["flutter_frequency"].is_null());
+}
+
+#[test]
+fn flutter_linearises_free_play_outside_the_gap() {
+    let v = json(&["flutter", "--json", "--stiffness", "freeplay:0.5"]);
+    assert!((v["flutter_speed"].as_f64().unwrap() - 2.782970).abs() < 1e-6);
+    assert_eq!(v["spring_slope"].as_f64().unwrap(), 1.0);
+}
+
+#[test]
+fn simulate_json_has_the_documented_fields() {
+    let v = json(&["simulate", "--stiffness", "cubic:0.01,50", "--speed", "1.3", "--duration", "3000", "--json"]);
+    assert_eq!(v["speed"].as_f64().unwrap(), 1.3);
+    assert_eq!(v["final_state"].as_array().unwrap().len(), 13);
+    let steady = &v["steady"];
+    let peaks = steady["pitch_peaks"].as_array().unwrap();
+    assert_eq!(peaks.len(), 2, "period-1 LCO: {peaks:?}");
+    let (lo, hi) = (steady["pitch_min"].as_f64().unwrap(), steady["pitch_max"].as_f64().unwrap());
+    assert!((steady["amplitude"].as_f64().unwrap() - 0.5 * (hi - lo)).abs() < 1e-15);
+    assert_eq!(v["method"]["method"], "dp45");
+    assert_eq!(v["method"]["rtol"].as_f64().unwrap(), 1e-7);
+}
+
+#[test]
+fn simulate_rk4_and_csv() {
+    let dir = std::env::temp_dir().join(format!("freeplay-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("history.csv");
+    let v = json(&[
+        "simulate", "--speed", "2.0", "--duration", "50", "--method", "rk4", "--step", "0.01",
+        "--csv", csv.to_str().unwrap(), "--csv-interval", "0.5", "--json",
+    ]);
+    assert_eq!(v["method"]["method"], "rk4");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "tau,plunge,pitch_rad,plunge_rate,pitch_rate,induced_flow");
+    assert_eq!(lines.len(), 1 + 101, "τ = 0, 0.5, …, 50");
+    let first: Vec<f64> = lines[1].split(',').map(|f| f.parse().unwrap()).collect();
+    assert!((first[2] - (-3.0f64).to_radians()).abs() < 1e-15, "starts at θ(0) = −3°");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn fit_cubic_json() {
+    let v = json(&["fit-cubic", "--freeplay-deg", "0.3", "--json"]);
+    assert!((v["c1"].as_f64().unwrap() - 0.72186).abs() < 5e-5);
+    assert!((v["c3_per_deg2"].as_f64().unwrap() - 0.02382).abs() < 5e-5);
+    let per_rad = v["c3_per_deg2"].as_f64().unwrap() * (180.0 / std::f64::consts::PI).powi(2);
+    assert!((v["c3_per_rad2"].as_f64().unwrap() - per_rad).abs() < 1e-9);
+}
+
+#[test]
+fn malformed_or_out_of_range_flags_exit_2_with_a_reason() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["simulate", "--speed", "1", "--stiffness", "freeplay:x"], "not a number"),
+        (&["simulate", "--speed", "1", "--stiffness", "wobbly:1"], "unknown law"),
+        (&["simulate", "--speed", "1", "--stiffness", "cubic:1"], "takes 2 number"),
+        (&["simulate", "--speed", "1", "--mu", "-1"], "mass ratio"),
+        (&["simulate", "--speed", "1", "--r", "0.1"], "x_theta"),
+        (&["simulate", "--speed", "1", "--inflow-states", "0"], "inflow states"),
+        (&["simulate", "--speed", "1", "--rtol", "-1"], "rtol"),
+        (&["simulate", "--speed", "nan", "--duration", "10"], "speed"),
+        (&["simulate"], "--speed"),
+        (&["fit-cubic", "--freeplay-deg", "5"], "range"),
+        (&["flutter", "--sweep-step", "0"], "sweep-step"),
+    ];
+    for (args, needle) in cases {
+        let out = freeplay(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: expected `{needle}` in: {stderr}");
+        assert!(out.stdout.is_empty(), "{args:?} printed to stdout on error");
+    }
+}
+
+#[test]
+fn help_explains_the_stiffness_syntax() {
+    let out = freeplay(&["simulate", "--help"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for needle in ["freeplay:DELTA_DEG", "bestfit:DELTA_DEG", "--theta0-deg", "--rtol"] {
+        assert!(text.contains(needle), "--help lacks {needle}");
+    }
+}
+
+#[test]
+fn bench_quick_smoke_prints_its_figures() {
+    let v = json(&["bench", "--quick", "--no-scipy", "--json"]);
+    assert!(v["rhs_ns"].as_f64().unwrap() > 0.0);
+    assert!(v["rk4_step_ns"].as_f64().unwrap() > 0.0);
+    assert!(v["thesis_run"]["steps"].as_u64().unwrap() > 0);
+}
