@@ -26,6 +26,8 @@ enum Command {
     Simulate(cli::simulate::SimulateArgs),
     /// Best-fit cubic of a free play (thesis Table 4.3).
     FitCubic(cli::simulate::FitCubicArgs),
+    /// Probability of flutter versus flight hours since maintenance.
+    Risk(cli::risk::RiskArgs),
     /// Model benchmarks (ns per evaluation, thesis-length run vs SciPy).
     Bench(cli::bench::BenchArgs),
 }
@@ -36,6 +38,7 @@ fn main() {
         Command::Flutter(args) => cli::flutter::run(args),
         Command::Simulate(args) => cli::simulate::run(args),
         Command::FitCubic(args) => cli::simulate::fit_cubic(args),
+        Command::Risk(args) => cli::risk::run(args),
         Command::Bench(args) => cli::bench::run(args),
     };
     let code = match outcome {

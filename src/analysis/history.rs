@@ -192,6 +192,9 @@ impl<const S: usize> Observer<S> for ExtremaObserver {
         }
         ControlFlow::Continue(())
     }
+    fn needs_inflow_states(&self) -> bool {
+        false
+    }
 }
 
 /// Runs one time history and summarises its steady state; `extra` sees

@@ -2,6 +2,7 @@
 
 pub mod history;
 pub mod linear;
+pub mod risk;
 
 pub use history::{simulate, Method, SimulationReport, SimulationSpec, SteadyState};
 pub use linear::{eigenvalues, flutter_analysis, static_equilibria, FlutterAnalysis, FlutterSearch};

@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod flutter;
+pub mod risk;
 pub mod simulate;
 
 use clap::Args;

@@ -17,6 +17,10 @@ pub struct DenseStep<const S: usize> {
     pub s_end: f64,
     pub x0: SVector<f64, S>,
     pub q: [SVector<f64, S>; 4],
+    /// False when only the structural components (h̄, θ, h̄′, θ′) of `q` were
+    /// computed, because no observer asked for the inflow states (saves a
+    /// third of the adaptive integrator's bookkeeping).
+    pub full: bool,
 }
 
 impl<const S: usize> DenseStep<S> {
@@ -29,6 +33,7 @@ impl<const S: usize> DenseStep<S> {
             s_end: 1.0,
             x0: *x0,
             q: [*f0, slope * 3.0 - f0 * 2.0 - f1, f0 + f1 - slope * 2.0, SVector::zeros()],
+            full: true,
         }
     }
 
@@ -37,8 +42,10 @@ impl<const S: usize> DenseStep<S> {
         self.t0 + self.s_end * self.h
     }
 
-    /// Interpolated state at fraction `s`.
+    /// Interpolated state at fraction `s`. Needs a full dense step (an
+    /// observer whose `needs_inflow_states` is true).
     pub fn state_at(&self, s: f64) -> SVector<f64, S> {
+        debug_assert!(self.full, "state_at on a step with structural dense output only");
         let mut x = self.x0;
         let c = [s, s * s, s * s * s, s * s * s * s];
         for k in 0..4 {
@@ -47,9 +54,11 @@ impl<const S: usize> DenseStep<S> {
         x
     }
 
-    /// One interpolated component at fraction `s` (Horner; cheap).
+    /// One interpolated component at fraction `s` (Horner; cheap). Inflow
+    /// components (i ≥ 4) need a full dense step.
     #[inline]
     pub fn component_at(&self, i: usize, s: f64) -> f64 {
+        debug_assert!(self.full || i < crate::model::STRUCTURAL_STATES);
         let poly = ((self.q[3][i] * s + self.q[2][i]) * s + self.q[1][i]) * s + self.q[0][i];
         self.x0[i] + self.h * s * poly
     }
@@ -89,6 +98,11 @@ impl<const S: usize> DenseStep<S> {
 pub trait Observer<const S: usize> {
     /// Looks at one step; `Break` stops the integration after it.
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()>;
+    /// Whether this observer reads the inflow components of the dense
+    /// output; the structural ones (h̄, θ, h̄′, θ′) are always there.
+    fn needs_inflow_states(&self) -> bool {
+        true
+    }
 }
 
 /// Observes nothing.
@@ -98,6 +112,9 @@ pub struct NoObserver;
 impl<const S: usize> Observer<S> for NoObserver {
     fn observe(&mut self, _step: &DenseStep<S>) -> ControlFlow<()> {
         ControlFlow::Continue(())
+    }
+    fn needs_inflow_states(&self) -> bool {
+        false
     }
 }
 
@@ -111,11 +128,17 @@ impl<const S: usize, A: Observer<S>, B: Observer<S>> Observer<S> for (A, B) {
             ControlFlow::Continue(())
         }
     }
+    fn needs_inflow_states(&self) -> bool {
+        self.0.needs_inflow_states() || self.1.needs_inflow_states()
+    }
 }
 
 impl<const S: usize, O: Observer<S> + ?Sized> Observer<S> for &mut O {
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
         (**self).observe(step)
+    }
+    fn needs_inflow_states(&self) -> bool {
+        (**self).needs_inflow_states()
     }
 }
 

@@ -23,6 +23,7 @@ use nalgebra::SVector;
 use super::dense::{first_guard_crossing, DenseStep, Observer};
 use super::{is_bounded, keep_going, Integration, IntegrationStats, OdeSystem, Termination, Tolerances};
 use crate::error::{Error, Result};
+use crate::model::STRUCTURAL_STATES;
 
 // The system is autonomous, so the nodes c = [0, 1/5, 3/10, 4/5, 8/9, 1] are not needed.
 const A: [[f64; 5]; 6] = [
@@ -141,7 +142,9 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
     let mut stats = IntegrationStats::default();
     let mut t = tau0;
     let mut k = [SVector::<f64, S>::zeros(); 7];
-    sys.derivative(x, &mut k[0]);
+    // Rates of the tracked scalar at each stage (see `OdeSystem::tracked`).
+    let mut rates = [0.0f64; 7];
+    rates[0] = sys.derivative_tracked(x, sys.tracked(x), &mut k[0]);
     stats.derivative_evaluations += 1;
     let span = tau_end - tau0;
     if span <= 0.0 {
@@ -171,22 +174,27 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
                 h = tau_end - t;
             }
             // Stages 2..6 and the 5th-order solution.
+            let tracked0 = sys.tracked(x);
             for s in 1..6 {
                 let mut y = *x;
+                let mut tracked = tracked0;
                 for j in 0..s {
                     if A[s][j] != 0.0 {
                         y.axpy(h * A[s][j], &k[j], 1.0);
+                        tracked = (h * A[s][j]).mul_add(rates[j], tracked);
                     }
                 }
-                sys.derivative(&y, &mut k[s]);
+                rates[s] = sys.derivative_tracked(&y, tracked, &mut k[s]);
             }
             let mut y_new = *x;
+            let mut tracked_new = tracked0;
             for s in 0..6 {
                 if B[s] != 0.0 {
                     y_new.axpy(h * B[s], &k[s], 1.0);
+                    tracked_new = (h * B[s]).mul_add(rates[s], tracked_new);
                 }
             }
-            sys.derivative(&y_new, &mut k[6]);
+            rates[6] = sys.derivative_tracked(&y_new, tracked_new, &mut k[6]);
             stats.derivative_evaluations += 6;
             let mut err = SVector::<f64, S>::zeros();
             for s in 0..7 {
@@ -223,15 +231,19 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
             h_abs = h * shrink;
         };
         stats.accepted_steps += 1;
-        let mut step = DenseStep { t0: t, h, s_end: 1.0, x0: *x, q: [SVector::zeros(); 4] };
+        // Guards may read any component, so non-smooth systems get it all.
+        let full = !smooth || obs.needs_inflow_states();
+        let mut step = DenseStep { t0: t, h, s_end: 1.0, x0: *x, q: [SVector::zeros(); 4], full };
+        let components = if full { S } else { STRUCTURAL_STATES };
         for j in 0..4 {
-            let mut qj = SVector::<f64, S>::zeros();
+            let qj = &mut step.q[j];
             for s in 0..7 {
                 if P[s][j] != 0.0 {
-                    qj.axpy(P[s][j], &k[s], 1.0);
+                    for i in 0..components {
+                        qj[i] = P[s][j].mul_add(k[s][i], qj[i]);
+                    }
                 }
             }
-            step.q[j] = qj;
         }
         let crossing = if smooth || zero_length_switches > 4 {
             None
@@ -246,7 +258,7 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
                 sys.cross(guard, x);
                 stats.switches += 1;
                 zero_length_switches = if s_cross == 0.0 { zero_length_switches + 1 } else { 0 };
-                sys.derivative(x, &mut k[0]);
+                rates[0] = sys.derivative_tracked(x, sys.tracked(x), &mut k[0]);
                 stats.derivative_evaluations += 1;
                 // Resume with the step that was working before the cut.
                 h_abs = h_abs.max(h);
@@ -256,6 +268,7 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
                 *x = x_new;
                 t = if h == tau_end - step.t0 { tau_end } else { t + h };
                 k[0] = k[6];
+                rates[0] = rates[6];
             }
         }
         let go_on = keep_going(obs, &step);

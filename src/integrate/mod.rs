@@ -37,6 +37,23 @@ pub use rk4::{integrate_rk4, Rk4};
 pub trait OdeSystem<const S: usize> {
     /// x′ on the current branch.
     fn derivative(&self, x: &SVector<f64, S>, dx: &mut SVector<f64, S>);
+    /// A scalar ℓ(x) = wᵀx, linear in the state, that the right-hand side
+    /// needs (λ̄₀ for the section). Runge–Kutta stage inputs are linear
+    /// combinations of the state and the stage derivatives, so integrators
+    /// carry ℓ along the same combinations instead of recomputing the dot
+    /// product on the critical path of every stage; it is recomputed from
+    /// the state at the start of each step, so nothing accumulates.
+    /// Systems without one keep the default (0, ignored).
+    #[inline(always)]
+    fn tracked(&self, _x: &SVector<f64, S>) -> f64 {
+        0.0
+    }
+    /// x′ given the tracked scalar's value at `x`; returns its rate wᵀx′.
+    #[inline(always)]
+    fn derivative_tracked(&self, x: &SVector<f64, S>, _tracked: f64, dx: &mut SVector<f64, S>) -> f64 {
+        self.derivative(x, dx);
+        0.0
+    }
     /// True if the system never switches (lets integrators skip guard checks).
     fn is_smooth(&self) -> bool {
         true
@@ -53,6 +70,14 @@ impl<const S: usize> OdeSystem<S> for Section<S> {
     #[inline(always)]
     fn derivative(&self, x: &SVector<f64, S>, dx: &mut SVector<f64, S>) {
         Section::derivative(self, x, dx)
+    }
+    #[inline(always)]
+    fn tracked(&self, x: &SVector<f64, S>) -> f64 {
+        self.induced_flow(x)
+    }
+    #[inline(always)]
+    fn derivative_tracked(&self, x: &SVector<f64, S>, lambda0: f64, dx: &mut SVector<f64, S>) -> f64 {
+        self.derivative_given_induced_flow(x, lambda0, dx)
     }
     fn is_smooth(&self) -> bool {
         self.stiffness().is_smooth()

@@ -27,15 +27,24 @@ pub struct Rk4 {
     pub substeps: u32,
 }
 
-/// One RK4 step of size `h` from `x` given k₁ = f(x). Allocation-free.
+/// One RK4 step of size `h` from `x` given k₁ = f(x), the tracked scalar
+/// `l1` at x and its rate `r1` (see `OdeSystem::tracked`). Allocation-free.
 #[inline(always)]
-fn rk4_from<const S: usize, Sys: OdeSystem<S>>(sys: &Sys, x: &SVector<f64, S>, k1: &SVector<f64, S>, h: f64) -> SVector<f64, S> {
+fn rk4_from<const S: usize, Sys: OdeSystem<S>>(
+    sys: &Sys,
+    x: &SVector<f64, S>,
+    k1: &SVector<f64, S>,
+    l1: f64,
+    r1: f64,
+    h: f64,
+) -> SVector<f64, S> {
     let mut k2 = SVector::<f64, S>::zeros();
     let mut k3 = SVector::<f64, S>::zeros();
     let mut k4 = SVector::<f64, S>::zeros();
-    sys.derivative(&(x + k1 * (0.5 * h)), &mut k2);
-    sys.derivative(&(x + k2 * (0.5 * h)), &mut k3);
-    sys.derivative(&(x + k3 * h), &mut k4);
+    let half = 0.5 * h;
+    let r2 = sys.derivative_tracked(&(x + k1 * half), r1.mul_add(half, l1), &mut k2);
+    let r3 = sys.derivative_tracked(&(x + k2 * half), r2.mul_add(half, l1), &mut k3);
+    sys.derivative_tracked(&(x + k3 * h), r3.mul_add(h, l1), &mut k4);
     x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
 }
 
@@ -57,8 +66,9 @@ fn substep<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
     let mut go_on = true;
     loop {
         let mut k1 = SVector::<f64, S>::zeros();
-        sys.derivative(x, &mut k1);
-        let x1 = rk4_from(sys, x, &k1, remaining);
+        let l1 = sys.tracked(x);
+        let r1 = sys.derivative_tracked(x, l1, &mut k1);
+        let x1 = rk4_from(sys, x, &k1, l1, r1, remaining);
         stats.derivative_evaluations += 4;
         let check = !smooth && switches < MAX_SWITCHES_PER_SUBSTEP;
         let violated = check && sys.guards(&x1).iter().any(|g| *g < 0.0);
@@ -73,7 +83,7 @@ fn substep<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
         if check {
             if let Some((s, guard)) = first_guard_crossing(&step, |y| sys.guards(y)) {
                 let part = s * remaining;
-                let x_cross = if part > 0.0 { rk4_from(sys, x, &k1, part) } else { *x };
+                let x_cross = if part > 0.0 { rk4_from(sys, x, &k1, l1, r1, part) } else { *x };
                 stats.derivative_evaluations += 3;
                 step.s_end = s;
                 if dense {

@@ -205,6 +205,9 @@ pub struct Section<const S: usize> {
     mode_lower: SVector<f64, S>,
     mode_input: SVector<f64, S>,
     lambda0_weight: SVector<f64, S>,
+    // d/dτ λ̄₀ = wᵀz′ = `lambda0_rate_state`·z + `lambda0_rate_q`·q (wᵀ(−VΛ) and wᵀg).
+    lambda0_rate_state: SVector<f64, S>,
+    lambda0_rate_q: f64,
     stiffness: Stiffness,
     branch: Branch,
     commanded_rad: f64,
@@ -241,6 +244,8 @@ impl<const S: usize> Section<S> {
             mode_lower: SVector::zeros(),
             mode_input: SVector::zeros(),
             lambda0_weight: SVector::zeros(),
+            lambda0_rate_state: SVector::zeros(),
+            lambda0_rate_q: 0.0,
             stiffness,
             branch: Branch::default(),
             commanded_rad: 0.0,
@@ -265,11 +270,27 @@ impl<const S: usize> Section<S> {
         self.q_state[3] += reduced_velocity;
         self.q_lambda0 = r.lambda0[0] + hma * r.lambda0[1];
         self.q_spring = r.spring[0] + hma * r.spring[1];
-        for j in 0..(S - STRUCTURAL_STATES) {
+        let n = S - STRUCTURAL_STATES;
+        for j in 0..n {
             self.mode_diag[4 + j] = -reduced_velocity * self.basis.diag[j];
             self.mode_upper[4 + j] = -reduced_velocity * self.basis.upper[j];
             self.mode_lower[4 + j] = -reduced_velocity * self.basis.lower[j];
         }
+        // Column k of wᵀ(−VΛ): Λ has entries at (k,k), (k−1,k) = upper[k−1], (k+1,k) = lower[k+1].
+        let w = &self.basis.lambda0_weight;
+        let mut rate_q = 0.0;
+        for k in 0..n {
+            let mut column = w[k] * self.basis.diag[k];
+            if k > 0 {
+                column += w[k - 1] * self.basis.upper[k - 1];
+            }
+            if k + 1 < n {
+                column += w[k + 1] * self.basis.lower[k + 1];
+            }
+            self.lambda0_rate_state[4 + k] = -reduced_velocity * column;
+            rate_q += w[k] * self.basis.input[k];
+        }
+        self.lambda0_rate_q = rate_q;
     }
 
     /// Sets the commanded deflection θ_c; the branch is re-chosen for `x`.
@@ -341,8 +362,27 @@ impl<const S: usize> Section<S> {
     /// Always inlined: the RK stages then keep the state in registers.
     #[inline(always)]
     pub fn derivative(&self, x: &State<S>, dx: &mut State<S>) {
+        self.derivative_given_induced_flow(x, self.induced_flow(x), dx);
+    }
+
+    /// x′ given λ̄₀ = [`Self::induced_flow`]`(x)` computed by the caller;
+    /// returns dλ̄₀/dτ (see `OdeSystem::tracked` for why).
+    #[inline(always)]
+    pub fn derivative_given_induced_flow(&self, x: &State<S>, lambda0: f64, dx: &mut State<S>) -> f64 {
         let m = self.spring_moment(x);
-        let lambda0 = self.induced_flow(x);
+        let mut rate_partial = [0.0; 3];
+        let mut j = STRUCTURAL_STATES;
+        while j + 3 <= S {
+            rate_partial[0] = self.lambda0_rate_state[j].mul_add(x[j], rate_partial[0]);
+            rate_partial[1] = self.lambda0_rate_state[j + 1].mul_add(x[j + 1], rate_partial[1]);
+            rate_partial[2] = self.lambda0_rate_state[j + 2].mul_add(x[j + 2], rate_partial[2]);
+            j += 3;
+        }
+        while j < S {
+            rate_partial[0] = self.lambda0_rate_state[j].mul_add(x[j], rate_partial[0]);
+            j += 1;
+        }
+        let rate_base = (rate_partial[0] + rate_partial[1]) + rate_partial[2];
         let r = &self.rows;
         // Fused multiply-adds ordered so that the values that arrive last
         // (λ̄₀ and M, which depend on the previous RK stage through long
@@ -373,6 +413,7 @@ impl<const S: usize> Section<S> {
             let lower_last = self.mode_lower[S - 1] * x[S - 2];
             dx[S - 1] = self.mode_input[S - 1].mul_add(q, self.mode_diag[S - 1].mul_add(x[S - 1], lower_last));
         }
+        self.lambda0_rate_q.mul_add(q, rate_base)
     }
 
     /// Guard values of the stiffness law at `x` (all ≥ 0 while the branch holds).
