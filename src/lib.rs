@@ -12,14 +12,17 @@
 //!   eigen-analysis and the allocation-free [`model::Section`] right-hand side.
 //! - [`integrate`]: fixed-step RK4 (real time) and adaptive Dormand–Prince 5(4)
 //!   with dense output; both locate the switching points of non-smooth laws.
-//! - [`analysis`]: linear flutter/divergence, best-fit cubics, time histories
-//!   with steady-state fixed points.
+//! - [`detect`]: the online LCO/flutter detector (O(1) per sample).
+//! - [`analysis`]: linear flutter/divergence, equilibria, time histories with
+//!   steady-state fixed points, the offline classifier (the detector's ground
+//!   truth), and the probability of flutter.
 //! - [`error`]: the one error type of the library.
 //!
 //! The binary (`src/main.rs`, `src/cli/`) is the command line; it alone maps
 //! errors to exit codes.
 
 pub mod analysis;
+pub mod detect;
 pub mod error;
 pub mod integrate;
 pub mod model;

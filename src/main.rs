@@ -24,10 +24,14 @@ enum Command {
     Flutter(cli::flutter::FlutterArgs),
     /// One time history; summarises the steady state by its fixed points.
     Simulate(cli::simulate::SimulateArgs),
+    /// Bifurcation diagram over airspeed (and free play), with a PNG plot.
+    Sweep(cli::sweep::SweepArgs),
     /// Best-fit cubic of a free play (thesis Table 4.3).
     FitCubic(cli::simulate::FitCubicArgs),
     /// Probability of flutter versus flight hours since maintenance.
     Risk(cli::risk::RiskArgs),
+    /// Score the online detector against the offline classifier.
+    DetectorEval(cli::eval::EvalArgs),
     /// Model benchmarks (ns per evaluation, thesis-length run vs SciPy).
     Bench(cli::bench::BenchArgs),
 }
@@ -37,8 +41,10 @@ fn main() {
     let outcome = match &cli.command {
         Command::Flutter(args) => cli::flutter::run(args),
         Command::Simulate(args) => cli::simulate::run(args),
+        Command::Sweep(args) => cli::sweep::run(args),
         Command::FitCubic(args) => cli::simulate::fit_cubic(args),
         Command::Risk(args) => cli::risk::run(args),
+        Command::DetectorEval(args) => cli::eval::run(args),
         Command::Bench(args) => cli::bench::run(args),
     };
     let code = match outcome {

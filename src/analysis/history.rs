@@ -7,6 +7,12 @@ use std::ops::ControlFlow;
 
 use serde::Serialize;
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::analysis::classify::{classify, largest_lyapunov, Classification, ClassifierObserver, LYAPUNOV_SPAN_TAU};
+use crate::detect::{Detector, DetectorConfig, FlutterState};
 use crate::error::{Error, Result};
 use crate::integrate::{
     integrate_dopri5, integrate_rk4, DenseStep, Dopri5Options, Integration, IntegrationStats, NoObserver, Observer,
@@ -43,6 +49,9 @@ pub struct SimulationSpec {
     pub speed: f64,
     /// Initial pitch (the rest of the state starts at zero).
     pub theta0_rad: f64,
+    /// A whole initial state in thesis coordinates [h̄, θ, h̄′, θ′, λ̄…]
+    /// (overrides `theta0_rad`; sweeps that continue from the previous speed).
+    pub initial_state: Option<Vec<f64>>,
     /// End of the run, τ.
     pub duration_tau: f64,
     /// Start of the steady-state window; `None` = the last half.
@@ -50,7 +59,25 @@ pub struct SimulationSpec {
     pub method: Method,
     /// |x| beyond which the run counts as divergent.
     pub blowup_limit: f64,
+    /// Run the offline classifier and the online detector.
+    pub analyse: bool,
+    /// The online detector's thresholds.
+    pub detector: DetectorConfig,
+    /// Detector sampling interval in τ (0.0628 = 1 kHz for the default section).
+    pub detector_step_tau: f64,
+    /// Gaussian noise σ added to the pitch the detector sees (not the dynamics).
+    pub sensor_noise_rad: f64,
+    /// Seed of that noise.
+    pub noise_seed: u64,
+    /// Stop once the detector's verdict has held for `steady_hold_tau`
+    /// (capped at `duration_tau`); the steady window is then the part of the
+    /// run's second half after the last change.
+    pub until_steady: bool,
+    pub steady_hold_tau: f64,
 }
+
+/// Detector sampling interval: 1 ms at the default section (ω_θ = 20π rad/s).
+pub const DEFAULT_DETECTOR_STEP_TAU: f64 = 0.02 * std::f64::consts::PI;
 
 impl SimulationSpec {
     /// The thesis baseline at speed `v` for `duration_tau`.
@@ -60,10 +87,18 @@ impl SimulationSpec {
             law,
             speed,
             theta0_rad: (-3.0f64).to_radians(),
+            initial_state: None,
             duration_tau,
             transient_tau: None,
             method: Method::default(),
             blowup_limit: 1e3,
+            analyse: true,
+            detector: DetectorConfig::default(),
+            detector_step_tau: DEFAULT_DETECTOR_STEP_TAU,
+            sensor_noise_rad: 0.0,
+            noise_seed: 1,
+            until_steady: false,
+            steady_hold_tau: 4000.0,
         }
     }
 
@@ -82,6 +117,12 @@ impl SimulationSpec {
         }
         if !self.theta0_rad.is_finite() {
             return Err(Error::InvalidParameter { name: "theta0", value: self.theta0_rad, reason: "must be finite" });
+        }
+        if !(self.sensor_noise_rad.is_finite() && self.sensor_noise_rad >= 0.0) {
+            return Err(Error::InvalidParameter { name: "sensor_noise_rad", value: self.sensor_noise_rad, reason: "must be >= 0" });
+        }
+        if !(self.detector_step_tau.is_finite() && self.detector_step_tau > 0.0) {
+            return Err(Error::InvalidParameter { name: "detector_step_tau", value: self.detector_step_tau, reason: "must be positive" });
         }
         let from = self.steady_from_tau();
         if !(from >= 0.0 && from < self.duration_tau) {
@@ -121,6 +162,125 @@ pub struct SimulationReport {
     pub final_state: Vec<f64>,
     pub steady: SteadyState,
     pub stats: IntegrationStats,
+    pub classification: Option<Classification>,
+    pub detector: Option<DetectorSummary>,
+}
+
+/// The online detector's verdict at the end of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DetectorSummary {
+    pub state: FlutterState,
+    pub flag: bool,
+    pub period: u32,
+    pub amplitude_rad: f64,
+    /// ω/ω_θ.
+    pub frequency: f64,
+    /// Envelope growth rate per τ.
+    pub growth_rate: f64,
+    pub damping_ratio: f64,
+    /// When the final state was first entered, τ and cycles of the response.
+    pub first_reached_tau: f64,
+    pub first_reached_cycles: f64,
+    /// The last change of state, τ.
+    pub last_change_tau: f64,
+    pub state_changes: u64,
+    /// When the flag first went up (None if never).
+    pub flag_first_raised_tau: Option<f64>,
+    /// When the flag last went up from down (None if never).
+    pub flag_last_raised_tau: Option<f64>,
+    pub sensor_noise_rad: f64,
+}
+
+/// Feeds the online detector from the dense output on a fixed τ grid, as
+/// the node would at 1 kHz, optionally with sensor noise.
+pub struct DetectorObserver {
+    pub detector: Detector,
+    step_tau: f64,
+    next_tau: f64,
+    noise: Option<(Normal<f64>, ChaCha8Rng)>,
+    first_entered: [Option<f64>; 4],
+    last_state: FlutterState,
+    pub last_change_tau: f64,
+    pub changes: u64,
+    flag_first: Option<f64>,
+    flag_last: Option<f64>,
+    until_steady: Option<f64>,
+}
+
+impl DetectorObserver {
+    pub fn new(config: DetectorConfig, step_tau: f64, noise_rad: f64, seed: u64, until_steady: Option<f64>) -> Self {
+        let noise = (noise_rad > 0.0).then(|| (Normal::new(0.0, noise_rad).expect("σ validated"), ChaCha8Rng::seed_from_u64(seed)));
+        let mut first_entered = [None; 4];
+        first_entered[FlutterState::Stable as usize] = Some(0.0);
+        Self {
+            detector: Detector::new(config),
+            step_tau,
+            next_tau: 0.0,
+            noise,
+            first_entered,
+            last_state: FlutterState::Stable,
+            last_change_tau: 0.0,
+            changes: 0,
+            flag_first: None,
+            flag_last: None,
+            until_steady,
+        }
+    }
+
+    /// The summary for a run that ended at `tau_end`.
+    pub fn summary(&self, sensor_noise_rad: f64) -> DetectorSummary {
+        let status = self.detector.status();
+        let omega = 2.0 * std::f64::consts::PI * status.frequency;
+        let first = self.first_entered[status.state as usize].unwrap_or(self.last_change_tau);
+        DetectorSummary {
+            state: status.state,
+            flag: status.flag,
+            period: status.period,
+            amplitude_rad: status.amplitude_rad,
+            frequency: omega,
+            growth_rate: status.growth_rate,
+            damping_ratio: status.damping_ratio,
+            first_reached_tau: first,
+            first_reached_cycles: if omega.is_finite() { first * omega / (2.0 * std::f64::consts::PI) } else { f64::NAN },
+            last_change_tau: self.last_change_tau,
+            state_changes: self.changes,
+            flag_first_raised_tau: self.flag_first,
+            flag_last_raised_tau: self.flag_last,
+            sensor_noise_rad,
+        }
+    }
+}
+
+impl<const S: usize> Observer<S> for DetectorObserver {
+    fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
+        while self.next_tau <= step.t_end() {
+            let s = ((self.next_tau - step.t0) / step.h).clamp(0.0, step.s_end);
+            let mut pitch = step.component_at(1, s);
+            if let Some((normal, rng)) = &mut self.noise {
+                pitch += normal.sample(rng);
+            }
+            let state = self.detector.update(self.next_tau, pitch).state;
+            if state != self.last_state {
+                let previous = self.last_state;
+                self.changes += 1;
+                self.last_change_tau = self.next_tau;
+                self.last_state = state;
+                self.first_entered[state as usize].get_or_insert(self.next_tau);
+                if state.flag() && !previous.flag() {
+                    self.flag_first.get_or_insert(self.next_tau);
+                    self.flag_last = Some(self.next_tau);
+                }
+            }
+            self.next_tau += self.step_tau;
+        }
+        match self.until_steady {
+            Some(hold) if step.t_end() - self.last_change_tau >= hold && step.t_end() >= 2.0 * hold => ControlFlow::Break(()),
+            _ => ControlFlow::Continue(()),
+        }
+    }
+    fn needs_inflow_states(&self) -> bool {
+        false
+    }
 }
 
 /// Collects pitch extrema and the pitch range in the steady window.
@@ -129,13 +289,11 @@ pub struct ExtremaObserver {
     from_tau: f64,
     /// (τ, θ, +1 for a maximum / −1 for a minimum).
     pub extrema: Vec<(f64, f64, i8)>,
-    pub pitch_min: f64,
-    pub pitch_max: f64,
 }
 
 impl ExtremaObserver {
     pub fn new(from_tau: f64) -> Self {
-        Self { from_tau, extrema: Vec::new(), pitch_min: f64::INFINITY, pitch_max: f64::NEG_INFINITY }
+        Self { from_tau, extrema: Vec::new() }
     }
 
     /// Distinct extremum values: sorted, then chained while neighbours are
@@ -167,14 +325,6 @@ impl<const S: usize> Observer<S> for ExtremaObserver {
             return ControlFlow::Continue(());
         }
         let from = self.from_tau;
-        let mut note = |theta: f64| {
-            self.pitch_min = self.pitch_min.min(theta);
-            self.pitch_max = self.pitch_max.max(theta);
-        };
-        if step.t0 >= from {
-            note(step.x0[1]);
-        }
-        note(step.component_at(1, step.s_end));
         let mut found: [(f64, f64, i8); 8] = [(0.0, 0.0, 0); 8];
         let mut count = 0;
         step.crossings(3, 0.0, |s, direction| {
@@ -186,7 +336,6 @@ impl<const S: usize> Observer<S> for ExtremaObserver {
         });
         for &(tau, theta, kind) in &found[..count] {
             if tau >= from {
-                note(theta);
                 self.extrema.push((tau, theta, kind));
             }
         }
@@ -203,44 +352,73 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
     spec.validate()?;
     let stiffness = spec.law.compile()?;
     let mut section = Section::<S>::new(&spec.params, stiffness, spec.speed)?;
-    let mut x = section.initial_state(spec.theta0_rad);
+    let mut x = match &spec.initial_state {
+        Some(thesis) if thesis.len() == S => section.state_from_thesis(thesis),
+        Some(thesis) => {
+            return Err(Error::InvalidParameter { name: "initial_state", value: thesis.len() as f64, reason: "needs N + 4 values" })
+        }
+        None => section.initial_state(spec.theta0_rad),
+    };
     section.reset_branch(&x);
-    let from = spec.steady_from_tau();
-    let mut extrema = ExtremaObserver::new(from);
+    let record_from = if spec.until_steady { 0.0 } else { spec.steady_from_tau() };
+    let mut extrema = ExtremaObserver::new(record_from);
+    let mut classifier = ClassifierObserver::new(record_from, 0.25);
+    let mut detector = DetectorObserver::new(
+        spec.detector,
+        spec.detector_step_tau,
+        spec.sensor_noise_rad,
+        spec.noise_seed,
+        spec.until_steady.then_some(spec.steady_hold_tau),
+    );
     let integration: Integration = {
-        let mut both = (&mut extrema, &mut *extra);
+        let mut analysers = (&mut classifier, &mut detector);
+        let mut all = ((&mut extrema, &mut *extra), if spec.analyse { Some(&mut analysers) } else { None });
         match spec.method {
             Method::Dp45 { rtol, atol, max_step } => {
                 let mut options = Dopri5Options::new(Tolerances { rtol, atol });
                 options.max_step = max_step;
                 options.blowup_limit = spec.blowup_limit;
-                integrate_dopri5(&mut section, &mut x, 0.0, spec.duration_tau, &options, &mut both)?
+                integrate_dopri5(&mut section, &mut x, 0.0, spec.duration_tau, &options, &mut all)?
             }
-            Method::Rk4 { step } => {
-                integrate_rk4(&mut section, &mut x, 0.0, spec.duration_tau, step, spec.blowup_limit, &mut both)?
-            }
+            Method::Rk4 { step } => integrate_rk4(&mut section, &mut x, 0.0, spec.duration_tau, step, spec.blowup_limit, &mut all)?,
         }
     };
-    let final_state = section.state_to_thesis(&x);
-    let mut peaks = ExtremaObserver::distinct(extrema.extrema.iter().map(|e| e.1), FIXED_POINT_TOLERANCE);
+    let tau_end = integration.tau;
+    let from = if spec.until_steady { detector.last_change_tau.max(0.5 * tau_end) } else { spec.steady_from_tau() };
+    let window: Vec<f64> = extrema.extrema.iter().filter(|e| e.0 >= from).map(|e| e.1).collect();
+    let mut peaks = ExtremaObserver::distinct(window.iter().copied(), FIXED_POINT_TOLERANCE);
     if peaks.is_empty() {
         peaks.push(x[1]);
     }
-    let (pitch_min, pitch_max) = if extrema.pitch_min.is_finite() { (extrema.pitch_min, extrema.pitch_max) } else { (x[1], x[1]) };
+    let (pitch_min, pitch_max) = window.iter().fold((x[1], x[1]), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+    let amplitude = 0.5 * (pitch_max - pitch_min);
+    let diverged = integration.termination == Termination::Diverged;
+    let (classification, detector_summary) = if spec.analyse {
+        classifier.poincare.retain(|p| p.0 >= from);
+        let needs_lyapunov = !diverged && peaks.len() > 1;
+        let lyapunov = if needs_lyapunov { largest_lyapunov(&section, &x, LYAPUNOV_SPAN_TAU) } else { f64::NAN };
+        let c = classify(&window, &classifier, diverged, amplitude, lyapunov);
+        (Some(c), Some(detector.summary(spec.sensor_noise_rad)))
+    } else {
+        (None, None)
+    };
+    let final_state = section.state_to_thesis(&x);
     Ok(SimulationReport {
         speed: spec.speed,
-        tau_end: integration.tau,
+        tau_end,
         termination: integration.termination,
         final_state,
         steady: SteadyState {
-            window_tau: [from, integration.tau],
+            window_tau: [from, tau_end],
             pitch_min,
             pitch_max,
             pitch_peaks: peaks,
-            extrema_count: extrema.extrema.len(),
-            amplitude: 0.5 * (pitch_max - pitch_min),
+            extrema_count: window.len(),
+            amplitude,
         },
         stats: integration.stats,
+        classification,
+        detector: detector_summary,
     })
 }
 

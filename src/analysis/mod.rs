@@ -1,8 +1,11 @@
 //! The offline analyses of the thesis (chapter 4) on top of the core.
 
+pub mod classify;
+pub mod evaluate;
 pub mod history;
 pub mod linear;
 pub mod risk;
+pub mod sweep;
 
 pub use history::{simulate, Method, SimulationReport, SimulationSpec, SteadyState};
 pub use linear::{eigenvalues, flutter_analysis, static_equilibria, FlutterAnalysis, FlutterSearch};

@@ -3,9 +3,11 @@
 //! `main` alone maps the outcome to an exit code.
 
 pub mod bench;
+pub mod eval;
 pub mod flutter;
 pub mod risk;
 pub mod simulate;
+pub mod sweep;
 
 use clap::Args;
 use freeplay::model::{SectionParams, StiffnessLaw, STIFFNESS_SYNTAX};

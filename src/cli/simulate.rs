@@ -58,6 +58,22 @@ pub struct SimulateArgs {
     /// Sampling interval of the CSV in τ.
     #[arg(long, default_value_t = 0.1)]
     pub csv_interval: f64,
+    /// Gaussian noise σ (rad) added to the pitch the online detector sees
+    /// (not to the dynamics).
+    #[arg(long, default_value_t = 0.0)]
+    pub sensor_noise_rad: f64,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop once the detector's verdict has held for --steady-hold τ (capped at --duration).
+    #[arg(long)]
+    pub until_steady: bool,
+    /// How long the verdict must hold for --until-steady, τ.
+    #[arg(long, default_value_t = 4000.0)]
+    pub steady_hold: f64,
+    /// Skip the classifier and the detector.
+    #[arg(long)]
+    pub no_analysis: bool,
     /// Print one JSON object instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -131,7 +147,12 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         duration_tau: args.duration,
         transient_tau: args.transient,
         method,
-        blowup_limit: 1e3,
+        analyse: !args.no_analysis,
+        sensor_noise_rad: args.sensor_noise_rad,
+        noise_seed: args.seed,
+        until_steady: args.until_steady,
+        steady_hold_tau: args.steady_hold,
+        ..SimulationSpec::thesis(args.model.stiffness, args.speed, args.duration)
     };
     let started = Instant::now();
     let csv = args.csv.as_ref().map(|p| (p, args.csv_interval));
@@ -158,6 +179,8 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
             "final_state": report.final_state,
             "steady": report.steady,
             "stats": report.stats,
+            "classification": report.classification,
+            "detector": report.detector,
             "elapsed_s": elapsed_s,
         }));
     }
@@ -171,6 +194,19 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     println!("  fixed points: {} distinct of {} extrema{}: {}{}", s.pitch_peaks.len(), s.extrema_count,
         if s.extrema_count == 0 { " (no extremum: final pitch)" } else { "" },
         shown.join(", "), if s.pitch_peaks.len() > 8 { ", …" } else { "" });
+    if let Some(c) = &report.classification {
+        let class = match c.class {
+            freeplay::analysis::classify::ResponseClass::Periodic => format!("periodic({})", c.period),
+            other => format!("{other:?}").to_lowercase(),
+        };
+        println!("  classification: {class} (by {}; λ = {:.2e}/τ, {} Poincaré points, ω = {:.4})",
+            c.decided_by, c.lyapunov, c.poincare_points, c.dominant_frequency);
+    }
+    if let Some(d) = &report.detector {
+        println!("  online detector: {}{} (flag {}), amplitude {:.5} rad, reached at τ = {:.1} ({:.1} cycles), {} changes",
+            d.state.name(), if d.period > 0 { format!(" period {}", d.period) } else { String::new() },
+            d.flag, d.amplitude_rad, d.first_reached_tau, d.first_reached_cycles, d.state_changes);
+    }
     if let Some(path) = &args.csv {
         println!("  samples written to {}", path.display());
     }

@@ -133,6 +133,18 @@ impl<const S: usize, A: Observer<S>, B: Observer<S>> Observer<S> for (A, B) {
     }
 }
 
+impl<const S: usize, O: Observer<S>> Observer<S> for Option<O> {
+    fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
+        match self {
+            Some(o) => o.observe(step),
+            None => ControlFlow::Continue(()),
+        }
+    }
+    fn needs_inflow_states(&self) -> bool {
+        self.as_ref().is_some_and(|o| o.needs_inflow_states())
+    }
+}
+
 impl<const S: usize, O: Observer<S> + ?Sized> Observer<S> for &mut O {
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
         (**self).observe(step)

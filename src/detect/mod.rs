@@ -1,0 +1,394 @@
+//! The online LCO/flutter detector: pure, O(1) per sample, no allocation.
+//!
+//! Why hand-written: this is the product's own logic. It takes the thesis'
+//! offline method (extrema and their repetition) and does it sample by
+//! sample:
+//!
+//! 1. **Cycles.** A Schmitt trigger around the centre of the last cycle
+//!    ((max + min)/2) starts a new cycle at each upward crossing of
+//!    centre + `hysteresis_rad`. A centre the motion no longer crosses (the
+//!    release pitch, a moved mean) is replaced by the middle of the range seen. Sensor noise smaller than that makes no
+//!    cycle. A static offset (rest at a non-zero pitch) is only a centre, and
+//!    secondary wiggles within a cycle only move its max and min.
+//! 2. **Estimates.** Each closed cycle gives its max, min and period, kept in
+//!    a fixed ring. Amplitude is (max − min)/2 of the last cycle, and
+//!    frequency comes from the mean of the last periods. Growth rate σ is the
+//!    least-squares slope of ln(amplitude) against time over up to 8 cycles.
+//!    The damping ratio is ζ = −σ/√(σ² + ω²).
+//! 3. **Candidate.** Below `noise_floor_rad` the candidate is STABLE. With
+//!    steady amplitude (|σ·T| within the growth tolerance) and maxima and
+//!    minima that repeat every n cycles (n ≤ `max_period`), and an amplitude
+//!    that has held within `periodicity_tolerance` over 4 cycles, it is LCO(n).
+//!    Decaying monotonically over 3 cycles is STABLE; growing monotonically
+//!    over `divergent_cycles` cycles, or any |θ| past `amplitude_limit_rad`,
+//!    is DIVERGENT. Anything else, once 8 cycles are in, is IRREGULAR.
+//! 4. **Hysteresis.** A new state is taken only after the same candidate has
+//!    held for `confirm_cycles` cycles. With no crossing for `quiet_periods`
+//!    periods (or `quiet_time`), the oscillation has stopped: STABLE, and the
+//!    centre moves to the current pitch.
+//!
+//! Time is whatever unit the caller feeds (seconds in the node, τ offline);
+//! frequency and growth rate come out per that unit.
+
+use serde::{Deserialize, Serialize};
+
+/// What the detector says about the response.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+#[repr(u8)]
+pub enum FlutterState {
+    /// At rest (at any pitch) or decaying.
+    #[default]
+    Stable = 0,
+    /// Bounded periodic oscillation.
+    Lco = 1,
+    /// Bounded, not periodic: quasi-periodic or chaotic.
+    Irregular = 2,
+    /// Growing without bound, or past the amplitude limit.
+    Divergent = 3,
+}
+
+impl FlutterState {
+    /// The wire name (FlutterStatus constants).
+    pub fn name(self) -> &'static str {
+        match self {
+            FlutterState::Stable => "STABLE",
+            FlutterState::Lco => "LCO",
+            FlutterState::Irregular => "IRREGULAR",
+            FlutterState::Divergent => "DIVERGENT",
+        }
+    }
+    /// The flag: raised for LCO, IRREGULAR and DIVERGENT.
+    pub fn flag(self) -> bool {
+        self != FlutterState::Stable
+    }
+}
+
+/// Thresholds, with the documented defaults (pitch in radians).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// Drop below a running extremum that confirms it (5× a 1e-4 rad sensor noise).
+    pub hysteresis_rad: f64,
+    /// Half peak-to-peak below which the section counts as at rest (0.057°).
+    pub noise_floor_rad: f64,
+    /// |x| beyond this is DIVERGENT at once (≈ 29°).
+    pub amplitude_limit_rad: f64,
+    /// Repetition tolerance of the extrema, relative to the amplitude.
+    pub periodicity_tolerance: f64,
+    /// |growth per cycle| (ln of the amplitude ratio) below which the
+    /// amplitude counts as steady.
+    pub growth_tolerance_per_cycle: f64,
+    /// Longest period n tested for an LCO.
+    pub max_period: u32,
+    /// Cycles a new state must hold before it is taken.
+    pub confirm_cycles: u32,
+    /// Cycles of monotone growth before DIVERGENT (below the amplitude limit).
+    pub divergent_cycles: u32,
+    /// Periods without an extremum after which the oscillation has stopped.
+    pub quiet_periods: f64,
+    /// The same as an absolute time (whichever is longer), in the caller's unit.
+    pub quiet_time: f64,
+    /// Samples without a completed cycle after which the oscillation counts as
+    /// stopped even before any period is known (2 s at 1 kHz). Also re-centres
+    /// the trigger, e.g. when the motion settles away from its starting pitch.
+    pub quiet_samples: u32,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            hysteresis_rad: 5e-4,
+            noise_floor_rad: 1e-3,
+            amplitude_limit_rad: 0.5,
+            periodicity_tolerance: 0.01,
+            growth_tolerance_per_cycle: 0.005,
+            max_period: 8,
+            confirm_cycles: 2,
+            divergent_cycles: 6,
+            quiet_periods: 3.0,
+            quiet_time: 0.0,
+            quiet_samples: 2000,
+        }
+    }
+}
+
+/// The detector's output after each sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Status {
+    pub state: FlutterState,
+    pub flag: bool,
+    /// Half peak-to-peak pitch of the last cycle (0 at rest).
+    pub amplitude_rad: f64,
+    /// Oscillation frequency per time unit; NaN before two maxima.
+    pub frequency: f64,
+    /// n of a period-n LCO; 0 otherwise.
+    pub period: u32,
+    /// σ of the amplitude envelope per time unit (negative while decaying); NaN if unknown.
+    pub growth_rate: f64,
+    /// ζ = −σ/√(σ² + ω²); NaN if unknown.
+    pub damping_ratio: f64,
+}
+
+impl Default for Status {
+    fn default() -> Self {
+        Self {
+            state: FlutterState::Stable,
+            flag: false,
+            amplitude_rad: 0.0,
+            frequency: f64::NAN,
+            period: 0,
+            growth_rate: f64::NAN,
+            damping_ratio: f64::NAN,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Cycle {
+    t_start: f64,
+    period: f64,
+    max: f64,
+    min: f64,
+}
+
+impl Cycle {
+    fn amplitude(&self) -> f64 {
+        0.5 * (self.max - self.min)
+    }
+}
+
+/// Cycles kept: a period-8 test over three repetitions needs 24.
+const RING: usize = 32;
+
+/// The online detector of one surface.
+#[derive(Debug, Clone)]
+pub struct Detector {
+    config: DetectorConfig,
+    ring: [Cycle; RING],
+    count: usize,
+    started: bool,
+    center: f64,
+    above: bool,
+    cycle_open: bool,
+    cycle_start_t: f64,
+    cycle_max: f64,
+    cycle_min: f64,
+    samples_in_cycle: u32,
+    pending: FlutterState,
+    pending_period: u32,
+    pending_cycles: u32,
+    status: Status,
+    samples_rejected: u64,
+}
+
+impl Detector {
+    pub fn new(config: DetectorConfig) -> Self {
+        Self {
+            config,
+            ring: [Cycle::default(); RING],
+            count: 0,
+            started: false,
+            center: 0.0,
+            above: false,
+            cycle_open: false,
+            cycle_start_t: 0.0,
+            cycle_max: 0.0,
+            cycle_min: 0.0,
+            samples_in_cycle: 0,
+            pending: FlutterState::Stable,
+            pending_period: 0,
+            pending_cycles: 0,
+            status: Status::default(),
+            samples_rejected: 0,
+        }
+    }
+
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
+    /// The current status.
+    pub fn status(&self) -> &Status {
+        &self.status
+    }
+
+    /// Samples ignored because they were not finite.
+    pub fn samples_rejected(&self) -> u64 {
+        self.samples_rejected
+    }
+
+    /// Forgets everything (after a reset of the surface).
+    pub fn reset(&mut self) {
+        *self = Self::new(self.config);
+    }
+
+    fn cycle(&self, back: usize) -> &Cycle {
+        &self.ring[(self.count - 1 - back) % RING]
+    }
+
+    /// Feeds one pitch sample at time `t`; returns the status after it.
+    pub fn update(&mut self, t: f64, pitch_rad: f64) -> &Status {
+        if !(pitch_rad.is_finite() && t.is_finite()) {
+            self.samples_rejected += 1;
+            return &self.status;
+        }
+        if pitch_rad.abs() > self.config.amplitude_limit_rad {
+            self.status.amplitude_rad = self.status.amplitude_rad.max(pitch_rad.abs());
+            self.pending = FlutterState::Divergent;
+            self.pending_period = 0;
+            self.take(FlutterState::Divergent, 0);
+            return &self.status;
+        }
+        if !self.started {
+            self.started = true;
+            self.center = pitch_rad;
+            self.cycle_max = pitch_rad;
+            self.cycle_min = pitch_rad;
+            self.cycle_start_t = t;
+            return &self.status;
+        }
+        self.cycle_max = self.cycle_max.max(pitch_rad);
+        self.cycle_min = self.cycle_min.min(pitch_rad);
+        self.samples_in_cycle = self.samples_in_cycle.saturating_add(1);
+        let h = self.config.hysteresis_rad;
+        // The motion has left the centre behind (it started from a pitch the
+        // oscillation never returns to, or the mean moved): re-centre on the
+        // range seen since the last cycle.
+        if self.cycle_max - self.cycle_min > 4.0 * h && !(self.cycle_min + h < self.center && self.center < self.cycle_max - h) {
+            self.center = 0.5 * (self.cycle_max + self.cycle_min);
+        }
+        if !self.above && pitch_rad > self.center + h {
+            self.above = true;
+            if self.cycle_open {
+                let cycle = Cycle { t_start: self.cycle_start_t, period: t - self.cycle_start_t, max: self.cycle_max, min: self.cycle_min };
+                self.ring[self.count % RING] = cycle;
+                self.count += 1;
+                self.center = 0.5 * (cycle.max + cycle.min);
+                self.evaluate();
+            }
+            self.cycle_open = true;
+            self.cycle_start_t = t;
+            self.cycle_max = pitch_rad;
+            self.cycle_min = pitch_rad;
+            self.samples_in_cycle = 0;
+        } else if self.above && pitch_rad < self.center - h {
+            self.above = false;
+        }
+        // An oscillation that stops leaves no crossings: time it out.
+        let period = if self.status.frequency > 0.0 { 1.0 / self.status.frequency } else { 0.0 };
+        let quiet_limit = (self.config.quiet_periods * period).max(self.config.quiet_time);
+        let quiet = (quiet_limit > 0.0 && t - self.cycle_start_t > quiet_limit) || self.samples_in_cycle > self.config.quiet_samples;
+        if quiet {
+            self.samples_in_cycle = 0;
+            self.center = pitch_rad;
+            self.above = false;
+            self.cycle_open = false;
+            self.cycle_start_t = t;
+            self.cycle_max = pitch_rad;
+            self.cycle_min = pitch_rad;
+            self.status.amplitude_rad = 0.0;
+            self.status.growth_rate = f64::NAN;
+            self.status.damping_ratio = f64::NAN;
+            self.consider(FlutterState::Stable, 0);
+        }
+        &self.status
+    }
+
+    /// Re-estimates from the cycles and weighs the new candidate.
+    fn evaluate(&mut self) {
+        let cycles = self.count.min(RING);
+        let newest = *self.cycle(0);
+        let amplitude = newest.amplitude();
+        self.status.amplitude_rad = amplitude;
+        let n_period = cycles.min(4);
+        let mean_period = (0..n_period).map(|k| self.cycle(k).period).sum::<f64>() / n_period as f64;
+        if mean_period > 0.0 {
+            self.status.frequency = 1.0 / mean_period;
+        }
+        // Growth: least squares of ln(amplitude) against time over up to 8 cycles.
+        let used = cycles.min(8);
+        let (mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0);
+        for k in 0..used {
+            let c = self.cycle(k);
+            let (t, y) = (c.t_start - newest.t_start, c.amplitude().max(f64::MIN_POSITIVE).ln());
+            st += t;
+            sy += y;
+            stt += t * t;
+            sty += t * y;
+        }
+        let n = used as f64;
+        let denominator = n * stt - st * st;
+        let growth = if used >= 3 && denominator > 0.0 { (n * sty - st * sy) / denominator } else { f64::NAN };
+        self.status.growth_rate = growth;
+        let omega = 2.0 * std::f64::consts::PI * self.status.frequency;
+        self.status.damping_ratio = if growth.is_finite() && omega.is_finite() { -growth / (growth * growth + omega * omega).sqrt() } else { f64::NAN };
+        let growth_per_cycle = growth * mean_period;
+        // Noise widens what counts as a steady amplitude.
+        let steady_tolerance = self.config.growth_tolerance_per_cycle.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
+        // Steady also over a longer lever arm: a lightly damped decay (0.3 % a
+        // cycle) passes the slope test but not this one.
+        let held = cycles > 4 && {
+            let older = self.cycle(4).amplitude();
+            (amplitude - older).abs() <= amplitude * self.config.periodicity_tolerance.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE))
+        };
+        let monotone = |len: usize, rising: bool| {
+            cycles > len && (0..len).all(|k| (self.cycle(k).amplitude() > self.cycle(k + 1).amplitude()) == rising)
+        };
+
+        let (candidate, period) = if amplitude < self.config.noise_floor_rad {
+            (FlutterState::Stable, 0)
+        } else if let Some(n) = (held && growth_per_cycle.abs() <= steady_tolerance).then(|| self.period_of_cycles(amplitude, cycles)).flatten() {
+            (FlutterState::Lco, n)
+        } else if growth_per_cycle < -steady_tolerance && monotone(3, false) {
+            (FlutterState::Stable, 0)
+        } else if growth_per_cycle > steady_tolerance && monotone(self.config.divergent_cycles as usize, true) {
+            (FlutterState::Divergent, 0)
+        } else if cycles >= 8 {
+            (FlutterState::Irregular, 0)
+        } else {
+            (self.pending, self.pending_period)
+        };
+        self.consider(candidate, period);
+    }
+
+    /// The smallest n ≤ max_period such that the cycle maxima and minima
+    /// repeat every n cycles over two repetitions.
+    fn period_of_cycles(&self, amplitude: f64, cycles: usize) -> Option<u32> {
+        let tolerance = (self.config.periodicity_tolerance * amplitude).max(self.config.hysteresis_rad);
+        'periods: for n in 1..=self.config.max_period as usize {
+            if cycles < 3 * n {
+                return None;
+            }
+            for back in 0..2 * n {
+                let (a, b) = (self.cycle(back), self.cycle(back + n));
+                if (a.max - b.max).abs() > tolerance || (a.min - b.min).abs() > tolerance {
+                    continue 'periods;
+                }
+            }
+            return Some(n as u32);
+        }
+        None
+    }
+
+    /// Hysteresis: a candidate becomes the state after holding long enough.
+    fn consider(&mut self, candidate: FlutterState, period: u32) {
+        if candidate == self.pending && period == self.pending_period {
+            self.pending_cycles += 1;
+        } else {
+            self.pending = candidate;
+            self.pending_period = period;
+            self.pending_cycles = 1;
+        }
+        let same = candidate == self.status.state && period == self.status.period;
+        if same || self.pending_cycles >= self.config.confirm_cycles.max(1) {
+            self.take(candidate, period);
+        }
+    }
+
+    fn take(&mut self, state: FlutterState, period: u32) {
+        self.status.state = state;
+        self.status.flag = state.flag();
+        self.status.period = if state == FlutterState::Lco { period } else { 0 };
+    }
+}
