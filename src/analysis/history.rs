@@ -205,6 +205,11 @@ pub struct DetectorObserver {
     flag_first: Option<f64>,
     flag_last: Option<f64>,
     until_steady: Option<f64>,
+    // Pitch range over the current hold interval (until-steady on a rest):
+    // stop only once the motion is within the fixed-point tolerance.
+    range_start_tau: f64,
+    range: (f64, f64),
+    at_rest: bool,
 }
 
 impl DetectorObserver {
@@ -224,6 +229,9 @@ impl DetectorObserver {
             flag_first: None,
             flag_last: None,
             until_steady,
+            range_start_tau: 0.0,
+            range: (f64::INFINITY, f64::NEG_INFINITY),
+            at_rest: false,
         }
     }
 
@@ -256,6 +264,7 @@ impl<const S: usize> Observer<S> for DetectorObserver {
         while self.next_tau <= step.t_end() {
             let s = ((self.next_tau - step.t0) / step.h).clamp(0.0, step.s_end);
             let mut pitch = step.component_at(1, s);
+            self.range = (self.range.0.min(pitch), self.range.1.max(pitch));
             if let Some((normal, rng)) = &mut self.noise {
                 pitch += normal.sample(rng);
             }
@@ -273,9 +282,18 @@ impl<const S: usize> Observer<S> for DetectorObserver {
             }
             self.next_tau += self.step_tau;
         }
-        match self.until_steady {
-            Some(hold) if step.t_end() - self.last_change_tau >= hold && step.t_end() >= 2.0 * hold => ControlFlow::Break(()),
-            _ => ControlFlow::Continue(()),
+        let Some(hold) = self.until_steady else { return ControlFlow::Continue(()) };
+        if step.t_end() - self.range_start_tau >= hold {
+            self.at_rest = self.range.1 - self.range.0 < FIXED_POINT_TOLERANCE;
+            self.range_start_tau = step.t_end();
+            self.range = (f64::INFINITY, f64::NEG_INFINITY);
+        }
+        let held = step.t_end() - self.last_change_tau >= hold && step.t_end() >= 2.0 * hold;
+        // A rest must have stopped moving (its extrema merge as fixed points).
+        if held && (self.last_state != FlutterState::Stable || self.at_rest) {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
         }
     }
     fn needs_inflow_states(&self) -> bool {

@@ -6,8 +6,10 @@
 //!
 //! 1. **Cycles.** A Schmitt trigger around the centre of the last cycle
 //!    ((max + min)/2) starts a new cycle at each upward crossing of
-//!    centre + `hysteresis_rad`. A centre the motion no longer crosses (the
-//!    release pitch, a moved mean) is replaced by the middle of the range seen. Sensor noise smaller than that makes no
+//!    centre + `hysteresis_rad`. A centre the motion has not crossed for two
+//!    cycle-lengths (half of `quiet_samples` before the first cycle; the
+//!    release pitch, a moved mean) is replaced by the middle
+//!    of the range seen. Sensor noise smaller than that makes no
 //!    cycle. A static offset (rest at a non-zero pitch) is only a centre, and
 //!    secondary wiggles within a cycle only move its max and min.
 //! 2. **Estimates.** Each closed cycle gives its max, min and period, kept in
@@ -16,9 +18,10 @@
 //!    least-squares slope of ln(amplitude) against time over up to 8 cycles.
 //!    The damping ratio is ζ = −σ/√(σ² + ω²).
 //! 3. **Candidate.** Below `noise_floor_rad` the candidate is STABLE. With
-//!    steady amplitude (|σ·T| within the growth tolerance) and maxima and
+//!    maxima and
 //!    minima that repeat every n cycles (n ≤ `max_period`), and an amplitude
-//!    that has held within `periodicity_tolerance` over 4 cycles, it is LCO(n).
+//!    that has held within `periodicity_tolerance` between cycles of the same
+//!    phase at least 4 cycles apart, it is LCO(n).
 //!    Decaying monotonically over 3 cycles is STABLE; growing monotonically
 //!    over `divergent_cycles` cycles, or any |θ| past `amplitude_limit_rad`,
 //!    is DIVERGENT. Anything else, once 8 cycles are in, is IRREGULAR.
@@ -26,6 +29,10 @@
 //!    held for `confirm_cycles` cycles. With no crossing for `quiet_periods`
 //!    periods (or `quiet_time`), the oscillation has stopped: STABLE, and the
 //!    centre moves to the current pitch.
+//!
+//! Limitation: a period-n orbit whose small loops do not cross the cycle
+//! centre is one detector cycle per orbit, so it reads as period 1 at the
+//! orbit's frequency (the offline classifier counts the loops).
 //!
 //! Time is whatever unit the caller feeds (seconds in the node, τ offline);
 //! frequency and growth rate come out per that unit.
@@ -175,6 +182,8 @@ pub struct Detector {
     cycle_max: f64,
     cycle_min: f64,
     samples_in_cycle: u32,
+    samples_since_crossing: u32,
+    last_cycle_samples: u32,
     pending: FlutterState,
     pending_period: u32,
     pending_cycles: u32,
@@ -196,6 +205,8 @@ impl Detector {
             cycle_max: 0.0,
             cycle_min: 0.0,
             samples_in_cycle: 0,
+            samples_since_crossing: 0,
+            last_cycle_samples: 0,
             pending: FlutterState::Stable,
             pending_period: 0,
             pending_cycles: 0,
@@ -253,14 +264,25 @@ impl Detector {
         self.samples_in_cycle = self.samples_in_cycle.saturating_add(1);
         let h = self.config.hysteresis_rad;
         // The motion has left the centre behind (it started from a pitch the
-        // oscillation never returns to, or the mean moved): re-centre on the
-        // range seen since the last cycle.
-        if self.cycle_max - self.cycle_min > 4.0 * h && !(self.cycle_min + h < self.center && self.center < self.cycle_max - h) {
+        // oscillation never returns to, or the mean moved): with no crossing
+        // either way for two cycle-lengths, re-centre on the range seen.
+        self.samples_since_crossing = self.samples_since_crossing.saturating_add(1);
+        let recentre_after = if self.last_cycle_samples > 0 { 2 * self.last_cycle_samples } else { self.config.quiet_samples / 2 };
+        if self.samples_since_crossing > recentre_after && self.cycle_max - self.cycle_min > 4.0 * h {
             self.center = 0.5 * (self.cycle_max + self.cycle_min);
+            self.samples_since_crossing = 0;
         }
-        if !self.above && pitch_rad > self.center + h {
+        // A crossing within a quarter of the last cycle of the previous one is
+        // the same cycle: moving the centre at a close can put the very next
+        // samples on the other side of it.
+        let too_soon = self.cycle_open && self.samples_in_cycle < self.last_cycle_samples / 4;
+        if !self.above && pitch_rad > self.center + h && too_soon {
             self.above = true;
+        } else if !self.above && pitch_rad > self.center + h {
+            self.above = true;
+            self.samples_since_crossing = 0;
             if self.cycle_open {
+                self.last_cycle_samples = self.samples_in_cycle;
                 let cycle = Cycle { t_start: self.cycle_start_t, period: t - self.cycle_start_t, max: self.cycle_max, min: self.cycle_min };
                 self.ring[self.count % RING] = cycle;
                 self.count += 1;
@@ -274,6 +296,7 @@ impl Detector {
             self.samples_in_cycle = 0;
         } else if self.above && pitch_rad < self.center - h {
             self.above = false;
+            self.samples_since_crossing = 0;
         }
         // An oscillation that stops leaves no crossings: time it out.
         let period = if self.status.frequency > 0.0 { 1.0 / self.status.frequency } else { 0.0 };
@@ -326,19 +349,13 @@ impl Detector {
         let growth_per_cycle = growth * mean_period;
         // Noise widens what counts as a steady amplitude.
         let steady_tolerance = self.config.growth_tolerance_per_cycle.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
-        // Steady also over a longer lever arm: a lightly damped decay (0.3 % a
-        // cycle) passes the slope test but not this one.
-        let held = cycles > 4 && {
-            let older = self.cycle(4).amplitude();
-            (amplitude - older).abs() <= amplitude * self.config.periodicity_tolerance.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE))
-        };
         let monotone = |len: usize, rising: bool| {
             cycles > len && (0..len).all(|k| (self.cycle(k).amplitude() > self.cycle(k + 1).amplitude()) == rising)
         };
 
         let (candidate, period) = if amplitude < self.config.noise_floor_rad {
             (FlutterState::Stable, 0)
-        } else if let Some(n) = (held && growth_per_cycle.abs() <= steady_tolerance).then(|| self.period_of_cycles(amplitude, cycles)).flatten() {
+        } else if let Some(n) = self.period_of_cycles(amplitude, cycles).filter(|&n| self.held_over_periods(n as usize, amplitude, cycles)) {
             (FlutterState::Lco, n)
         } else if growth_per_cycle < -steady_tolerance && monotone(3, false) {
             (FlutterState::Stable, 0)
@@ -369,6 +386,20 @@ impl Detector {
             return Some(n as u32);
         }
         None
+    }
+
+    /// Whether the amplitude has held within `periodicity_tolerance` between
+    /// cycles of the same phase of a period-n orbit, over at least 4 cycles:
+    /// a lightly damped decay (0.3 % a cycle) repeats within tolerance from
+    /// one cycle to the next but not over this lever arm.
+    fn held_over_periods(&self, n: usize, amplitude: f64, cycles: usize) -> bool {
+        let lag = n * 4usize.div_ceil(n);
+        if cycles <= lag {
+            return false;
+        }
+        let older = self.cycle(lag).amplitude();
+        let tolerance = self.config.periodicity_tolerance.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
+        (amplitude - older).abs() <= amplitude * tolerance
     }
 
     /// Hysteresis: a candidate becomes the state after holding long enough.

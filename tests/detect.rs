@@ -1,0 +1,245 @@
+//! The online detector on analytic signals, the offline classifier on the
+//! thesis' reference cases, sweeps, and the fast detector evaluation.
+
+use std::f64::consts::PI;
+
+use freeplay::analysis::classify::ResponseClass;
+use freeplay::analysis::evaluate::{evaluate, labelled_set};
+use freeplay::analysis::history::{simulate_dyn, SimulationSpec};
+use freeplay::analysis::sweep::{nonlinear_flutter_speed, sweep, SweepInit};
+use freeplay::detect::{Detector, DetectorConfig, FlutterState};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+const DT: f64 = 1e-3;
+
+/// Runs the detector over `seconds` of `signal` at 1 kHz; returns the
+/// detector and the number of state changes after `settle_s`.
+fn run(signal: impl Fn(f64) -> f64, seconds: f64, settle_s: f64) -> (Detector, usize, Option<f64>) {
+    let mut detector = Detector::new(DetectorConfig::default());
+    let mut last = FlutterState::Stable;
+    let mut changes = 0;
+    let mut first_flag = None;
+    let n = (seconds / DT) as usize;
+    for k in 0..n {
+        let t = k as f64 * DT;
+        let status = *detector.update(t, signal(t));
+        if status.flag && first_flag.is_none() {
+            first_flag = Some(t);
+        }
+        if status.state != last && t > settle_s {
+            changes += 1;
+        }
+        last = status.state;
+    }
+    (detector, changes, first_flag)
+}
+
+fn noise(sigma: f64, seed: u64) -> impl FnMut() -> f64 {
+    let normal = Normal::new(0.0, sigma).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    move || normal.sample(&mut rng)
+}
+
+#[test]
+fn sine_is_a_period_one_lco_with_its_amplitude_and_frequency() {
+    let (f, a) = (2.0, 0.05);
+    let (d, changes, first_flag) = run(|t| a * (2.0 * PI * f * t).sin(), 30.0, 5.0);
+    let s = d.status();
+    assert_eq!(s.state, FlutterState::Lco);
+    assert_eq!(s.period, 1);
+    assert!(s.flag);
+    assert!((s.amplitude_rad - a).abs() < 0.01 * a, "amplitude {}", s.amplitude_rad);
+    assert!((s.frequency - f).abs() < 0.01 * f, "frequency {}", s.frequency);
+    assert!(s.growth_rate.abs() < 1e-3, "growth {}", s.growth_rate);
+    assert_eq!(changes, 0, "no flapping once locked");
+    assert!(first_flag.unwrap() * f <= 8.0, "flagged after {} cycles", first_flag.unwrap() * f);
+}
+
+#[test]
+fn lco_is_found_through_noise_and_a_static_offset() {
+    let mut n = noise(1e-4, 3);
+    let mut samples = Vec::new();
+    for k in 0..30_000 {
+        let t = k as f64 * DT;
+        samples.push(0.1 + 0.02 * (2.0 * PI * 1.5 * t).sin() + n());
+    }
+    let mut d = Detector::new(DetectorConfig::default());
+    let mut flips_late = 0;
+    let mut last = FlutterState::Stable;
+    for (k, v) in samples.iter().enumerate() {
+        let s = *d.update(k as f64 * DT, *v);
+        if k > 10_000 && s.state != last {
+            flips_late += 1;
+        }
+        last = s.state;
+    }
+    assert_eq!(d.status().state, FlutterState::Lco);
+    assert_eq!(d.status().period, 1);
+    assert_eq!(flips_late, 0);
+}
+
+#[test]
+fn rest_at_an_offset_with_noise_never_raises_the_flag() {
+    let mut n = noise(1e-4, 5);
+    let mut d = Detector::new(DetectorConfig::default());
+    for k in 0..60_000 {
+        let s = d.update(k as f64 * DT, -0.0297 + n());
+        assert!(!s.flag, "flag raised at {} s", k as f64 * DT);
+    }
+    assert_eq!(d.status().state, FlutterState::Stable);
+}
+
+#[test]
+fn period_two_orbit_is_an_lco_at_the_orbit_frequency() {
+    // The thesis' period-2 orbit of the cubic section at V = 1.19. Its small
+    // loop does not cross the detector's cycle centre, so the detector's
+    // cycle is the whole orbit: LCO, at the orbit's frequency.
+    let report = simulate_dyn(&SimulationSpec::thesis("cubic:0.01,50".parse().unwrap(), 1.19, 1e5)).unwrap();
+    let (d, c) = (report.detector.unwrap(), report.classification.unwrap());
+    assert_eq!((c.class, c.period), (ResponseClass::Periodic, 2));
+    assert_eq!(d.state, FlutterState::Lco, "{d:?}");
+    let orbit_frequency = d.frequency / d.period as f64;
+    assert!((orbit_frequency - c.dominant_frequency).abs() < 0.02 * c.dominant_frequency, "{orbit_frequency} vs {}", c.dominant_frequency);
+}
+
+#[test]
+fn alternating_maxima_are_period_two() {
+    // A signal whose every cycle crosses the centre, with maxima alternating
+    // between two heights.
+    let signal = |t: f64| {
+        let cycle = (t * 2.0).floor() as i64;
+        let height = if cycle % 2 == 0 { 0.04 } else { 0.03 };
+        height * (2.0 * PI * 2.0 * t).sin()
+    };
+    let (d, _, _) = run(signal, 40.0, 10.0);
+    assert_eq!((d.status().state, d.status().period), (FlutterState::Lco, 2));
+}
+
+#[test]
+fn decaying_oscillation_is_stable_with_its_damping() {
+    let (f, sigma) = (2.0, 0.3);
+    // 3 s: still above the noise floor, so the estimates are live.
+    let (d, _, _) = run(|t| 0.05 * (-sigma * t).exp() * (2.0 * PI * f * t).sin(), 3.0, 0.0);
+    let s = d.status();
+    assert_eq!(s.state, FlutterState::Stable);
+    assert!(!s.flag);
+    assert!((s.growth_rate + sigma).abs() < 0.05 * sigma, "growth {}", s.growth_rate);
+    let zeta = sigma / (sigma * sigma + (2.0 * PI * f).powi(2)).sqrt();
+    assert!((s.damping_ratio - zeta).abs() < 0.05 * zeta, "ζ {} vs {zeta}", s.damping_ratio);
+}
+
+#[test]
+fn growing_oscillation_is_divergent() {
+    let sigma = 0.2;
+    let (d, _, _) = run(|t| 0.005 * (sigma * t).exp() * (2.0 * PI * 2.0 * t).sin(), 12.0, 0.0);
+    assert_eq!(d.status().state, FlutterState::Divergent);
+    assert!((d.status().growth_rate - sigma).abs() < 0.1 * sigma);
+    // Past the amplitude limit it is divergent at once.
+    let mut d = Detector::new(DetectorConfig::default());
+    d.update(0.0, 0.0);
+    assert_eq!(d.update(DT, 0.6).state, FlutterState::Divergent);
+}
+
+#[test]
+fn quasi_periodic_signal_is_irregular() {
+    let signal = |t: f64| 0.03 * (2.0 * PI * 2.0 * t).sin() + 0.012 * (2.0 * PI * 2.0 * 2f64.sqrt() * t).sin();
+    let (d, _, _) = run(signal, 40.0, 0.0);
+    assert_eq!(d.status().state, FlutterState::Irregular);
+    assert!(d.status().flag);
+}
+
+#[test]
+fn non_finite_samples_are_ignored_and_counted() {
+    let mut d = Detector::new(DetectorConfig::default());
+    let before = *d.update(0.0, 0.01);
+    let after = *d.update(DT, f64::NAN);
+    assert_eq!((after.state, after.amplitude_rad, after.flag), (before.state, before.amplitude_rad, before.flag));
+    d.update(2.0 * DT, f64::INFINITY);
+    assert_eq!(d.samples_rejected(), 2);
+}
+
+fn classified(law: &str, v: f64, duration: f64) -> freeplay::analysis::classify::Classification {
+    simulate_dyn(&SimulationSpec::thesis(law.parse().unwrap(), v, duration)).unwrap().classification.unwrap()
+}
+
+#[test]
+fn classifier_reproduces_the_thesis_sequence_near_onset() {
+    // MODEL.md §8: period-1 LCO at 1.17, quasi-periodic at 1.18, period-2 at 1.19.
+    let c = classified("cubic:0.01,50", 1.17, 1e5);
+    assert_eq!((c.class, c.period), (ResponseClass::Periodic, 1));
+    let c = classified("cubic:0.01,50", 1.18, 1e5);
+    assert_eq!(c.class, ResponseClass::QuasiPeriodic, "{c:?}");
+    assert!(c.lyapunov.abs() < 2e-3);
+    let c = classified("cubic:0.01,50", 1.19, 1e5);
+    assert_eq!((c.class, c.period), (ResponseClass::Periodic, 2));
+}
+
+#[test]
+fn classifier_finds_chaos_rest_and_divergence() {
+    let c = classified("cubic:0.01,50", 3.1, 5e4);
+    assert_eq!(c.class, ResponseClass::Chaotic);
+    assert!(c.lyapunov > 0.01, "λ = {}", c.lyapunov);
+    assert!(c.poincare_points > 100);
+    assert_eq!(classified("cubic:0.01,50", 1.0, 3e4).class, ResponseClass::Rest);
+    assert_eq!(classified("freeplay:0.3", 2.8, 2e4).class, ResponseClass::Divergent);
+    let lco = classified("cubic:0.01,50", 1.5, 3e4);
+    assert_eq!((lco.class, lco.period), (ResponseClass::Periodic, 1));
+    // The spectrum and autocorrelation agree with a period-1 orbit.
+    assert!((lco.autocorrelation_peak - 1.0).abs() < 0.05, "{}", lco.autocorrelation_peak);
+    assert!((2.0 * std::f64::consts::PI / lco.autocorrelation_lag_tau - lco.dominant_frequency).abs() < 0.02 * lco.dominant_frequency);
+}
+
+#[test]
+fn the_node_detector_agrees_on_reference_cases_with_noise() {
+    for (law, v, state) in [
+        ("cubic:0.01,50", 1.0, FlutterState::Stable),
+        ("cubic:0.01,50", 1.3, FlutterState::Lco),
+        ("cubic:0.01,50", 3.1, FlutterState::Irregular),
+        ("freeplay:0.3", 1.9, FlutterState::Lco),
+        ("freeplay:0.3", 2.8, FlutterState::Divergent),
+    ] {
+        let mut spec = SimulationSpec::thesis(law.parse().unwrap(), v, 2e4);
+        spec.sensor_noise_rad = 1e-4;
+        let d = simulate_dyn(&spec).unwrap().detector.unwrap();
+        assert_eq!(d.state, state, "{law} at {v}: {d:?}");
+    }
+}
+
+#[test]
+fn sweep_finds_the_nonlinear_flutter_speed_and_continues_both_ways() {
+    let base = SimulationSpec::thesis("cubic:0.01,50".parse().unwrap(), 1.0, 2e4);
+    let speeds = [1.0, 1.1, 1.2, 1.3];
+    let points = sweep(&base, base.law, &speeds, SweepInit::Fixed, &|| {}).unwrap();
+    assert_eq!(points.len(), 4);
+    assert_eq!(nonlinear_flutter_speed(&points), Some(1.2));
+    assert_eq!(points[0].fixed_point_count, 1);
+    assert_eq!(points[3].classification.as_ref().unwrap().class, ResponseClass::Periodic);
+    let both = sweep(&base, base.law, &speeds, SweepInit::Continue, &|| {}).unwrap();
+    assert_eq!(both.len(), 7);
+    assert!(both[..4].iter().all(|p| p.direction == "up") && both[4..].iter().all(|p| p.direction == "down"));
+    assert_eq!(both[4].speed, 1.2);
+}
+
+#[test]
+fn until_steady_stops_early_with_the_same_verdict() {
+    let mut spec = SimulationSpec::thesis("cubic:0.01,50".parse().unwrap(), 1.5, 3e5);
+    spec.until_steady = true;
+    let early = simulate_dyn(&spec).unwrap();
+    assert!(early.tau_end < 3e4, "stopped at τ = {}", early.tau_end);
+    let c = early.classification.unwrap();
+    assert_eq!((c.class, c.period), (ResponseClass::Periodic, 1));
+    // Stopping early trades the last digits of the fixed points for time:
+    // an extremum or two may not have merged to 1e-8 yet.
+    assert!(early.steady.pitch_peaks.len() <= 4, "{:?}", early.steady.pitch_peaks);
+}
+
+#[test]
+fn fast_detector_evaluation_meets_the_targets() {
+    let cases = labelled_set(&[0.6, 1.0, 1.17, 1.3, 1.7, 2.2, 3.1, 3.6, 4.1]).unwrap();
+    let report = evaluate(&cases, 2e4, &|| {}).unwrap();
+    assert!(report.agreement >= 0.95, "agreement {:.3}: {:#?}", report.agreement,
+        report.cases.iter().filter(|r| !r.agrees).collect::<Vec<_>>());
+    assert_eq!(report.false_alarms, 0);
+    assert!(report.stable_cases > 5);
+}
