@@ -118,3 +118,47 @@ fn bench_quick_smoke_prints_its_figures() {
     assert!(v["rk4_step_ns"].as_f64().unwrap() > 0.0);
     assert!(v["thesis_run"]["steps"].as_u64().unwrap() > 0);
 }
+
+#[test]
+fn simulate_json_reports_classification_and_detector() {
+    let v = json(&["simulate", "--stiffness", "cubic:0.01,50", "--speed", "1.3", "--duration", "2e4", "--sensor-noise-rad", "1e-4", "--seed", "3", "--json"]);
+    assert_eq!(v["classification"]["class"], "periodic");
+    assert_eq!(v["classification"]["period"], 1);
+    assert!(v["classification"]["lyapunov"].as_f64().unwrap().abs() < 2e-3);
+    assert_eq!(v["detector"]["state"], "LCO");
+    assert_eq!(v["detector"]["flag"], true);
+    assert_eq!(v["detector"]["sensor_noise_rad"].as_f64().unwrap(), 1e-4);
+    assert!(v["detector"]["first_reached_tau"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn sweep_json_and_plot() {
+    let dir = std::env::temp_dir().join(format!("freeplay-sweep-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("diagram.png");
+    let v = json(&[
+        "sweep", "--stiffness", "cubic:0.01,50", "--speeds", "1.0:1.3:0.1", "--duration", "2e4",
+        "--plot", png.to_str().unwrap(), "--json",
+    ]);
+    let series = v["series"].as_array().unwrap();
+    assert_eq!(series.len(), 1);
+    assert_eq!(series[0]["nonlinear_flutter_speed"].as_f64(), Some(1.2));
+    assert_eq!(series[0]["points"].as_array().unwrap().len(), 4);
+    assert!(series[0]["points"][0]["fixed_points"].as_array().unwrap().len() == 1);
+    assert_eq!(&std::fs::read(&png).unwrap()[..4], b"\x89PNG");
+    // Free-play series: one diagram per δ plus the onset panel.
+    let v = json(&["sweep", "--freeplay-deg", "0.3,1.0", "--speeds", "1.0:2.6:0.4", "--duration", "1e4", "--until", "steady", "--json"]);
+    let series = v["series"].as_array().unwrap();
+    assert_eq!(series.len(), 2);
+    assert_eq!(series[0]["stiffness"], "bestfit:0.3,3");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn detector_eval_json_smoke() {
+    let v = json(&["detector-eval", "--duration", "5000", "--speeds", "1.0:1.3:0.3", "--json"]);
+    assert!(v["agreement"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["confusion"].as_array().unwrap().len(), 5);
+    let out = freeplay(&["sweep", "--speeds", "2:1:0.1"]);
+    assert_eq!(out.status.code(), Some(2));
+}
