@@ -37,6 +37,13 @@ enum Command {
 }
 
 fn main() {
+    // Exit quietly when stdout is a closed pipe (`freeplay … | head`), as
+    // Unix tools do, instead of panicking in println!.
+    #[cfg(unix)]
+    // SAFETY: restoring the default action of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let outcome = match &cli.command {
         Command::Flutter(args) => cli::flutter::run(args),

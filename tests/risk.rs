@@ -116,3 +116,26 @@ fn risk_cli_json_and_errors() {
         assert_eq!(out.status.code(), Some(2), "{bad:?}: {}", String::from_utf8_lossy(&out.stderr));
     }
 }
+
+#[test]
+fn model_vnf_is_cached_per_model() {
+    let bin = env!("CARGO_BIN_EXE_freeplay");
+    let cache = std::env::temp_dir().join(format!("freeplay-cache-{}", std::process::id()));
+    let run = |mu: &str| {
+        let out = Command::new(bin)
+            .args(["risk", "--vnf", "model", "--vnf-max-deg", "0.2", "--samples", "0", "--hours", "5000", "--mu", mu, "--json"])
+            .env("XDG_CACHE_HOME", &cache)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let first = run("50");
+    let files = || std::fs::read_dir(cache.join("freeplay")).unwrap().count();
+    assert_eq!(files(), 1);
+    assert_eq!(run("50")["vnf_law"], first["vnf_law"], "the cached law is the computed one");
+    assert_eq!(files(), 1, "same model, same entry");
+    assert_ne!(run("60")["vnf_law"], first["vnf_law"]);
+    assert_eq!(files(), 2, "another model, another entry");
+    std::fs::remove_dir_all(&cache).unwrap();
+}

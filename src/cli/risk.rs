@@ -94,7 +94,7 @@ pub fn run(args: &RiskArgs) -> anyhow::Result<()> {
         VnfChoice::Model => {
             let n = (args.vnf_max_deg / 0.05).round() as usize;
             let grid: Vec<f64> = (0..=n).map(|i| i as f64 * args.vnf_max_deg / n as f64).collect();
-            model_vnf(&section, &grid, 3.0)?
+            cached_model_vnf(&section, &grid)?
         }
     };
     let model = RiskModel::new(params, vnf).map_err(|e| UsageError(e.to_string()))?;
@@ -226,4 +226,40 @@ fn plot(model: &RiskModel, hours: &[f64], path: &PathBuf) -> anyhow::Result<()> 
     density.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw()?;
     root.present()?;
     Ok(())
+}
+
+/// `model_vnf` through a small on-disk cache keyed by the model constants and
+/// the grid ($XDG_CACHE_HOME/freeplay or ~/.cache/freeplay). A missing or
+/// unreadable cache is recomputed; a failed write only costs the next run.
+fn cached_model_vnf(section: &freeplay::model::SectionParams, grid: &[f64]) -> anyhow::Result<VnfLaw> {
+    let key = serde_json::to_string(&json!({"params": section, "grid": grid, "range_deg": 3.0, "version": env!("CARGO_PKG_VERSION")}))?;
+    let hash = key.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3));
+    let dir = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .map(|d| d.join("freeplay"));
+    let file = dir.as_ref().map(|d| d.join(format!("vnf-{hash:016x}.json")));
+    if let Some(file) = &file {
+        if let Ok(text) = std::fs::read_to_string(file) {
+            if let Ok(cached) = serde_json::from_str::<serde_json::Value>(&text) {
+                if cached["key"].as_str() == Some(key.as_str()) {
+                    if let (Some(d), Some(v)) = (cached["freeplay_deg"].as_array(), cached["speed"].as_array()) {
+                        let d: Vec<f64> = d.iter().filter_map(|x| x.as_f64()).collect();
+                        let v: Vec<f64> = v.iter().filter_map(|x| x.as_f64()).collect();
+                        if d.len() == grid.len() && v.len() == grid.len() {
+                            return Ok(VnfLaw::Table { freeplay_deg: d, speed: v });
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let law = model_vnf(section, grid, 3.0)?;
+    if let (Some(dir), Some(file), VnfLaw::Table { freeplay_deg, speed }) = (&dir, &file, &law) {
+        let body = json!({"key": key, "freeplay_deg": freeplay_deg, "speed": speed});
+        if std::fs::create_dir_all(dir).and_then(|_| std::fs::write(file, body.to_string())).is_err() {
+            eprintln!("freeplay: note: could not write the V_nf cache {}", file.display());
+        }
+    }
+    Ok(law)
 }

@@ -337,19 +337,7 @@ impl<const S: usize> Section<S> {
     /// throughput, bounds this function).
     #[inline(always)]
     pub fn induced_flow(&self, x: &State<S>) -> f64 {
-        let mut partial = [0.0; 3];
-        let mut j = STRUCTURAL_STATES;
-        while j + 3 <= S {
-            partial[0] = self.lambda0_weight[j].mul_add(x[j], partial[0]);
-            partial[1] = self.lambda0_weight[j + 1].mul_add(x[j + 1], partial[1]);
-            partial[2] = self.lambda0_weight[j + 2].mul_add(x[j + 2], partial[2]);
-            j += 3;
-        }
-        while j < S {
-            partial[0] = self.lambda0_weight[j].mul_add(x[j], partial[0]);
-            j += 1;
-        }
-        (partial[0] + partial[1]) + partial[2]
+        inflow_dot(&self.lambda0_weight, x)
     }
 
     /// The spring moment M(θ − θ_c) on the current branch.
@@ -370,19 +358,7 @@ impl<const S: usize> Section<S> {
     #[inline(always)]
     pub fn derivative_given_induced_flow(&self, x: &State<S>, lambda0: f64, dx: &mut State<S>) -> f64 {
         let m = self.spring_moment(x);
-        let mut rate_partial = [0.0; 3];
-        let mut j = STRUCTURAL_STATES;
-        while j + 3 <= S {
-            rate_partial[0] = self.lambda0_rate_state[j].mul_add(x[j], rate_partial[0]);
-            rate_partial[1] = self.lambda0_rate_state[j + 1].mul_add(x[j + 1], rate_partial[1]);
-            rate_partial[2] = self.lambda0_rate_state[j + 2].mul_add(x[j + 2], rate_partial[2]);
-            j += 3;
-        }
-        while j < S {
-            rate_partial[0] = self.lambda0_rate_state[j].mul_add(x[j], rate_partial[0]);
-            j += 1;
-        }
-        let rate_base = (rate_partial[0] + rate_partial[1]) + rate_partial[2];
+        let rate_base = inflow_dot(&self.lambda0_rate_state, x);
         let r = &self.rows;
         // Fused multiply-adds ordered so that the values that arrive last
         // (λ̄₀ and M, which depend on the previous RK stage through long
@@ -458,6 +434,26 @@ impl<const S: usize> Section<S> {
         x[1] = theta0_rad;
         x
     }
+}
+
+/// wᵀx over the inflow entries (4..S) in three interleaved partial sums: a
+/// single running sum is a chain of dependent adds that costs more than the
+/// multiplies (latency, not throughput, bounds the right-hand side).
+#[inline(always)]
+fn inflow_dot<const S: usize>(w: &State<S>, x: &State<S>) -> f64 {
+    let mut partial = [0.0; 3];
+    let mut j = STRUCTURAL_STATES;
+    while j + 3 <= S {
+        partial[0] = w[j].mul_add(x[j], partial[0]);
+        partial[1] = w[j + 1].mul_add(x[j + 1], partial[1]);
+        partial[2] = w[j + 2].mul_add(x[j + 2], partial[2]);
+        j += 3;
+    }
+    while j < S {
+        partial[0] = w[j].mul_add(x[j], partial[0]);
+        j += 1;
+    }
+    (partial[0] + partial[1]) + partial[2]
 }
 
 /// Calls a function generic over the state size `S` with `S = N + 4` chosen
