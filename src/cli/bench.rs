@@ -101,7 +101,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     x[0] = 0.0;
 
     let duration = if args.quick { 3e3 } else { 3e5 };
-    let spec = SimulationSpec::thesis(cubic, 1.3, duration);
+    // Integration and fixed points only, like the SciPy peer: no classifier or detector.
+    let spec = SimulationSpec { analyse: false, ..SimulationSpec::thesis(cubic, 1.3, duration) };
     let (run_s, report) = best_of(if args.quick { 1 } else { 3 }, || simulate::<13, _>(&spec, &mut NoObserver));
     let report = report?;
 
