@@ -16,6 +16,7 @@
 //! - [`analysis`]: linear flutter/divergence, equilibria, time histories with
 //!   steady-state fixed points, the offline classifier (the detector's ground
 //!   truth), and the probability of flutter.
+//! - [`msgs`]: Rust mirrors of the ROS 2 messages, with their `.msg` text.
 //! - [`error`]: the one error type of the library.
 //!
 //! The binary (`src/main.rs`, `src/cli/`) is the command line; it alone maps
@@ -26,5 +27,6 @@ pub mod detect;
 pub mod error;
 pub mod integrate;
 pub mod model;
+pub mod msgs;
 
 pub use error::{Error, Result};

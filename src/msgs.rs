@@ -1,0 +1,203 @@
+//! Rust mirrors of the ROS 2 messages the node speaks (`msgs/msg/*.msg` and
+//! the standard ones it uses), with the `.msg` text embedded.
+//!
+//! The text is also what a recording's `ros2msg` schema carries, and
+//! `tests/msgs.rs` decodes CDR produced from these structs with a reader
+//! driven by that text, so the two cannot drift apart. Field order is the
+//! wire format: keep it exactly.
+
+use serde::{Deserialize, Serialize};
+
+/// `builtin_interfaces/Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// From nanoseconds since the Unix epoch.
+    pub fn from_nanos(nanos: i64) -> Self {
+        Self { sec: nanos.div_euclid(1_000_000_000) as i32, nanosec: nanos.rem_euclid(1_000_000_000) as u32 }
+    }
+    /// Nanoseconds since the Unix epoch.
+    pub fn to_nanos(self) -> i64 {
+        self.sec as i64 * 1_000_000_000 + self.nanosec as i64
+    }
+}
+
+/// `std_msgs/Header`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+/// `freeplay_msgs/Airspeed`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Airspeed {
+    pub header: Header,
+    pub true_airspeed_m_s: f64,
+    pub air_density_kg_m3: f64,
+}
+
+/// `freeplay_msgs/SurfaceCommand`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct SurfaceCommand {
+    pub header: Header,
+    pub deflection_rad: f64,
+}
+
+/// `freeplay_msgs/AeroelasticState`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct AeroelasticState {
+    pub header: Header,
+    pub step: u64,
+    pub sim_time_s: f64,
+    pub true_airspeed_m_s: f64,
+    pub air_density_kg_m3: f64,
+    pub reduced_velocity: f64,
+    pub commanded_deflection_rad: f64,
+    pub pitch_rad: f64,
+    pub pitch_rate_rad_s: f64,
+    pub plunge_m: f64,
+    pub plunge_rate_m_s: f64,
+    pub induced_flow_m_s: f64,
+}
+
+/// `freeplay_msgs/FlutterStatus`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct FlutterStatus {
+    pub header: Header,
+    pub step: u64,
+    pub state: u8,
+    pub flag: bool,
+    pub amplitude_rad: f64,
+    pub frequency_hz: f64,
+    pub period: u32,
+    pub growth_rate_per_s: f64,
+    pub damping_ratio: f64,
+    pub linear_flutter_airspeed_m_s: f64,
+    pub flutter_margin: f64,
+}
+
+/// `std_msgs/Bool`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Bool {
+    pub data: bool,
+}
+
+/// `diagnostic_msgs/KeyValue`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct KeyValue {
+    pub key: String,
+    pub value: String,
+}
+
+/// `diagnostic_msgs/DiagnosticStatus`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    /// OK = 0, WARN = 1, ERROR = 2, STALE = 3.
+    pub level: u8,
+    pub name: String,
+    pub message: String,
+    pub hardware_id: String,
+    pub values: Vec<KeyValue>,
+}
+
+/// `diagnostic_msgs/DiagnosticArray`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    pub header: Header,
+    pub status: Vec<DiagnosticStatus>,
+}
+
+macro_rules! ros_message {
+    ($($t:ty),*) => { $(impl ros2_client::Message for $t {})* };
+}
+ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, Bool, DiagnosticArray);
+
+/// The `.msg` text of every type, by full name (`pkg/msg/Type`).
+pub const DEFINITIONS: &[(&str, &str)] = &[
+    ("freeplay_msgs/msg/Airspeed", include_str!("../msgs/msg/Airspeed.msg")),
+    ("freeplay_msgs/msg/SurfaceCommand", include_str!("../msgs/msg/SurfaceCommand.msg")),
+    ("freeplay_msgs/msg/AeroelasticState", include_str!("../msgs/msg/AeroelasticState.msg")),
+    ("freeplay_msgs/msg/FlutterStatus", include_str!("../msgs/msg/FlutterStatus.msg")),
+    ("std_msgs/msg/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
+    ("builtin_interfaces/msg/Time", "int32 sec\nuint32 nanosec\n"),
+    ("std_msgs/msg/Bool", "bool data\n"),
+    ("diagnostic_msgs/msg/KeyValue", "string key\nstring value\n"),
+    (
+        "diagnostic_msgs/msg/DiagnosticStatus",
+        "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values\n",
+    ),
+    ("diagnostic_msgs/msg/DiagnosticArray", "std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status\n"),
+];
+
+/// The `.msg` text of `full_name` (`pkg/msg/Type`).
+pub fn definition(full_name: &str) -> Option<&'static str> {
+    DEFINITIONS.iter().find(|(name, _)| *name == full_name).map(|(_, text)| *text)
+}
+
+/// Field (type, name) pairs of a `.msg` text, constants and comments skipped.
+pub fn fields(text: &str) -> Vec<(String, String)> {
+    text.lines()
+        .map(|line| line.split('#').next().unwrap_or("").trim())
+        .filter(|line| !line.is_empty() && !line.contains('='))
+        .filter_map(|line| {
+            let mut parts = line.split_whitespace();
+            Some((parts.next()?.to_string(), parts.next()?.to_string()))
+        })
+        .collect()
+}
+
+/// Resolves a field type as written in `package`'s `.msg` (`Header`,
+/// `std_msgs/Header`, `pkg/Type`) to its full name, or None for a primitive.
+pub fn resolve(package: &str, field_type: &str) -> Option<String> {
+    let base = field_type.trim_end_matches("[]");
+    if is_primitive(base) {
+        return None;
+    }
+    Some(match base.split_once('/') {
+        Some((pkg, ty)) => format!("{pkg}/msg/{ty}"),
+        None if base == "Header" => "std_msgs/msg/Header".to_string(),
+        None => format!("{package}/msg/{base}"),
+    })
+}
+
+/// Whether `t` is a ROS 2 primitive type.
+pub fn is_primitive(t: &str) -> bool {
+    matches!(
+        t,
+        "bool" | "byte" | "char" | "int8" | "uint8" | "int16" | "uint16" | "int32" | "uint32" | "int64" | "uint64"
+            | "float32" | "float64" | "string"
+    )
+}
+
+/// The `ros2msg` schema text rosbag2 writes: the type's `.msg`, then every
+/// dependency (depth first, once each) after a line of 80 `=` and
+/// `MSG: pkg/msg/Type`.
+pub fn schema_text(full_name: &str) -> Option<String> {
+    let mut out = definition(full_name)?.to_string();
+    let mut seen = vec![full_name.to_string()];
+    fn walk(name: &str, out: &mut String, seen: &mut Vec<String>) {
+        let Some(text) = definition(name) else { return };
+        let package = name.split('/').next().unwrap_or("");
+        for (ty, _) in fields(text) {
+            if let Some(dep) = resolve(package, &ty) {
+                if !seen.contains(&dep) {
+                    seen.push(dep.clone());
+                    if let Some(dep_text) = definition(&dep) {
+                        out.push_str(&"=".repeat(80));
+                        out.push('\n');
+                        out.push_str(&format!("MSG: {}\n", dep.replace("/msg/", "/")));
+                        out.push_str(dep_text);
+                    }
+                    walk(&dep, out, seen);
+                }
+            }
+        }
+    }
+    walk(full_name, &mut out, &mut seen);
+    Some(out)
+}
