@@ -16,6 +16,10 @@
 //! - [`analysis`]: linear flutter/divergence, equilibria, time histories with
 //!   steady-state fixed points, the offline classifier (the detector's ground
 //!   truth), and the probability of flutter.
+//! - [`surface`]: `Surface` and `Fleet`, what the node and replay step: model,
+//!   RK4, detector and validated inputs, one fixed step at a time.
+//! - [`node`]: the ROS 2 adapter (ros2-client): real-time thread, inputs,
+//!   publishers, diagnostics. The only module that touches DDS.
 //! - [`msgs`]: Rust mirrors of the ROS 2 messages, with their `.msg` text.
 //! - [`error`]: the one error type of the library.
 //!
@@ -28,5 +32,7 @@ pub mod error;
 pub mod integrate;
 pub mod model;
 pub mod msgs;
+pub mod node;
+pub mod surface;
 
 pub use error::{Error, Result};

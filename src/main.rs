@@ -20,6 +20,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The live ROS 2 node: steps the surfaces in real time over DDS.
+    Run(cli::node::RunArgs),
+    /// Flight-test driver: publishes airspeed profiles and command excitations.
+    Drive(cli::node::DriveArgs),
     /// Linear flutter and divergence speeds of the linearised section.
     Flutter(cli::flutter::FlutterArgs),
     /// One time history; summarises the steady state by its fixed points.
@@ -46,6 +50,8 @@ fn main() {
     }
     let cli = Cli::parse();
     let outcome = match &cli.command {
+        Command::Run(args) => cli::node::run(args),
+        Command::Drive(args) => cli::node::drive(args),
         Command::Flutter(args) => cli::flutter::run(args),
         Command::Simulate(args) => cli::simulate::run(args),
         Command::Sweep(args) => cli::sweep::run(args),

@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod eval;
 pub mod flutter;
+pub mod node;
 pub mod risk;
 pub mod simulate;
 pub mod sweep;

@@ -1,0 +1,253 @@
+//! `freeplay run` (the node) and `freeplay drive` (the flight-test driver).
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::Context as _;
+use clap::Args;
+
+use super::UsageError;
+use freeplay::msgs::{Airspeed, Header, SurfaceCommand, Time};
+use freeplay::node::{best_effort_qos, context, Config, NodeSettings};
+
+static SIGNALLED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    SIGNALLED.store(true, Ordering::SeqCst);
+}
+
+/// SIGINT/SIGTERM set a flag the node polls (async-signal-safe).
+fn stop_flag() -> Arc<AtomicBool> {
+    // SAFETY: the handler only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let watcher = stop.clone();
+    std::thread::spawn(move || loop {
+        if SIGNALLED.load(Ordering::SeqCst) {
+            watcher.store(true, Ordering::SeqCst);
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    });
+    stop
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// TOML configuration (see launch-scripts/freeplay.toml); default: the
+    /// built-in stabilator with a 0.3° free play.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Stop after this much simulated time, seconds (default: until SIGINT/SIGTERM).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Do not record (recording to MCAP lands with issue 4; until then nothing is recorded).
+    #[arg(long)]
+    pub no_record: bool,
+    /// Print the effective configuration as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+}
+
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            Config::from_toml(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?
+        }
+        None => Config::default(),
+    };
+    if args.print_config {
+        print!("{}", toml::to_string(&config)?);
+        return Ok(());
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(UsageError("--duration must be positive".into()).into());
+        }
+    }
+    if !args.no_record {
+        eprintln!("freeplay: note: MCAP recording is not implemented yet (issue 4); running without it");
+    }
+    let stop = stop_flag();
+    let surfaces: Vec<String> = config.fleet.surfaces.iter().map(|s| s.name.clone()).collect();
+    eprintln!("freeplay: node `{}` stepping {} surface(s) at {} Hz: {}", config.node.name, surfaces.len(), config.fleet.step_rate_hz, surfaces.join(", "));
+    let summary = freeplay::node::run(config, args.duration, stop).map_err(|e| match e {
+        freeplay::node::NodeError::Config(msg) => anyhow::Error::from(UsageError(msg)),
+        other => anyhow::Error::from(other),
+    })?;
+    eprintln!(
+        "freeplay: stopped after {} steps: {} overruns, {} queue drops, {} inputs accepted, {} rejected; final states: {}",
+        summary.steps, summary.overruns, summary.queue_drops, summary.inputs_accepted, summary.inputs_rejected,
+        summary.final_states.iter().map(|(n, s)| format!("{n} {s}")).collect::<Vec<_>>().join(", ")
+    );
+    Ok(())
+}
+
+/// One segment of an airspeed profile.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Segment {
+    Hold { airspeed_m_s: f64, seconds: f64 },
+    Ramp { from_m_s: f64, to_m_s: f64, rate_m_s2: f64 },
+}
+
+impl Segment {
+    fn seconds(&self) -> f64 {
+        match *self {
+            Segment::Hold { seconds, .. } => seconds,
+            Segment::Ramp { from_m_s, to_m_s, rate_m_s2 } => (to_m_s - from_m_s).abs() / rate_m_s2,
+        }
+    }
+    fn at(&self, t: f64) -> f64 {
+        match *self {
+            Segment::Hold { airspeed_m_s, .. } => airspeed_m_s,
+            Segment::Ramp { from_m_s, to_m_s, rate_m_s2 } => from_m_s + (to_m_s - from_m_s).signum() * rate_m_s2 * t.min(self.seconds()),
+        }
+    }
+}
+
+fn parse_profile(text: &str) -> Result<Vec<Segment>, UsageError> {
+    text.split(',')
+        .map(|part| {
+            let fields: Vec<&str> = part.trim().split(':').collect();
+            let numbers: Vec<f64> = fields[1..].iter().map(|f| f.parse::<f64>()).collect::<Result<_, _>>()
+                .map_err(|_| UsageError(format!("`{part}`: expected numbers")))?;
+            let segment = match (fields[0], numbers.as_slice()) {
+                ("hold", [u, s]) => Segment::Hold { airspeed_m_s: *u, seconds: *s },
+                ("ramp", [a, b, r]) => Segment::Ramp { from_m_s: *a, to_m_s: *b, rate_m_s2: *r },
+                _ => return Err(UsageError(format!("`{part}`: use hold:AIRSPEED_M_S:SECONDS or ramp:FROM_M_S:TO_M_S:RATE_M_S2"))),
+            };
+            if !(segment.seconds().is_finite() && segment.seconds() >= 0.0) || numbers.iter().any(|v| !v.is_finite() || *v < 0.0) {
+                return Err(UsageError(format!("`{part}`: numbers must be finite and >= 0, rates > 0")));
+            }
+            Ok(segment)
+        })
+        .collect()
+}
+
+/// A command excitation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Excitation {
+    Step { at_s: f64, deflection_deg: f64 },
+    Pulse { at_s: f64, width_s: f64, deflection_deg: f64 },
+    Chirp { from_s: f64, to_s: f64, f0_hz: f64, f1_hz: f64, amplitude_deg: f64 },
+}
+
+impl Excitation {
+    fn parse(text: &str) -> Result<Self, UsageError> {
+        let fields: Vec<&str> = text.split(':').collect();
+        let n: Vec<f64> = fields[1..].iter().map(|f| f.parse::<f64>()).collect::<Result<_, _>>()
+            .map_err(|_| UsageError(format!("`{text}`: expected numbers")))?;
+        match (fields[0], n.as_slice()) {
+            ("step", [t, d]) => Ok(Excitation::Step { at_s: *t, deflection_deg: *d }),
+            ("pulse", [t, w, d]) => Ok(Excitation::Pulse { at_s: *t, width_s: *w, deflection_deg: *d }),
+            ("chirp", [t0, t1, f0, f1, a]) if t1 > t0 => Ok(Excitation::Chirp { from_s: *t0, to_s: *t1, f0_hz: *f0, f1_hz: *f1, amplitude_deg: *a }),
+            _ => Err(UsageError(format!("`{text}`: use step:T:DEG, pulse:T:WIDTH_S:DEG or chirp:T0:T1:F0_HZ:F1_HZ:AMP_DEG"))),
+        }
+    }
+    fn deflection_rad(&self, t: f64) -> f64 {
+        match *self {
+            Excitation::Step { at_s, deflection_deg } => if t >= at_s { deflection_deg.to_radians() } else { 0.0 },
+            Excitation::Pulse { at_s, width_s, deflection_deg } => if t >= at_s && t < at_s + width_s { deflection_deg.to_radians() } else { 0.0 },
+            Excitation::Chirp { from_s, to_s, f0_hz, f1_hz, amplitude_deg } => {
+                if t < from_s || t > to_s {
+                    return 0.0;
+                }
+                let u = t - from_s;
+                let k = (f1_hz - f0_hz) / (to_s - from_s);
+                amplitude_deg.to_radians() * (2.0 * std::f64::consts::PI * (f0_hz * u + 0.5 * k * u * u)).sin()
+            }
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct DriveArgs {
+    /// Airspeed profile: segments hold:U:SECONDS and ramp:FROM:TO:RATE (m/s, m/s²), comma separated.
+    #[arg(long, default_value = "hold:30:5,ramp:30:100:1,hold:100:10")]
+    pub profile: String,
+    /// Command excitations on --surface: step:T:DEG, pulse:T:WIDTH_S:DEG, chirp:T0:T1:F0:F1:AMP_DEG (repeatable).
+    #[arg(long = "command")]
+    pub commands: Vec<String>,
+    /// Surface the commands go to.
+    #[arg(long, default_value = "stabilator")]
+    pub surface: String,
+    /// Publication rate, Hz.
+    #[arg(long, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Air density to send (0 = the node's configured one).
+    #[arg(long, default_value_t = 0.0)]
+    pub density: f64,
+    /// Discovery range: localhost (default) or subnet.
+    #[arg(long, default_value = "localhost")]
+    pub discovery_range: String,
+}
+
+pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
+    let profile = parse_profile(&args.profile)?;
+    let excitations: Vec<Excitation> = args.commands.iter().map(|c| Excitation::parse(c)).collect::<Result<_, _>>()?;
+    if !(args.rate > 0.0 && args.rate <= 10_000.0) {
+        return Err(UsageError("--rate must be in (0, 10000]".into()).into());
+    }
+    let settings = NodeSettings { name: "freeplay_drive".into(), discovery_range: args.discovery_range.clone(), ..NodeSettings::default() };
+    let ctx = context(&settings)?;
+    let mut node = ctx
+        .new_node(ros2_client::NodeName::new("/", "freeplay_drive")?, ros2_client::NodeOptions::new())
+        .map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
+    let air_topic = node
+        .create_topic(&ros2_client::Name::new("/air_data", "airspeed")?, ros2_client::MessageTypeName::new("freeplay_msgs", "Airspeed"), &best_effort_qos())
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let air = node.create_publisher::<Airspeed>(&air_topic, None).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let command_topic = node
+        .create_topic(&ros2_client::Name::new(&format!("/{}", args.surface), "command")?, ros2_client::MessageTypeName::new("freeplay_msgs", "SurfaceCommand"), &best_effort_qos())
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let command = node.create_publisher::<SurfaceCommand>(&command_topic, None).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let total: f64 = profile.iter().map(|s| s.seconds()).sum();
+    let stop = stop_flag();
+    eprintln!("freeplay drive: {} s profile at {} Hz{}", total, args.rate, if excitations.is_empty() { String::new() } else { format!(", {} excitation(s) on {}", excitations.len(), args.surface) });
+    let start = Instant::now();
+    let period = Duration::from_secs_f64(1.0 / args.rate);
+    let mut k = 0u64;
+    let mut last_print = -1.0;
+    while !stop.load(Ordering::SeqCst) {
+        let t = k as f64 / args.rate;
+        if t > total {
+            break;
+        }
+        let (mut offset, mut airspeed) = (0.0, 0.0);
+        for s in &profile {
+            if t <= offset + s.seconds() {
+                airspeed = s.at(t - offset);
+                break;
+            }
+            offset += s.seconds();
+            airspeed = s.at(s.seconds());
+        }
+        let now_ns = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0);
+        let header = Header { stamp: Time::from_nanos(now_ns), frame_id: "air_data".into() };
+        if let Err(e) = air.publish(Airspeed { header: header.clone(), true_airspeed_m_s: airspeed, air_density_kg_m3: args.density }) {
+            eprintln!("freeplay drive: warning: {e:?}");
+        }
+        if !excitations.is_empty() {
+            let deflection: f64 = excitations.iter().map(|e| e.deflection_rad(t)).sum();
+            if let Err(e) = command.publish(SurfaceCommand { header, deflection_rad: deflection }) {
+                eprintln!("freeplay drive: warning: {e:?}");
+            }
+        }
+        if t - last_print >= 5.0 {
+            last_print = t;
+            eprintln!("freeplay drive: t = {t:6.1} s  airspeed {airspeed:6.2} m/s");
+        }
+        k += 1;
+        let deadline = start + period * k as u32;
+        if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+    }
+    Ok(())
+}

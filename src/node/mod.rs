@@ -1,0 +1,491 @@
+//! The live ROS 2 node (ros2-client over RustDDS): subscribes to air data
+//! and surface commands, steps the [`Fleet`] in real time, publishes state,
+//! flutter status, the LCO flag and `/diagnostics`.
+//!
+//! Threads:
+//! - **real time** (`rt_loop`): owns the fleet, sleeps to absolute
+//!   monotonic deadlines, picks up the latest inputs from atomic slots (no
+//!   lock), steps, and hands samples to a bounded queue (`try_send`; a full
+//!   queue counts a drop, never waits). Its timing statistics live in a
+//!   histogram preallocated before the loop and are exported through atomics.
+//! - **I/O** (the caller's thread): takes DDS messages, validates them (bad
+//!   input is refused, counted, logged at most once a second per cause, and
+//!   never reaches the core), converts samples to messages and publishes.
+//!
+//! DDS stays on loopback unless configured otherwise: `discovery_range =
+//! "localhost"` by default, and `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` or
+//! `ROS_LOCALHOST_ONLY=1` force it. `ROS_DOMAIN_ID` picks the domain.
+
+use std::net::Ipv4Addr;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use ros2_client::{
+    qos::{Durability, History, WhenFull},
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
+};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::detect::FlutterState;
+use crate::msgs::{self, AeroelasticState, Airspeed, DiagnosticArray, DiagnosticStatus, FlutterStatus, Header, KeyValue, SurfaceCommand};
+use crate::surface::{Fleet, FleetSpec, InputError, Sample, Validator};
+
+/// Errors of the node adapter.
+#[derive(Debug, Error)]
+pub enum NodeError {
+    #[error("configuration: {0}")]
+    Config(String),
+    #[error("model: {0}")]
+    Model(#[from] crate::error::Error),
+    #[error("DDS: {0}")]
+    Dds(String),
+}
+
+/// Node settings (the `[node]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NodeSettings {
+    pub name: String,
+    /// ROS domain; `None` = `ROS_DOMAIN_ID` or 0.
+    pub domain_id: Option<u16>,
+    /// "localhost" (default) or "subnet".
+    pub discovery_range: String,
+    pub airspeed_topic: String,
+    /// Publish state every n-th step.
+    pub state_decimation: u32,
+    /// Flutter status and LCO flag: on change and at this rate.
+    pub status_rate_hz: f64,
+    pub diagnostics_rate_hz: f64,
+    /// Capacity of the queue out of the real-time thread, samples.
+    pub queue_capacity: usize,
+}
+
+impl Default for NodeSettings {
+    fn default() -> Self {
+        Self {
+            name: "freeplay".into(),
+            domain_id: None,
+            discovery_range: "localhost".into(),
+            airspeed_topic: "/air_data/airspeed".into(),
+            state_decimation: 1,
+            status_rate_hz: 10.0,
+            diagnostics_rate_hz: 1.0,
+            queue_capacity: 1 << 16,
+        }
+    }
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub node: NodeSettings,
+    pub fleet: FleetSpec,
+}
+
+impl Config {
+    /// Parses TOML; unknown keys are errors.
+    pub fn from_toml(text: &str) -> Result<Self, NodeError> {
+        toml::from_str(text).map_err(|e| NodeError::Config(e.to_string()))
+    }
+}
+
+/// Whether DDS must stay on loopback.
+pub fn localhost_only(settings: &NodeSettings) -> Result<bool, NodeError> {
+    let env_range = std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").unwrap_or_default();
+    let env_legacy = std::env::var("ROS_LOCALHOST_ONLY").unwrap_or_default();
+    if env_range.eq_ignore_ascii_case("LOCALHOST") || env_legacy == "1" {
+        return Ok(true);
+    }
+    match settings.discovery_range.as_str() {
+        "localhost" => Ok(true),
+        "subnet" => Ok(false),
+        other => Err(NodeError::Config(format!("discovery_range `{other}`: use \"localhost\" or \"subnet\""))),
+    }
+}
+
+/// A DDS context confined as configured.
+pub fn context(settings: &NodeSettings) -> Result<Context, NodeError> {
+    let domain = match settings.domain_id {
+        Some(d) => d,
+        None => std::env::var("ROS_DOMAIN_ID").ok().and_then(|v| v.parse().ok()).unwrap_or(0),
+    };
+    let mut builder = rustdds::DomainParticipantBuilder::new(domain);
+    if localhost_only(settings)? {
+        builder = builder.with_only_networks([Ipv4Addr::LOCALHOST]);
+    }
+    let participant = builder.build().map_err(|e| NodeError::Dds(format!("creating the participant: {e}")))?;
+    Context::from_domain_participant(participant).map_err(|e| NodeError::Dds(format!("creating the context: {e:?}")))
+}
+
+/// QoS of the topics (DESIGN.md).
+pub fn best_effort_qos() -> QosProfile {
+    QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(History::KeepLast { depth: 10 })
+}
+pub fn latched_qos() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Fail)
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 })
+}
+pub fn reliable_qos() -> QosProfile {
+    QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::Volatile).history(History::KeepLast { depth: 10 })
+}
+
+fn topic(node: &mut Node, name: &str, package: &str, type_name: &str, qos: &QosProfile) -> Result<rustdds::Topic, NodeError> {
+    let (ns, base) = match name.rsplit_once('/') {
+        Some(("", base)) => ("/".to_string(), base.to_string()),
+        Some((ns, base)) => (ns.to_string(), base.to_string()),
+        None => ("/".to_string(), name.to_string()),
+    };
+    let name = Name::new(&ns, &base).map_err(|e| NodeError::Config(format!("topic {name}: {e:?}")))?;
+    node.create_topic(&name, MessageTypeName::new(package, type_name), qos).map_err(|e| NodeError::Dds(format!("topic {base}: {e:?}")))
+}
+
+/// The slot an input travels in to the real-time thread: the value's bits
+/// and a sequence number, all atomics (no lock on the real-time path).
+#[derive(Debug, Default)]
+struct Slot {
+    sequence: AtomicU64,
+    a: AtomicU64,
+    b: AtomicU64,
+}
+
+impl Slot {
+    fn put(&self, a: f64, b: f64) {
+        self.a.store(a.to_bits(), Ordering::Relaxed);
+        self.b.store(b.to_bits(), Ordering::Relaxed);
+        self.sequence.fetch_add(1, Ordering::Release);
+    }
+    fn get(&self) -> (u64, f64, f64) {
+        let s = self.sequence.load(Ordering::Acquire);
+        (s, f64::from_bits(self.a.load(Ordering::Relaxed)), f64::from_bits(self.b.load(Ordering::Relaxed)))
+    }
+}
+
+/// Shared between the threads.
+#[derive(Debug, Default)]
+struct Shared {
+    air: Slot,
+    commands: Vec<Slot>,
+    steps: AtomicU64,
+    overruns: AtomicU64,
+    worst_lateness_us: AtomicU64,
+    period_p50_us: AtomicU64,
+    period_p99_us: AtomicU64,
+    period_max_us: AtomicU64,
+    queue_drops: AtomicU64,
+    done: AtomicBool,
+}
+
+/// What a run did, for the caller's summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    pub steps: u64,
+    pub overruns: u64,
+    pub queue_drops: u64,
+    pub inputs_accepted: u64,
+    pub inputs_rejected: u64,
+    pub final_states: Vec<(String, &'static str)>,
+}
+
+const HISTOGRAM_US: usize = 20_000;
+
+fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<Sample>, step_s: f64, max_steps: Option<u64>, stop: Arc<AtomicBool>) {
+    let mut histogram = vec![0u32; HISTOGRAM_US + 1]; // allocated before the loop
+    let mut seen_air = 0u64;
+    let mut seen_commands = vec![0u64; shared.commands.len()];
+    let start = Instant::now();
+    let mut previous = start;
+    let mut window_count = 0u64;
+    let mut k: u64 = 0;
+    while !stop.load(Ordering::Relaxed) && max_steps.map_or(true, |m| k < m) {
+        let deadline = start + Duration::from_secs_f64(k as f64 * step_s);
+        let now = Instant::now();
+        if deadline > now {
+            std::thread::sleep(deadline - now);
+        }
+        let woke = Instant::now();
+        let lateness_us = woke.saturating_duration_since(deadline).as_micros() as u64;
+        shared.worst_lateness_us.fetch_max(lateness_us, Ordering::Relaxed);
+        if k > 0 {
+            let period_us = (woke - previous).as_micros().min(HISTOGRAM_US as u128) as usize;
+            histogram[period_us] += 1;
+            window_count += 1;
+            if lateness_us as f64 > step_s * 1e6 {
+                shared.overruns.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        previous = woke;
+        // Inputs that arrived during step k−1 take effect now, at step k.
+        let (sequence, airspeed, density) = shared.air.get();
+        if sequence != seen_air {
+            seen_air = sequence;
+            fleet.apply_air_data(airspeed, density);
+        }
+        for (i, slot) in shared.commands.iter().enumerate() {
+            let (sequence, deflection, _) = slot.get();
+            if sequence != seen_commands[i] {
+                seen_commands[i] = sequence;
+                fleet.apply_command(i, deflection);
+            }
+        }
+        fleet.step(k, |sample| {
+            if let Err(TrySendError::Full(_)) = queue.try_send(*sample) {
+                shared.queue_drops.fetch_add(1, Ordering::Relaxed);
+            }
+        });
+        k += 1;
+        shared.steps.store(k, Ordering::Relaxed);
+        // Percentiles once a second from the histogram (no allocation).
+        if window_count >= (1.0 / step_s) as u64 {
+            let (mut seen, mut p50, mut p99, mut max) = (0u64, 0, 0, 0);
+            for (us, &n) in histogram.iter().enumerate() {
+                if n == 0 {
+                    continue;
+                }
+                seen += n as u64;
+                if p50 == 0 && seen * 2 >= window_count {
+                    p50 = us;
+                }
+                if p99 == 0 && seen * 100 >= window_count * 99 {
+                    p99 = us;
+                }
+                max = us;
+            }
+            shared.period_p50_us.store(p50 as u64, Ordering::Relaxed);
+            shared.period_p99_us.store(p99 as u64, Ordering::Relaxed);
+            shared.period_max_us.store(max as u64, Ordering::Relaxed);
+            histogram.iter_mut().for_each(|n| *n = 0);
+            window_count = 0;
+        }
+    }
+    shared.done.store(true, Ordering::Release);
+}
+
+struct Outputs {
+    state: Publisher<AeroelasticState>,
+    status: Publisher<FlutterStatus>,
+    flag: Publisher<msgs::Bool>,
+}
+
+fn stamp(start_ns: i64, sim_time_s: f64) -> msgs::Time {
+    msgs::Time::from_nanos(start_ns + (sim_time_s * 1e9).round() as i64)
+}
+
+fn finite_or(value: f64, fallback: f64) -> f64 {
+    if value.is_finite() { value } else { fallback }
+}
+
+/// Runs the node until `stop` is set or `duration_s` of simulated time has
+/// passed. Blocks the calling thread (it is the I/O thread).
+pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Result<RunSummary, NodeError> {
+    let settings = config.node.clone();
+    if settings.state_decimation == 0 || !(settings.status_rate_hz > 0.0) || !(settings.diagnostics_rate_hz > 0.0) || settings.queue_capacity == 0 {
+        return Err(NodeError::Config("state_decimation, status_rate_hz, diagnostics_rate_hz and queue_capacity must be positive".into()));
+    }
+    let fleet = Fleet::new(config.fleet.clone())?;
+    let validator: Validator = fleet.validator();
+    let names: Vec<String> = fleet.surfaces().iter().map(|s| s.name.clone()).collect();
+    let step_s = 1.0 / config.fleet.step_rate_hz;
+
+    let ctx = context(&settings)?;
+    let mut node = ctx
+        .new_node(NodeName::new("/", &settings.name).map_err(|e| NodeError::Config(format!("node name: {e:?}")))?, NodeOptions::new().enable_rosout(true))
+        .map_err(|e| NodeError::Dds(format!("creating the node: {e:?}")))?;
+    let air_topic = topic(&mut node, &settings.airspeed_topic, "freeplay_msgs", "Airspeed", &best_effort_qos())?;
+    let air_sub: Subscription<Airspeed> = node.create_subscription(&air_topic, None).map_err(|e| NodeError::Dds(format!("{e:?}")))?;
+    let mut command_subs: Vec<Subscription<SurfaceCommand>> = Vec::new();
+    let mut outputs = Vec::new();
+    for name in &names {
+        let t = topic(&mut node, &format!("/{name}/command"), "freeplay_msgs", "SurfaceCommand", &best_effort_qos())?;
+        command_subs.push(node.create_subscription(&t, None).map_err(|e| NodeError::Dds(format!("{e:?}")))?);
+        let st = topic(&mut node, &format!("/{name}/state"), "freeplay_msgs", "AeroelasticState", &best_effort_qos())?;
+        let fs = topic(&mut node, &format!("/{name}/flutter_status"), "freeplay_msgs", "FlutterStatus", &latched_qos())?;
+        let lf = topic(&mut node, &format!("/{name}/lco_flag"), "std_msgs", "Bool", &latched_qos())?;
+        outputs.push(Outputs {
+            state: node.create_publisher(&st, None).map_err(|e| NodeError::Dds(format!("{e:?}")))?,
+            status: node.create_publisher(&fs, None).map_err(|e| NodeError::Dds(format!("{e:?}")))?,
+            flag: node.create_publisher(&lf, None).map_err(|e| NodeError::Dds(format!("{e:?}")))?,
+        });
+    }
+    let diag_topic = topic(&mut node, "/diagnostics", "diagnostic_msgs", "DiagnosticArray", &reliable_qos())?;
+    let diagnostics: Publisher<DiagnosticArray> = node.create_publisher(&diag_topic, None).map_err(|e| NodeError::Dds(format!("{e:?}")))?;
+
+    let shared = Arc::new(Shared { commands: names.iter().map(|_| Slot::default()).collect(), ..Default::default() });
+    let (tx, rx): (SyncSender<Sample>, Receiver<Sample>) = sync_channel(settings.queue_capacity);
+    let max_steps = duration_s.map(|d| (d / step_s).round() as u64);
+    let start_ns = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0);
+    let rt = {
+        let (shared, stop) = (shared.clone(), stop.clone());
+        std::thread::Builder::new()
+            .name("freeplay-rt".into())
+            .spawn(move || rt_loop(fleet, shared, tx, step_s, max_steps, stop))
+            .map_err(|e| NodeError::Dds(format!("spawning the real-time thread: {e}")))?
+    };
+
+    let mut accepted = 0u64;
+    let mut rejected = [0u64; 6];
+    let mut last_warning = [None::<Instant>; 6];
+    let mut reject = |error: InputError, rejected: &mut [u64; 6]| {
+        let cause = error.cause();
+        rejected[cause] += 1;
+        if last_warning[cause].map_or(true, |t: Instant| t.elapsed() >= Duration::from_secs(1)) {
+            last_warning[cause] = Some(Instant::now());
+            eprintln!("freeplay: warning: input refused ({}; {} so far): {error}", InputError::CAUSES[cause], rejected[cause]);
+        }
+    };
+    let status_every = ((1.0 / settings.status_rate_hz) / step_s).max(1.0).round() as u64;
+    let mut last_status: Vec<Option<(FlutterState, bool, u32)>> = vec![None; names.len()];
+    let mut last_states: Vec<&'static str> = vec!["STABLE"; names.len()];
+    let mut latest: Vec<Option<Sample>> = vec![None; names.len()];
+    let mut next_diagnostics = Instant::now();
+    let diagnostics_period = Duration::from_secs_f64(1.0 / settings.diagnostics_rate_hz);
+    loop {
+        // Inputs: validate, then hand to the real-time thread.
+        while let Ok(Some((msg, _info))) = air_sub.take() {
+            match validator.validate_air_data(msg.true_airspeed_m_s, msg.air_density_kg_m3) {
+                Ok((airspeed, density)) => {
+                    shared.air.put(airspeed, density);
+                    accepted += 1;
+                }
+                Err(e) => reject(e, &mut rejected),
+            }
+        }
+        for (i, sub) in command_subs.iter().enumerate() {
+            while let Ok(Some((msg, _info))) = sub.take() {
+                match validator.validate_command(msg.deflection_rad) {
+                    Ok(deflection) => {
+                        shared.commands[i].put(deflection, 0.0);
+                        accepted += 1;
+                    }
+                    Err(e) => reject(e, &mut rejected),
+                }
+            }
+        }
+        // Outputs.
+        let mut received = 0;
+        loop {
+            let sample = match rx.recv_timeout(Duration::from_micros(500)) {
+                Ok(s) => s,
+                Err(RecvTimeoutError::Timeout) => break,
+                Err(RecvTimeoutError::Disconnected) => break,
+            };
+            received += 1;
+            let i = sample.surface;
+            let header = Header { stamp: stamp(start_ns, sample.sim_time_s), frame_id: names[i].clone() };
+            if sample.step % settings.state_decimation as u64 == 0 {
+                let state = AeroelasticState {
+                    header: header.clone(),
+                    step: sample.step,
+                    sim_time_s: sample.sim_time_s,
+                    true_airspeed_m_s: sample.airspeed_m_s,
+                    air_density_kg_m3: sample.density_kg_m3,
+                    reduced_velocity: sample.reduced_velocity,
+                    commanded_deflection_rad: sample.command_rad,
+                    pitch_rad: finite_or(sample.pitch_rad, 0.0),
+                    pitch_rate_rad_s: finite_or(sample.pitch_rate_rad_s, 0.0),
+                    plunge_m: finite_or(sample.plunge_m, 0.0),
+                    plunge_rate_m_s: finite_or(sample.plunge_rate_m_s, 0.0),
+                    induced_flow_m_s: finite_or(sample.induced_flow_m_s, 0.0),
+                };
+                if let Err(e) = outputs[i].state.publish(state) {
+                    eprintln!("freeplay: warning: publishing state: {e:?}");
+                }
+            }
+            let s = sample.status;
+            let key = (s.state, s.flag, s.period);
+            if last_status[i].map(|k| (k.0, k.2)) != Some((s.state, s.period)) {
+                println!(
+                    "t = {:8.3} s  {:<12} {:<9}{} flag {:<5}  airspeed {:6.2} m/s  amplitude {:7.3}°  frequency {:6.2} Hz  margin {:+.3}",
+                    sample.sim_time_s, names[i], s.state.name(), if s.period > 0 { format!(" p{}", s.period) } else { "   ".into() },
+                    if s.flag { "UP" } else { "down" }, sample.airspeed_m_s, s.amplitude_rad.to_degrees(), finite_or(s.frequency, 0.0), sample.flutter_margin
+                );
+            }
+            if last_status[i] != Some(key) || sample.step % status_every == 0 {
+                let changed = last_status[i].map(|k| k.1) != Some(s.flag);
+                last_status[i] = Some(key);
+                last_states[i] = s.state.name();
+                let status = FlutterStatus {
+                    header,
+                    step: sample.step,
+                    state: s.state as u8,
+                    flag: s.flag,
+                    amplitude_rad: finite_or(s.amplitude_rad, 0.0),
+                    frequency_hz: s.frequency,
+                    period: s.period,
+                    growth_rate_per_s: s.growth_rate,
+                    damping_ratio: s.damping_ratio,
+                    linear_flutter_airspeed_m_s: finite_or(sample.linear_flutter_airspeed_m_s, 0.0),
+                    flutter_margin: finite_or(sample.flutter_margin, 0.0),
+                };
+                if let Err(e) = outputs[i].status.publish(status) {
+                    eprintln!("freeplay: warning: publishing flutter status: {e:?}");
+                }
+                if changed || sample.step % status_every == 0 {
+                    if let Err(e) = outputs[i].flag.publish(msgs::Bool { data: s.flag }) {
+                        eprintln!("freeplay: warning: publishing the LCO flag: {e:?}");
+                    }
+                }
+            }
+            latest[i] = Some(sample);
+            if received > 4096 {
+                break;
+            }
+        }
+        if Instant::now() >= next_diagnostics {
+            next_diagnostics += diagnostics_period;
+            let load = |a: &AtomicU64| a.load(Ordering::Relaxed).to_string();
+            let rejected_total: u64 = rejected.iter().sum();
+            let status = names
+                .iter()
+                .enumerate()
+                .map(|(i, name)| {
+                    let mut values = vec![
+                        KeyValue { key: "steps".into(), value: load(&shared.steps) },
+                        KeyValue { key: "overruns".into(), value: load(&shared.overruns) },
+                        KeyValue { key: "worst_lateness_us".into(), value: load(&shared.worst_lateness_us) },
+                        KeyValue { key: "period_p50_us".into(), value: load(&shared.period_p50_us) },
+                        KeyValue { key: "period_p99_us".into(), value: load(&shared.period_p99_us) },
+                        KeyValue { key: "period_max_us".into(), value: load(&shared.period_max_us) },
+                        KeyValue { key: "inputs_accepted".into(), value: accepted.to_string() },
+                        KeyValue { key: "inputs_rejected".into(), value: rejected_total.to_string() },
+                        KeyValue { key: "queue_drops".into(), value: load(&shared.queue_drops) },
+                    ];
+                    for (cause, n) in InputError::CAUSES.iter().zip(rejected) {
+                        values.push(KeyValue { key: format!("rejected_{cause}"), value: n.to_string() });
+                    }
+                    if let Some(s) = &latest[i] {
+                        values.push(KeyValue { key: "state".into(), value: s.status.state.name().into() });
+                        values.push(KeyValue { key: "resets".into(), value: s.resets.to_string() });
+                    }
+                    let level = if rejected_total > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 { 1 } else { 0 };
+                    DiagnosticStatus { level, name: format!("{}: {name}", settings.name), message: last_states[i].to_string(), hardware_id: name.clone(), values }
+                })
+                .collect();
+            let now_ns = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0);
+            let array = DiagnosticArray { header: Header { stamp: msgs::Time::from_nanos(now_ns), frame_id: String::new() }, status };
+            if let Err(e) = diagnostics.publish(array) {
+                eprintln!("freeplay: warning: publishing diagnostics: {e:?}");
+            }
+        }
+        if shared.done.load(Ordering::Acquire) && received == 0 {
+            break;
+        }
+        if received == 0 {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    rt.join().map_err(|_| NodeError::Dds("the real-time thread panicked".into()))?;
+    Ok(RunSummary {
+        steps: shared.steps.load(Ordering::Relaxed),
+        overruns: shared.overruns.load(Ordering::Relaxed),
+        queue_drops: shared.queue_drops.load(Ordering::Relaxed),
+        inputs_accepted: accepted,
+        inputs_rejected: rejected.iter().sum(),
+        final_states: names.into_iter().zip(last_states).collect(),
+    })
+}

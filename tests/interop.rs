@@ -1,0 +1,185 @@
+//! The node against a DDS implementation no one here wrote: Eclipse Cyclone
+//! DDS (Python `cyclonedds` from PyPI, installed into .venv by
+//! launch-scripts/test.sh), on loopback, in a private ROS domain. The peer
+//! (tests/interop/cyclone_peer.py) publishes air data, with a NaN and a
+//! negative airspeed among them, and a command step, and records what the
+//! node publishes. This test then checks:
+//! - every accepted airspeed and the command show up in the state, and the
+//!   refused ones never do; nothing is NaN;
+//! - the states equal, bit for bit, an in-process `Fleet` given the same
+//!   inputs at the same steps;
+//! - the refusals are counted in /diagnostics;
+//! - flutter status and LCO flag arrive;
+//! - SIGINT stops the node cleanly within a second.
+//! Bounded in time; every process is ended by PID.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use freeplay::surface::{Fleet, FleetSpec};
+
+const LOOPBACK: &str = r#"<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>"#;
+
+fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("FREEPLAY_PYTHON") {
+        return p.into();
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")
+}
+
+/// Ends a child by PID on drop (a failing assertion must not leak processes).
+struct Guard(Child);
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn interrupt(child: &Child) {
+    // SAFETY: sending a signal to our own child process.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+}
+
+#[test]
+fn node_interoperates_with_cyclone_dds() {
+    let py = python();
+    let check = Command::new(&py).args(["-c", "import cyclonedds"]).output();
+    assert!(
+        matches!(&check, Ok(o) if o.status.success()),
+        "the Cyclone DDS peer needs {} with `cyclonedds` (run launch-scripts/test.sh, or set FREEPLAY_PYTHON)",
+        py.display()
+    );
+    let domain = (20 + std::process::id() % 150).to_string();
+    let dir = std::env::temp_dir().join(format!("freeplay-interop-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--no-record"])
+        .env("ROS_DOMAIN_ID", &domain)
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("RUST_LOG", "error")
+        .stdout(log("node.out"))
+        .stderr(log("node.err"))
+        .spawn()
+        .expect("the node starts");
+    let mut node = Guard(node);
+    let peer = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/cyclone_peer.py"))
+        .args(["--domain", &domain, "--out"])
+        .arg(dir.join("peer.json"))
+        .env("CYCLONEDDS_URI", LOOPBACK)
+        .stdout(log("peer.out"))
+        .stderr(log("peer.err"))
+        .spawn()
+        .expect("the peer starts");
+    let mut peer = Guard(peer);
+    let started = Instant::now();
+    let peer_status = loop {
+        if let Some(status) = peer.0.try_wait().unwrap() {
+            break status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "the peer did not finish in 60 s");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let peer_err = std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default();
+    assert!(peer_status.success(), "peer failed: {peer_err}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("peer.json")).unwrap()).expect("the peer writes JSON");
+
+    // Clean shutdown on SIGINT.
+    interrupt(&node.0);
+    let stopping = Instant::now();
+    let status = loop {
+        if let Some(status) = node.0.try_wait().unwrap() {
+            break status;
+        }
+        assert!(stopping.elapsed() < Duration::from_secs(2), "the node did not stop within 2 s of SIGINT");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
+    assert!(status.success(), "node exit status {status:?}: {node_err}");
+    assert!(node_err.contains("input refused (airspeed_not_finite"), "the refusal is logged: {node_err}");
+    assert!(stopping.elapsed() < Duration::from_secs(1), "stopped in {:?}", stopping.elapsed());
+
+    let states = report["states"].as_array().unwrap();
+    assert!(states.len() > 1000, "only {} states arrived", states.len());
+    let field = |s: &serde_json::Value, k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+    for s in states {
+        for k in ["airspeed", "density", "command", "pitch", "plunge", "sim_time_s"] {
+            assert!(field(s, k).is_finite(), "{k} not finite in {s}");
+        }
+        assert_eq!(s["frame_id"], "stabilator");
+        let step = s["step"].as_u64().unwrap();
+        assert_eq!(field(s, "sim_time_s"), step as f64 * 1e-3, "sim_time_s = step·Δt exactly");
+    }
+    let airspeeds: std::collections::BTreeSet<u64> = states.iter().map(|s| field(s, "airspeed") as u64).collect();
+    assert_eq!(airspeeds.into_iter().collect::<Vec<_>>(), vec![30, 40, 60, 70], "initial, then each accepted airspeed; never NaN or -5");
+    assert!(states.iter().any(|s| field(s, "command") == 0.02));
+
+    // Bit for bit against the same fleet in process, inputs at the same steps.
+    let mut received: Vec<(u64, f64, f64, f64)> = states
+        .iter()
+        .map(|s| (s["step"].as_u64().unwrap(), field(s, "airspeed"), field(s, "command"), field(s, "pitch")))
+        .collect();
+    received.sort_by_key(|r| r.0);
+    received.dedup_by_key(|r| r.0);
+    let reference = Fleet::new(FleetSpec::default()).unwrap();
+    let density = FleetSpec::default().scaling.reference_density_kg_m3;
+    let simulate = |changes: &[(u64, f64, f64)], until: u64| -> Vec<f64> {
+        let mut fleet = reference.clone();
+        let mut pitch = Vec::with_capacity(until as usize + 1);
+        let mut next = 0;
+        for k in 0..=until {
+            while next < changes.len() && changes[next].0 == k {
+                let (_, airspeed, command) = changes[next];
+                fleet.apply_air_data(airspeed, density);
+                fleet.apply_command(0, command);
+                next += 1;
+            }
+            fleet.step(k, |s| pitch.push(s.pitch_rad));
+        }
+        pitch
+    };
+    // Each change of (airspeed, command) took effect at some step in
+    // (last received with the old value, first received with the new]; the
+    // exact one is the one that reproduces the received pitch.
+    let mut changes: Vec<(u64, f64, f64)> = Vec::new();
+    for w in received.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        if (a.1, a.2) != (b.1, b.2) {
+            let check_until = received.iter().find(|r| r.0 > b.0).map_or(b.0, |r| r.0);
+            let found = (a.0 + 1..=b.0).find(|&c| {
+                let mut trial = changes.clone();
+                trial.push((c, b.1, b.2));
+                let pitch = simulate(&trial, check_until);
+                received.iter().filter(|r| r.0 <= check_until).all(|r| pitch[r.0 as usize].to_bits() == r.3.to_bits())
+            });
+            let c = found.unwrap_or_else(|| panic!("no step in {}..={} reproduces the node after the change to {:?}", a.0 + 1, b.0, (b.1, b.2)));
+            changes.push((c, b.1, b.2));
+        }
+    }
+    let last = received.last().unwrap().0;
+    let pitch = simulate(&changes, last);
+    for r in &received {
+        assert_eq!(pitch[r.0 as usize].to_bits(), r.3.to_bits(), "pitch differs at step {}", r.0);
+    }
+
+    // Refusals counted, statuses and flags delivered.
+    let diagnostics = report["diagnostics"].as_array().unwrap();
+    let last_diag = diagnostics.last().expect("diagnostics arrive");
+    let value = |k: &str| last_diag["values"][k].as_str().unwrap().parse::<u64>().unwrap();
+    assert!(value("rejected_airspeed_not_finite") >= 1);
+    assert!(value("rejected_airspeed_negative") >= 1);
+    assert!(value("inputs_rejected") >= 2);
+    assert!(value("inputs_accepted") >= 4);
+    assert!(value("steps") > 1000);
+    assert!(!report["statuses"].as_array().unwrap().is_empty(), "flutter status arrives");
+    assert!(!report["flags"].as_array().unwrap().is_empty(), "the LCO flag arrives");
+    let vf = report["statuses"][0]["vf"].as_f64().unwrap();
+    assert!((vf - 87.4).abs() < 1.0, "linear flutter airspeed {vf} m/s (MODEL.md §6: about 87)");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
