@@ -1,28 +1,51 @@
 #!/usr/bin/env bash
-# The main job. Until the live ROS 2 node lands (issue 3), this runs the
-# offline model through the nonlinear flutter boundary of the thesis' cubic
-# section: the linear flutter speed, then one time history per airspeed,
-# showing rest below the onset and limit-cycle oscillation above it.
-# --quick shortens the runs (used by the test script as a smoke).
+# The main job: the live node on its built-in default surface (a stabilator
+# with 0.3° of free play), driven through a flight-test airspeed profile that
+# crosses the nonlinear flutter speed, with stick raps to excite it. The node
+# prints a line per detector state change (airspeed, state, amplitude,
+# frequency, flutter margin): watch the flag go up as the airspeed passes the
+# LCO onset, well below the linear flutter airspeed (≈ 87 m/s).
+#
+# DDS stays on loopback, in its own domain. --quick shortens the profile (the
+# test script's smoke). --offline runs the offline analyses instead.
+# MCAP recording lands with issue 4; nothing is recorded yet.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-duration=3e5
-[ "${1:-}" = "--quick" ] && duration=3e4
 cargo build --release --quiet
 bin=target/release/freeplay
 
-$bin flutter
-echo
-echo "Cubic pitch spring C1 = 0.01, C3 = 50 (thesis 'user defined'), θ(0) = −3°, τ to $duration:"
-printf '  %-6s %-10s %-14s %s\n' "V" "state" "amplitude/°" "fixed points"
-for v in 1.00 1.10 1.12 1.13 1.17 1.30 1.60 2.00; do
-  $bin simulate --stiffness cubic:0.01,50 --speed "$v" --duration "$duration" --json \
-    | FREEPLAY_V="$v" python3 -c '
-import json, os, sys
-d = json.load(sys.stdin)
-s = d["steady"]
-n = len(s["pitch_peaks"])
-state = "rest" if n == 1 else ("LCO p%d" % (n // 2) if n <= 16 else "irregular")
-print("  %-6s %-10s %-14.4f %d" % (os.environ["FREEPLAY_V"], state, s["amplitude"] * 57.29577951308232, n))
-'
-done
+if [ "${1:-}" = "--offline" ]; then
+  $bin flutter
+  for v in 1.00 1.12 1.13 1.17 1.30 2.00; do
+    $bin simulate --stiffness cubic:0.01,50 --speed "$v" --duration 3e4 --until-steady | sed -n '1p;5,6p'
+  done
+  exit 0
+fi
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-73}"
+if [ "${1:-}" = "--quick" ]; then
+  profile="hold:30:1,ramp:30:75:15,hold:75:2"
+  raps="--command pulse:0.5:0.05:1 --command pulse:2.5:0.05:1"
+else
+  profile="hold:30:4,ramp:30:80:1.5,hold:80:6"
+  raps=""
+  for t in 2 8 14 20 26 32 38; do raps="$raps --command pulse:$t:0.05:1"; done
+fi
+total=$(python3 -c "
+segs='$profile'.split(',')
+t=0
+for s in segs:
+    f=s.split(':')
+    t+= float(f[2]) if f[0]=='hold' else abs(float(f[2])-float(f[1]))/float(f[3])
+print(int(t)+3)")
+
+echo "freeplay demo: node + flight-test driver (profile $profile), DDS on loopback, domain $ROS_DOMAIN_ID"
+$bin run --no-record --duration "$total" &
+node=$!
+trap 'kill -INT $node 2>/dev/null || true' EXIT
+sleep 1
+# shellcheck disable=SC2086
+$bin drive --profile "$profile" $raps
+wait $node
+trap - EXIT
