@@ -35,6 +35,9 @@ fi
 log "benchmark smoke (figures not meaningful)"
 timeout 300 target/release/freeplay bench --quick --python "$FREEPLAY_PYTHON"
 
+log "node benchmark smoke (figures not meaningful)"
+timeout 300 bash launch-scripts/bench-node.sh --quick
+
 log "demo smoke"
 timeout 300 bash launch-scripts/demo.sh --quick
 

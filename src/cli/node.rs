@@ -52,6 +52,9 @@ pub struct RunArgs {
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// Write the run's summary (steps, overruns, period percentiles, …) as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub summary_json: Option<PathBuf>,
 }
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
@@ -86,6 +89,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         summary.steps, summary.overruns, summary.queue_drops, summary.inputs_accepted, summary.inputs_rejected,
         summary.final_states.iter().map(|(n, s)| format!("{n} {s}")).collect::<Vec<_>>().join(", ")
     );
+    eprintln!(
+        "freeplay: step period p50 {} µs, p99 {} µs, max {} µs; worst lateness {} µs",
+        summary.period_p50_us, summary.period_p99_us, summary.period_max_us, summary.worst_lateness_us
+    );
+    if let Some(path) = &args.summary_json {
+        std::fs::write(path, serde_json::to_string_pretty(&summary)?).with_context(|| format!("writing {}", path.display()))?;
+    }
     Ok(())
 }
 

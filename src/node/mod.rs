@@ -178,7 +178,30 @@ struct Shared {
     period_p99_us: AtomicU64,
     period_max_us: AtomicU64,
     queue_drops: AtomicU64,
+    // Whole-run period percentiles, written once when the loop ends.
+    run_p50_us: AtomicU64,
+    run_p99_us: AtomicU64,
+    run_max_us: AtomicU64,
     done: AtomicBool,
+}
+
+/// (p50, p99, max) of a µs histogram holding `count` periods.
+fn percentiles(histogram: &[u32], count: u64) -> (u64, u64, u64) {
+    let (mut seen, mut p50, mut p99, mut max) = (0u64, None, None, 0);
+    for (us, &n) in histogram.iter().enumerate() {
+        if n == 0 {
+            continue;
+        }
+        seen += n as u64;
+        if p50.is_none() && seen * 2 >= count {
+            p50 = Some(us as u64);
+        }
+        if p99.is_none() && seen * 100 >= count * 99 {
+            p99 = Some(us as u64);
+        }
+        max = us as u64;
+    }
+    (p50.unwrap_or(0), p99.unwrap_or(0), max)
 }
 
 /// What a run did, for the caller's summary.
@@ -186,6 +209,11 @@ struct Shared {
 pub struct RunSummary {
     pub steps: u64,
     pub overruns: u64,
+    /// Step period over the whole run, µs.
+    pub period_p50_us: u64,
+    pub period_p99_us: u64,
+    pub period_max_us: u64,
+    pub worst_lateness_us: u64,
     pub queue_drops: u64,
     pub inputs_accepted: u64,
     pub inputs_rejected: u64,
@@ -196,6 +224,8 @@ const HISTOGRAM_US: usize = 20_000;
 
 fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<Sample>, step_s: f64, max_steps: Option<u64>, stop: Arc<AtomicBool>) {
     let mut histogram = vec![0u32; HISTOGRAM_US + 1]; // allocated before the loop
+    let mut whole_run = vec![0u32; HISTOGRAM_US + 1];
+    let mut whole_count = 0u64;
     let mut seen_air = 0u64;
     let mut seen_commands = vec![0u64; shared.commands.len()];
     let start = Instant::now();
@@ -214,7 +244,9 @@ fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<Sample>, ste
         if k > 0 {
             let period_us = (woke - previous).as_micros().min(HISTOGRAM_US as u128) as usize;
             histogram[period_us] += 1;
+            whole_run[period_us] += 1;
             window_count += 1;
+            whole_count += 1;
             if lateness_us as f64 > step_s * 1e6 {
                 shared.overruns.fetch_add(1, Ordering::Relaxed);
             }
@@ -242,27 +274,18 @@ fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<Sample>, ste
         shared.steps.store(k, Ordering::Relaxed);
         // Percentiles once a second from the histogram (no allocation).
         if window_count >= (1.0 / step_s) as u64 {
-            let (mut seen, mut p50, mut p99, mut max) = (0u64, 0, 0, 0);
-            for (us, &n) in histogram.iter().enumerate() {
-                if n == 0 {
-                    continue;
-                }
-                seen += n as u64;
-                if p50 == 0 && seen * 2 >= window_count {
-                    p50 = us;
-                }
-                if p99 == 0 && seen * 100 >= window_count * 99 {
-                    p99 = us;
-                }
-                max = us;
-            }
-            shared.period_p50_us.store(p50 as u64, Ordering::Relaxed);
-            shared.period_p99_us.store(p99 as u64, Ordering::Relaxed);
-            shared.period_max_us.store(max as u64, Ordering::Relaxed);
+            let (p50, p99, max) = percentiles(&histogram, window_count);
+            shared.period_p50_us.store(p50, Ordering::Relaxed);
+            shared.period_p99_us.store(p99, Ordering::Relaxed);
+            shared.period_max_us.store(max, Ordering::Relaxed);
             histogram.iter_mut().for_each(|n| *n = 0);
             window_count = 0;
         }
     }
+    let (p50, p99, max) = percentiles(&whole_run, whole_count);
+    shared.run_p50_us.store(p50, Ordering::Relaxed);
+    shared.run_p99_us.store(p99, Ordering::Relaxed);
+    shared.run_max_us.store(max, Ordering::Relaxed);
     shared.done.store(true, Ordering::Release);
 }
 
@@ -483,6 +506,10 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
     Ok(RunSummary {
         steps: shared.steps.load(Ordering::Relaxed),
         overruns: shared.overruns.load(Ordering::Relaxed),
+        period_p50_us: shared.run_p50_us.load(Ordering::Relaxed),
+        period_p99_us: shared.run_p99_us.load(Ordering::Relaxed),
+        period_max_us: shared.run_max_us.load(Ordering::Relaxed),
+        worst_lateness_us: shared.worst_lateness_us.load(Ordering::Relaxed),
         queue_drops: shared.queue_drops.load(Ordering::Relaxed),
         inputs_accepted: accepted,
         inputs_rejected: rejected.iter().sum(),

@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Benchmarks of the live node (issue 3), printed as a markdown table:
+#  1. loop timing at 1 kHz over 60 s, idle: step period p50/p99/max, overruns;
+#  2. latency from an airspeed published by an Eclipse Cyclone DDS peer to
+#     the first state reflecting it, received by the peer (1000 samples);
+#  3. capacity: the largest number of surfaces stepped at 1 kHz with no
+#     overrun (state decimated to 1 Hz), over 10 s each.
+# --quick: 5 s, 200 samples, two capacity points (the CI smoke).
+# DDS stays on loopback. Needs .venv (launch-scripts/test.sh makes it).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --quiet
+bin=target/release/freeplay
+py=${FREEPLAY_PYTHON:-.venv/bin/python}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-91}
+export CYCLONEDDS_URI='<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>'
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+timing_s=60; samples=1000; capacity="250 500 1000 2000 4000 8000"; capacity_s=10
+if [ "${1:-}" = "--quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; fi
+
+field() { python3 -c "import json,sys; print(json.load(open('$1'))['$2'])"; }
+
+# 1. Loop timing.
+$bin run --no-record --duration "$timing_s" --summary-json "$tmp/timing.json" > /dev/null 2>&1
+# 2. Latency.
+$bin run --no-record --duration $((samples / 100 + 15)) > /dev/null 2>&1 &
+node=$!
+"$py" launch-scripts/latency_peer.py --domain "$ROS_DOMAIN_ID" --samples "$samples" > "$tmp/latency.json"
+kill -INT "$node" 2>/dev/null || true
+wait "$node" || true
+# 3. Capacity.
+best=0; rows=""
+for n in $capacity; do
+  python3 - "$n" > "$tmp/cap.toml" <<'PY'
+import sys
+n = int(sys.argv[1])
+print("[node]\nstate_decimation = 1000\nstatus_rate_hz = 1.0\nqueue_capacity = 1048576\n")
+for i in range(n):
+    print(f'[[fleet.surfaces]]\nname = "s{i}"\nstiffness = "freeplay:{0.05 + 0.95 * i / max(n - 1, 1):.4f}"\ntheta0_deg = 1.0\n')
+PY
+  $bin run --no-record --config "$tmp/cap.toml" --duration "$capacity_s" --summary-json "$tmp/cap.json" > /dev/null 2>&1
+  over=$(field "$tmp/cap.json" overruns); p99=$(field "$tmp/cap.json" period_p99_us); drops=$(field "$tmp/cap.json" queue_drops)
+  rows="$rows| $n surfaces | $over overruns, period p99 $p99 µs, $drops queue drops |\n"
+  [ "$over" = "0" ] && best=$n
+done
+
+echo "## Node benchmarks ($(date -u +%Y-%m-%d), $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs))"
+echo
+echo "| figure | measured | target |"
+echo "|---|---|---|"
+echo "| loop at 1 kHz, ${timing_s} s idle: step period p50 / p99 / max | $(field "$tmp/timing.json" period_p50_us) / $(field "$tmp/timing.json" period_p99_us) / $(field "$tmp/timing.json" period_max_us) µs, $(field "$tmp/timing.json" overruns) overruns, worst lateness $(field "$tmp/timing.json" worst_lateness_us) µs | p99 ≤ 100 µs error, no overrun |"
+echo "| airspeed (Cyclone peer) → first state reflecting it (peer), $(field "$tmp/latency.json" measured) of $samples samples | p50 $(field "$tmp/latency.json" p50_ms) ms, p99 $(field "$tmp/latency.json" p99_ms) ms | p99 ≤ 3 ms |"
+echo "| capacity at 1 kHz, no overrun (${capacity_s} s each) | $best surfaces | ≥ 1000 (aim 10,000) |"
+echo
+printf "%b" "$rows" | sed 's/^/  /'
