@@ -17,7 +17,10 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-91}
 export CYCLONEDDS_URI='<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>'
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-timing_s=60; samples=1000; capacity="250 500 1000 2000 4000 8000"; capacity_s=10
+timing_s=60; samples=1000; capacity="250 500 1000 2000 3000"; capacity_s=10
+# Every surface has four DDS endpoints with their own sockets (about five
+# descriptors a surface): the open-file limit caps the sweep.
+ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
 if [ "${1:-}" = "--quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; fi
 
 field() { python3 -c "import json,sys; print(json.load(open('$1'))['$2'])"; }
@@ -40,10 +43,14 @@ print("[node]\nstate_decimation = 1000\nstatus_rate_hz = 1.0\nqueue_capacity = 1
 for i in range(n):
     print(f'[[fleet.surfaces]]\nname = "s{i}"\nstiffness = "freeplay:{0.05 + 0.95 * i / max(n - 1, 1):.4f}"\ntheta0_deg = 1.0\n')
 PY
-  $bin run --no-record --config "$tmp/cap.toml" --duration "$capacity_s" --summary-json "$tmp/cap.json" > /dev/null 2>&1
+  rm -f "$tmp/cap.json"
+  if ! $bin run --no-record --config "$tmp/cap.toml" --duration "$capacity_s" --summary-json "$tmp/cap.json" > /dev/null 2> "$tmp/cap.err"; then
+    rows="$rows| $n surfaces | did not start: $(tail -1 "$tmp/cap.err") (open-file limit $(ulimit -n)) |\n"
+    continue
+  fi
   over=$(field "$tmp/cap.json" overruns); p99=$(field "$tmp/cap.json" period_p99_us); drops=$(field "$tmp/cap.json" queue_drops)
   rows="$rows| $n surfaces | $over overruns, period p99 $p99 µs, $drops queue drops |\n"
-  [ "$over" = "0" ] && best=$n
+  if [ "$over" = "0" ]; then best=$n; fi
 done
 
 echo "## Node benchmarks ($(date -u +%Y-%m-%d), $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs))"

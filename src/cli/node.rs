@@ -79,7 +79,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     let stop = stop_flag();
     let surfaces: Vec<String> = config.fleet.surfaces.iter().map(|s| s.name.clone()).collect();
-    eprintln!("freeplay: node `{}` stepping {} surface(s) at {} Hz: {}", config.node.name, surfaces.len(), config.fleet.step_rate_hz, surfaces.join(", "));
+    let listed = if surfaces.len() > 5 { format!("{}, … ({} more)", surfaces[..5].join(", "), surfaces.len() - 5) } else { surfaces.join(", ") };
+    eprintln!("freeplay: node `{}` stepping {} surface(s) at {} Hz: {listed}", config.node.name, surfaces.len(), config.fleet.step_rate_hz);
     let summary = freeplay::node::run(config, args.duration, stop).map_err(|e| match e {
         freeplay::node::NodeError::Config(msg) => anyhow::Error::from(UsageError(msg)),
         other => anyhow::Error::from(other),

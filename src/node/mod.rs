@@ -4,7 +4,8 @@
 //!
 //! Threads:
 //! - **real time** (`rt_loop`): owns the fleet, sleeps to absolute
-//!   monotonic deadlines, picks up the latest inputs from atomic slots (no
+//!   monotonic deadlines (SCHED_FIFO when permitted, no timer slack, the last
+//!   150 µs spent spinning), picks up the latest inputs from atomic slots (no
 //!   lock), steps, and hands samples to a bounded queue (`try_send`; a full
 //!   queue counts a drop, never waits). Its timing statistics live in a
 //!   histogram preallocated before the loop and are exported through atomics.
@@ -222,7 +223,40 @@ pub struct RunSummary {
 
 const HISTOGRAM_US: usize = 20_000;
 
+/// Asks for real-time scheduling (SCHED_FIFO) for the calling thread. Not
+/// having it (no CAP_SYS_NICE) is reported, not fatal: the loop still keeps
+/// time, only with more jitter when the machine is busy.
+fn request_realtime_priority(priority: i32) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: priority };
+        // SAFETY: plain syscall on the current thread with a valid parameter.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error().to_string())
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = priority;
+        Err("not supported on this platform".into())
+    }
+}
+
 fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<Sample>, step_s: f64, max_steps: Option<u64>, stop: Arc<AtomicBool>) {
+    if let Err(reason) = request_realtime_priority(50) {
+        eprintln!("freeplay: note: no real-time priority for the step loop ({reason}); timing will jitter under load");
+    }
+    // Wake-up precision: no timer slack (the default 50 µs is added to every
+    // sleep), and the last SPIN of each wait spent polling the clock.
+    #[cfg(target_os = "linux")]
+    // SAFETY: prctl on the current thread with a plain integer argument.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+    }
+    const SPIN: Duration = Duration::from_micros(150);
     let mut histogram = vec![0u32; HISTOGRAM_US + 1]; // allocated before the loop
     let mut whole_run = vec![0u32; HISTOGRAM_US + 1];
     let mut whole_count = 0u64;
@@ -235,8 +269,11 @@ fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<Sample>, ste
     while !stop.load(Ordering::Relaxed) && max_steps.map_or(true, |m| k < m) {
         let deadline = start + Duration::from_secs_f64(k as f64 * step_s);
         let now = Instant::now();
-        if deadline > now {
-            std::thread::sleep(deadline - now);
+        if deadline > now + SPIN {
+            std::thread::sleep(deadline - now - SPIN);
+        }
+        while Instant::now() < deadline {
+            std::hint::spin_loop();
         }
         let woke = Instant::now();
         let lateness_us = woke.saturating_duration_since(deadline).as_micros() as u64;
