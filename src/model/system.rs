@@ -79,45 +79,10 @@ impl LinearModel {
         params.validate()?;
         let inflow = PetersInflow::new(params.inflow_states)?;
         let a_inv = inflow.a_inverse()?;
-        let n = params.inflow_states;
-        let size = n + STRUCTURAL_STATES;
-        let rows = StructuralRows::new(params, v);
-        let mut a0 = DMatrix::<f64>::zeros(size, size);
-        a0[(0, 2)] = 1.0;
-        a0[(1, 3)] = 1.0;
-        for r in 0..2 {
-            for c in 0..4 {
-                a0[(2 + r, c)] = rows.state[r][c];
-            }
-            for k in 0..n {
-                // λ̄₀ = ½ Σ bₖ λ̄ₖ.
-                a0[(2 + r, 4 + k)] = rows.lambda0[r] * 0.5 * inflow.b[k];
-            }
-        }
-        // Inflow rows: λ̄′ = [A]⁻¹({c} q − V λ̄), q = h̄″ + Vθ′ + (½ − a)θ″.
-        let half_minus_a = 0.5 - params.a;
-        let mut q_row = DVector::<f64>::zeros(size);
-        for c in 0..size {
-            q_row[c] = a0[(2, c)] + half_minus_a * a0[(3, c)];
-        }
-        q_row[3] += v;
-        let a_inv_c = &a_inv * &inflow.c;
-        for i in 0..n {
-            for c in 0..size {
-                a0[(4 + i, c)] = a_inv_c[i] * q_row[c];
-            }
-            for k in 0..n {
-                a0[(4 + i, 4 + k)] -= v * a_inv[(i, k)];
-            }
-        }
-        let mut ell = DVector::<f64>::zeros(size);
-        ell[2] = rows.spring[0];
-        ell[3] = rows.spring[1];
-        let q_spring = rows.spring[0] + half_minus_a * rows.spring[1];
-        for i in 0..n {
-            ell[4 + i] = a_inv_c[i] * q_spring;
-        }
-        Ok(Self { a0, ell })
+        // λ̄₀ = ½ Σ bₖ λ̄ₖ; λ̄′ = [A]⁻¹({c} q − V λ̄).
+        let weights: Vec<f64> = inflow.b.iter().map(|b| 0.5 * b).collect();
+        let input: Vec<f64> = (&a_inv * &inflow.c).iter().copied().collect();
+        Ok(Self::assemble(params, v, &weights, &input, |i, k| a_inv[(i, k)]))
     }
 
     /// A₀(V) and ℓ(V) in the block-modal inflow coordinates of [`Section`]
@@ -129,6 +94,13 @@ impl LinearModel {
         params.validate()?;
         let inflow = PetersInflow::new(params.inflow_states)?;
         let basis = ModalBasis::new(&inflow)?;
+        let block = basis.block_matrix();
+        Ok(Self::assemble(params, v, &basis.lambda0_weight, &basis.input, |i, k| block[(i, k)]))
+    }
+
+    /// The assembly both realisations share: λ̄₀ = `weights`·z and
+    /// z′ = `input`·q − V·`block`·z, with q = h̄″ + Vθ′ + (½ − a)θ″.
+    fn assemble(params: &SectionParams, v: f64, weights: &[f64], input: &[f64], block: impl Fn(usize, usize) -> f64) -> Self {
         let n = params.inflow_states;
         let size = n + STRUCTURAL_STATES;
         let rows = StructuralRows::new(params, v);
@@ -141,7 +113,7 @@ impl LinearModel {
                 a0[(2 + r, c)] = rows.state[r][c];
             }
             for k in 0..n {
-                a0[(2 + r, 4 + k)] = rows.lambda0[r] * basis.lambda0_weight[k];
+                a0[(2 + r, 4 + k)] = rows.lambda0[r] * weights[k];
             }
         }
         let mut q_row = DVector::<f64>::zeros(size);
@@ -149,26 +121,22 @@ impl LinearModel {
             q_row[c] = a0[(2, c)] + half_minus_a * a0[(3, c)];
         }
         q_row[3] += v;
-        for j in 0..n {
+        for i in 0..n {
             for c in 0..size {
-                a0[(4 + j, c)] = basis.input[j] * q_row[c];
+                a0[(4 + i, c)] = input[i] * q_row[c];
             }
-            a0[(4 + j, 4 + j)] -= v * basis.diag[j];
-            if j + 1 < n {
-                a0[(4 + j, 5 + j)] -= v * basis.upper[j];
-            }
-            if j > 0 {
-                a0[(4 + j, 3 + j)] -= v * basis.lower[j];
+            for k in 0..n {
+                a0[(4 + i, 4 + k)] -= v * block(i, k);
             }
         }
         let mut ell = DVector::<f64>::zeros(size);
         ell[2] = rows.spring[0];
         ell[3] = rows.spring[1];
         let q_spring = rows.spring[0] + half_minus_a * rows.spring[1];
-        for j in 0..n {
-            ell[4 + j] = basis.input[j] * q_spring;
+        for i in 0..n {
+            ell[4 + i] = input[i] * q_spring;
         }
-        Ok(Self { a0, ell })
+        Self { a0, ell }
     }
 
     /// The Jacobian A₀ + s·ℓ e_θᵀ of the system linearised with spring slope `s`.
