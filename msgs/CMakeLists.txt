@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SurfaceCommand.msg"
   "msg/AeroelasticState.msg"
   "msg/FlutterStatus.msg"
+  "msg/InputEvent.msg"
   DEPENDENCIES std_msgs
 )
 

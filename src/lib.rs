@@ -20,6 +20,11 @@
 //!   RK4, detector and validated inputs, one fixed step at a time.
 //! - [`node`]: the ROS 2 adapter (ros2-client): real-time thread, inputs,
 //!   publishers, diagnostics. The only module that touches DDS.
+//! - [`output`]: which messages each sample makes (state, flutter status,
+//!   LCO flag): one code path for the node and for replay.
+//! - [`record`]: the MCAP recorder (its own thread, bounded queue) and
+//!   [`record::replay`], which re-simulates a recording and compares every
+//!   output bit for bit.
 //! - [`msgs`]: Rust mirrors of the ROS 2 messages, with their `.msg` text.
 //! - [`error`]: the one error type of the library.
 //!
@@ -33,6 +38,8 @@ pub mod integrate;
 pub mod model;
 pub mod msgs;
 pub mod node;
+pub mod output;
+pub mod record;
 pub mod surface;
 
 pub use error::{Error, Result};

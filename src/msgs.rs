@@ -81,6 +81,22 @@ pub struct FlutterStatus {
     pub flutter_margin: f64,
 }
 
+/// `freeplay_msgs/InputEvent` (recorded only).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct InputEvent {
+    pub header: Header,
+    pub step: u64,
+    pub kind: u8,
+    pub true_airspeed_m_s: f64,
+    pub air_density_kg_m3: f64,
+    pub deflection_rad: f64,
+}
+
+impl InputEvent {
+    pub const AIR_DATA: u8 = 0;
+    pub const COMMAND: u8 = 1;
+}
+
 /// `std_msgs/Bool`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Bool {
@@ -115,7 +131,7 @@ pub struct DiagnosticArray {
 macro_rules! ros_message {
     ($($t:ty),*) => { $(impl ros2_client::Message for $t {})* };
 }
-ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, Bool, DiagnosticArray);
+ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, DiagnosticArray);
 
 /// The `.msg` text of every type, by full name (`pkg/msg/Type`).
 pub const DEFINITIONS: &[(&str, &str)] = &[
@@ -123,6 +139,7 @@ pub const DEFINITIONS: &[(&str, &str)] = &[
     ("freeplay_msgs/msg/SurfaceCommand", include_str!("../msgs/msg/SurfaceCommand.msg")),
     ("freeplay_msgs/msg/AeroelasticState", include_str!("../msgs/msg/AeroelasticState.msg")),
     ("freeplay_msgs/msg/FlutterStatus", include_str!("../msgs/msg/FlutterStatus.msg")),
+    ("freeplay_msgs/msg/InputEvent", include_str!("../msgs/msg/InputEvent.msg")),
     ("std_msgs/msg/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
     ("builtin_interfaces/msg/Time", "int32 sec\nuint32 nanosec\n"),
     ("std_msgs/msg/Bool", "bool data\n"),

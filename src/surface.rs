@@ -18,7 +18,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::analysis::linear::{flutter_analysis, FlutterSearch};
+use crate::analysis::linear::{flutter_speed, FlutterSearch};
 use crate::detect::{Detector, DetectorConfig, FlutterState, Status};
 use crate::error::{Error, Result};
 use crate::integrate::Rk4;
@@ -174,7 +174,7 @@ impl FlutterTable {
         for i in 0..n {
             let m = lo * (hi / lo).powf(i as f64 / (n - 1) as f64);
             let p = SectionParams { mu: m, ..*params };
-            let v = flutter_analysis(&p, slope, &search)?.flutter_speed.unwrap_or(f64::INFINITY);
+            let v = flutter_speed(&p, slope, &search)?.unwrap_or(f64::INFINITY);
             mu.push(m);
             airspeed.push(scaling.airspeed_m_s(v));
         }
@@ -253,6 +253,11 @@ impl Surface {
     fn apply_command(&mut self, command_rad: f64) {
         self.command_rad = command_rad;
         self.section.set_command(command_rad, &self.x);
+    }
+
+    /// Linear flutter airspeed at `density_kg_m3` (from the tabulated V_f(μ)).
+    pub fn linear_flutter_airspeed_m_s(&self, density_kg_m3: f64) -> f64 {
+        self.flutter.at(self.scaling.mass_ratio(self.mu_ref, density_kg_m3))
     }
 
     /// The sample at the start of step `k`, then advances over step k.

@@ -118,6 +118,10 @@ fn every_message_matches_its_msg_file() {
             flutter_margin: 0.25,
         },
     );
+    check(
+        "freeplay_msgs/msg/InputEvent",
+        &InputEvent { header: header(), step: 99, kind: InputEvent::COMMAND, true_airspeed_m_s: 0.5, air_density_kg_m3: 1.1, deflection_rad: 0.02 },
+    );
     check("std_msgs/msg/Bool", &Bool { data: true });
     check(
         "diagnostic_msgs/msg/DiagnosticArray",

@@ -118,6 +118,33 @@ pub fn flutter_analysis(params: &SectionParams, slope: f64, search: &FlutterSear
     Ok(FlutterAnalysis { spring_slope: slope, flutter_speed, flutter_frequency, divergence_speed, search: *search })
 }
 
+/// Only the flutter speed (no divergence search, stops at the first
+/// crossing): what the node's V_f(μ) table needs, at a fraction of the cost of
+/// [`flutter_analysis`], which sweeps det J all the way to `max_speed`.
+pub fn flutter_speed(params: &SectionParams, slope: f64, search: &FlutterSearch) -> Result<Option<f64>> {
+    params.validate()?;
+    let unstable = |v: f64| -> Result<bool> { Ok(oscillatory_growth(params, v, slope)?.0 > 0.0) };
+    let steps = (search.max_speed / search.step).round() as usize;
+    let mut previous = search.step;
+    for i in 2..=steps {
+        let v = i as f64 * search.step;
+        if unstable(v)? {
+            let (mut lo, mut hi) = (previous, v);
+            while hi - lo > search.tolerance {
+                let mid = 0.5 * (lo + hi);
+                if unstable(mid)? {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            return Ok(Some(0.5 * (lo + hi)));
+        }
+        previous = v;
+    }
+    Ok(None)
+}
+
 /// Static equilibria of the nonlinear section at reduced velocity `v` with
 /// command θ_c: at rest the inflow vanishes and the structural rows reduce
 /// to μr² M(θ − θ_c) = V²(1 + 2a) θ and h̄ = −2V²θ/(μσ²). Returns the pitch

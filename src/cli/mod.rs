@@ -6,6 +6,7 @@ pub mod bench;
 pub mod eval;
 pub mod flutter;
 pub mod node;
+pub mod replay;
 pub mod risk;
 pub mod simulate;
 pub mod sweep;

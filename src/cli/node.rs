@@ -19,7 +19,7 @@ extern "C" fn on_signal(_: libc::c_int) {
 }
 
 /// SIGINT/SIGTERM set a flag the node polls (async-signal-safe).
-fn stop_flag() -> Arc<AtomicBool> {
+pub fn stop_flag() -> Arc<AtomicBool> {
     // SAFETY: the handler only stores to an atomic.
     unsafe {
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
@@ -46,7 +46,10 @@ pub struct RunArgs {
     /// Stop after this much simulated time, seconds (default: until SIGINT/SIGTERM).
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Do not record (recording to MCAP lands with issue 4; until then nothing is recorded).
+    /// Record to MCAP in this directory (default: `[record] dir` of the config, `recordings/`).
+    #[arg(long, value_name = "DIR", conflicts_with = "no_record")]
+    pub record_dir: Option<PathBuf>,
+    /// Do not record.
     #[arg(long)]
     pub no_record: bool,
     /// Print the effective configuration as TOML and exit.
@@ -58,7 +61,7 @@ pub struct RunArgs {
 }
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
             Config::from_toml(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?
@@ -74,14 +77,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             return Err(UsageError("--duration must be positive".into()).into());
         }
     }
-    if !args.no_record {
-        eprintln!("freeplay: note: MCAP recording is not implemented yet (issue 4); running without it");
+    if let Some(dir) = &args.record_dir {
+        config.record.dir = dir.clone();
     }
     let stop = stop_flag();
     let surfaces: Vec<String> = config.fleet.surfaces.iter().map(|s| s.name.clone()).collect();
     let listed = if surfaces.len() > 5 { format!("{}, … ({} more)", surfaces[..5].join(", "), surfaces.len() - 5) } else { surfaces.join(", ") };
     eprintln!("freeplay: node `{}` stepping {} surface(s) at {} Hz: {listed}", config.node.name, surfaces.len(), config.fleet.step_rate_hz);
-    let summary = freeplay::node::run(config, args.duration, stop).map_err(|e| match e {
+    let summary = freeplay::node::run(config, args.duration, stop, !args.no_record).map_err(|e| match e {
         freeplay::node::NodeError::Config(msg) => anyhow::Error::from(UsageError(msg)),
         other => anyhow::Error::from(other),
     })?;
@@ -94,6 +97,18 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         "freeplay: step period p50 {} µs, p99 {} µs, max {} µs; worst lateness {} µs",
         summary.period_p50_us, summary.period_p99_us, summary.period_max_us, summary.worst_lateness_us
     );
+    if let Some(report) = &summary.recording {
+        for file in &report.files {
+            eprintln!("freeplay: recorded {}", file.display());
+        }
+        eprintln!(
+            "freeplay: recording: {} messages, {:.2} MB{}; check it with `freeplay replay --check {}`",
+            report.messages,
+            report.bytes as f64 / 1e6,
+            if report.drops > 0 { format!(", {} DROPPED (queue full)", report.drops) } else { String::new() },
+            report.files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(" ")
+        );
+    }
     if let Some(path) = &args.summary_json {
         std::fs::write(path, serde_json::to_string_pretty(&summary)?).with_context(|| format!("writing {}", path.display()))?;
     }

@@ -92,8 +92,21 @@ impl LinearModel {
     /// 60-digit computation up to N = 14 (tests/model_reference.rs).
     pub fn modal(params: &SectionParams, v: f64) -> Result<Self> {
         params.validate()?;
-        let inflow = PetersInflow::new(params.inflow_states)?;
-        let basis = ModalBasis::new(&inflow)?;
+        // The basis depends on N alone and costs an eigen-decomposition and
+        // SVDs; sweeps call this thousands of times, so keep one per N and
+        // thread (deterministic: the same computation, done once).
+        thread_local! {
+            static BASES: std::cell::RefCell<Vec<(usize, std::rc::Rc<ModalBasis>)>> = const { std::cell::RefCell::new(Vec::new()) };
+        }
+        let n = params.inflow_states;
+        let basis = match BASES.with(|b| b.borrow().iter().find(|(k, _)| *k == n).map(|(_, basis)| basis.clone())) {
+            Some(basis) => basis,
+            None => {
+                let basis = std::rc::Rc::new(ModalBasis::new(&PetersInflow::new(n)?)?);
+                BASES.with(|b| b.borrow_mut().push((n, basis.clone())));
+                basis
+            }
+        };
         let block = basis.block_matrix();
         Ok(Self::assemble(params, v, &basis.lambda0_weight, &basis.input, |i, k| block[(i, k)]))
     }

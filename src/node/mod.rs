@@ -17,6 +17,8 @@
 //! "localhost"` by default, and `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` or
 //! `ROS_LOCALHOST_ONLY=1` force it. `ROS_DOMAIN_ID` picks the domain.
 
+pub mod playback;
+
 use std::net::Ipv4Addr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
@@ -30,8 +32,9 @@ use ros2_client::{
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::detect::FlutterState;
-use crate::msgs::{self, AeroelasticState, Airspeed, DiagnosticArray, DiagnosticStatus, FlutterStatus, Header, KeyValue, SurfaceCommand};
+use crate::msgs::{self, AeroelasticState, Airspeed, DiagnosticArray, DiagnosticStatus, FlutterStatus, Header, InputEvent, KeyValue, SurfaceCommand};
+use crate::output::{stamp, OutputStage};
+use crate::record::{Entry, Payload, RecordReport, RecordSettings, Recorder, RunInfo};
 use crate::surface::{Fleet, FleetSpec, InputError, Sample, Validator};
 
 /// Errors of the node adapter.
@@ -43,6 +46,8 @@ pub enum NodeError {
     Model(#[from] crate::error::Error),
     #[error("DDS: {0}")]
     Dds(String),
+    #[error("recording: {0}")]
+    Record(#[from] crate::record::RecordError),
 }
 
 /// Node settings (the `[node]` table).
@@ -85,6 +90,7 @@ impl Default for NodeSettings {
 pub struct Config {
     pub node: NodeSettings,
     pub fleet: FleetSpec,
+    pub record: RecordSettings,
 }
 
 impl Config {
@@ -219,6 +225,30 @@ pub struct RunSummary {
     pub inputs_accepted: u64,
     pub inputs_rejected: u64,
     pub final_states: Vec<(String, &'static str)>,
+    /// CPU time of the whole process (user + system), seconds.
+    pub cpu_s: f64,
+    /// What was recorded (None with recording off).
+    pub recording: Option<RecordReport>,
+}
+
+/// CPU time used by this process so far (user + system), seconds.
+pub fn process_cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct we own.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) } != 0 {
+        return f64::NAN;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(usage.ru_utime) + t(usage.ru_stime)
+}
+
+/// What the real-time thread hands out: samples, and inputs as they took
+/// effect (with their step, for the recording). Plain data: no allocation.
+#[derive(Debug, Clone, Copy)]
+enum RtEvent {
+    Sample(Sample),
+    AirApplied { step: u64, airspeed_m_s: f64, density_kg_m3: f64 },
+    CommandApplied { step: u64, surface: usize, deflection_rad: f64 },
 }
 
 const HISTOGRAM_US: usize = 20_000;
@@ -245,7 +275,7 @@ fn request_realtime_priority(priority: i32) -> Result<(), String> {
     }
 }
 
-fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<Sample>, step_s: f64, max_steps: Option<u64>, stop: Arc<AtomicBool>) {
+fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<RtEvent>, step_s: f64, max_steps: Option<u64>, stop: Arc<AtomicBool>) {
     if let Err(reason) = request_realtime_priority(50) {
         eprintln!("freeplay: note: no real-time priority for the step loop ({reason}); timing will jitter under load");
     }
@@ -290,23 +320,26 @@ fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<Sample>, ste
         }
         previous = woke;
         // Inputs that arrived during step k−1 take effect now, at step k.
+        let send = |event: RtEvent| {
+            if let Err(TrySendError::Full(_)) = queue.try_send(event) {
+                shared.queue_drops.fetch_add(1, Ordering::Relaxed);
+            }
+        };
         let (sequence, airspeed, density) = shared.air.get();
         if sequence != seen_air {
             seen_air = sequence;
             fleet.apply_air_data(airspeed, density);
+            send(RtEvent::AirApplied { step: k, airspeed_m_s: airspeed, density_kg_m3: density });
         }
         for (i, slot) in shared.commands.iter().enumerate() {
             let (sequence, deflection, _) = slot.get();
             if sequence != seen_commands[i] {
                 seen_commands[i] = sequence;
                 fleet.apply_command(i, deflection);
+                send(RtEvent::CommandApplied { step: k, surface: i, deflection_rad: deflection });
             }
         }
-        fleet.step(k, |sample| {
-            if let Err(TrySendError::Full(_)) = queue.try_send(*sample) {
-                shared.queue_drops.fetch_add(1, Ordering::Relaxed);
-            }
-        });
+        fleet.step(k, |sample| send(RtEvent::Sample(*sample)));
         k += 1;
         shared.steps.store(k, Ordering::Relaxed);
         // Percentiles once a second from the histogram (no allocation).
@@ -332,17 +365,42 @@ struct Outputs {
     flag: Publisher<msgs::Bool>,
 }
 
-fn stamp(start_ns: i64, sim_time_s: f64) -> msgs::Time {
-    msgs::Time::from_nanos(start_ns + (sim_time_s * 1e9).round() as i64)
+fn unix_ns() -> i64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
 }
 
-fn finite_or(value: f64, fallback: f64) -> f64 {
-    if value.is_finite() { value } else { fallback }
+/// Steps between periodic flutter-status messages.
+pub fn status_every(settings: &NodeSettings, step_s: f64) -> u64 {
+    ((1.0 / settings.status_rate_hz) / step_s).max(1.0).round() as u64
+}
+
+/// The metadata record of a recording: everything replay needs, and what a
+/// reviewer wants to know (DESIGN.md, MCAP recordings).
+fn run_metadata(config: &Config, fleet: &Fleet) -> Result<std::collections::BTreeMap<String, String>, NodeError> {
+    let toml = toml::to_string(config).map_err(|e| NodeError::Config(format!("serialising the configuration: {e}")))?;
+    let spec = &config.fleet;
+    let model = serde_json::json!({
+        "section": spec.section,
+        "scaling": spec.scaling,
+        "surfaces": spec.surfaces.iter().zip(fleet.surfaces()).map(|(s, f)| serde_json::json!({
+            "name": s.name,
+            "stiffness": s.stiffness.to_string(),
+            "linear_flutter_airspeed_m_s": f.linear_flutter_airspeed_m_s(spec.scaling.reference_density_kg_m3),
+        })).collect::<Vec<_>>(),
+    });
+    Ok(std::collections::BTreeMap::from([
+        ("config".to_string(), toml),
+        ("model".to_string(), model.to_string()),
+        ("integrator".to_string(), format!("rk4 fixed step: step_s = {:e}, substeps = {}", 1.0 / spec.step_rate_hz, spec.substeps)),
+        ("software_version".to_string(), format!("freeplay {}", env!("CARGO_PKG_VERSION"))),
+        ("node_name".to_string(), config.node.name.clone()),
+    ]))
 }
 
 /// Runs the node until `stop` is set or `duration_s` of simulated time has
-/// passed. Blocks the calling thread (it is the I/O thread).
-pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Result<RunSummary, NodeError> {
+/// passed. Blocks the calling thread (it is the I/O thread). With `record`
+/// set, everything is recorded to MCAP (see [`crate::record`]).
+pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, record: bool) -> Result<RunSummary, NodeError> {
     let settings = config.node.clone();
     if settings.state_decimation == 0 || !(settings.status_rate_hz > 0.0) || !(settings.diagnostics_rate_hz > 0.0) || settings.queue_capacity == 0 {
         return Err(NodeError::Config("state_decimation, status_rate_hz, diagnostics_rate_hz and queue_capacity must be positive".into()));
@@ -376,9 +434,29 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
     let diagnostics: Publisher<DiagnosticArray> = node.create_publisher(&diag_topic, None).map_err(|e| NodeError::Dds(format!("{e:?}")))?;
 
     let shared = Arc::new(Shared { commands: names.iter().map(|_| Slot::default()).collect(), ..Default::default() });
-    let (tx, rx): (SyncSender<Sample>, Receiver<Sample>) = sync_channel(settings.queue_capacity);
+    let (tx, rx): (SyncSender<RtEvent>, Receiver<RtEvent>) = sync_channel(settings.queue_capacity);
     let max_steps = duration_s.map(|d| (d / step_s).round() as u64);
-    let start_ns = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0);
+    let start_ns = unix_ns();
+    let recorder = if record {
+        let run_name = if names.len() == 1 { names[0].clone() } else { settings.name.clone() };
+        let info = RunInfo {
+            run_name,
+            surfaces: names.clone(),
+            airspeed_topic: settings.airspeed_topic.clone(),
+            start_unix_ns: start_ns,
+            metadata: run_metadata(&config, &fleet)?,
+        };
+        let r = Recorder::start(config.record.clone(), info)?;
+        eprintln!("freeplay: recording to {}", r.path().display());
+        Some(r)
+    } else {
+        None
+    };
+    let log = |payload: Payload, publish_time: msgs::Time| {
+        if let Some(r) = &recorder {
+            r.record(Entry { log_time_ns: unix_ns() as u64, publish_time_ns: publish_time.to_nanos().max(0) as u64, payload });
+        }
+    };
     let rt = {
         let (shared, stop) = (shared.clone(), stop.clone());
         std::thread::Builder::new()
@@ -398,8 +476,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
             eprintln!("freeplay: warning: input refused ({}; {} so far): {error}", InputError::CAUSES[cause], rejected[cause]);
         }
     };
-    let status_every = ((1.0 / settings.status_rate_hz) / step_s).max(1.0).round() as u64;
-    let mut last_status: Vec<Option<(FlutterState, bool, u32)>> = vec![None; names.len()];
+    let mut stage = OutputStage::new(names.clone(), start_ns, settings.state_decimation as u64, status_every(&settings, step_s));
     let mut last_states: Vec<&'static str> = vec!["STABLE"; names.len()];
     let mut latest: Vec<Option<Sample>> = vec![None; names.len()];
     let mut next_diagnostics = Instant::now();
@@ -407,6 +484,9 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
     loop {
         // Inputs: validate, then hand to the real-time thread.
         while let Ok(Some((msg, _info))) = air_sub.take() {
+            if recorder.is_some() {
+                log(Payload::Airspeed(msg.clone()), msg.header.stamp);
+            }
             match validator.validate_air_data(msg.true_airspeed_m_s, msg.air_density_kg_m3) {
                 Ok((airspeed, density)) => {
                     shared.air.put(airspeed, density);
@@ -417,6 +497,9 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
         }
         for (i, sub) in command_subs.iter().enumerate() {
             while let Ok(Some((msg, _info))) = sub.take() {
+                if recorder.is_some() {
+                    log(Payload::Command(i, msg.clone()), msg.header.stamp);
+                }
                 match validator.validate_command(msg.deflection_rad) {
                     Ok(deflection) => {
                         shared.commands[i].put(deflection, 0.0);
@@ -430,63 +513,49 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
         let mut received = 0;
         loop {
             let sample = match rx.recv_timeout(Duration::from_micros(500)) {
-                Ok(s) => s,
+                Ok(RtEvent::Sample(s)) => s,
+                Ok(RtEvent::AirApplied { step, airspeed_m_s, density_kg_m3 }) => {
+                    let header = Header { stamp: stamp(start_ns, step as f64 * step_s), frame_id: String::new() };
+                    let t = header.stamp;
+                    log(Payload::Applied(InputEvent { header, step, kind: InputEvent::AIR_DATA, true_airspeed_m_s: airspeed_m_s, air_density_kg_m3: density_kg_m3, deflection_rad: 0.0 }), t);
+                    continue;
+                }
+                Ok(RtEvent::CommandApplied { step, surface, deflection_rad }) => {
+                    let header = Header { stamp: stamp(start_ns, step as f64 * step_s), frame_id: names[surface].clone() };
+                    let t = header.stamp;
+                    log(Payload::Applied(InputEvent { header, step, kind: InputEvent::COMMAND, true_airspeed_m_s: 0.0, air_density_kg_m3: 0.0, deflection_rad }), t);
+                    continue;
+                }
                 Err(RecvTimeoutError::Timeout) => break,
                 Err(RecvTimeoutError::Disconnected) => break,
             };
             received += 1;
             let i = sample.surface;
-            let header = Header { stamp: stamp(start_ns, sample.sim_time_s), frame_id: names[i].clone() };
-            if sample.step % settings.state_decimation as u64 == 0 {
-                let state = AeroelasticState {
-                    header: header.clone(),
-                    step: sample.step,
-                    sim_time_s: sample.sim_time_s,
-                    true_airspeed_m_s: sample.airspeed_m_s,
-                    air_density_kg_m3: sample.density_kg_m3,
-                    reduced_velocity: sample.reduced_velocity,
-                    commanded_deflection_rad: sample.command_rad,
-                    pitch_rad: finite_or(sample.pitch_rad, 0.0),
-                    pitch_rate_rad_s: finite_or(sample.pitch_rate_rad_s, 0.0),
-                    plunge_m: finite_or(sample.plunge_m, 0.0),
-                    plunge_rate_m_s: finite_or(sample.plunge_rate_m_s, 0.0),
-                    induced_flow_m_s: finite_or(sample.induced_flow_m_s, 0.0),
-                };
+            let out = stage.on_sample(&sample);
+            if out.changed {
+                println!("{}", stage.status_line(&sample));
+            }
+            if let Some(state) = out.state {
+                let t = state.header.stamp;
+                if recorder.is_some() {
+                    log(Payload::State(i, state.clone()), t);
+                }
                 if let Err(e) = outputs[i].state.publish(state) {
                     eprintln!("freeplay: warning: publishing state: {e:?}");
                 }
             }
-            let s = sample.status;
-            let key = (s.state, s.flag, s.period);
-            if last_status[i].map(|k| (k.0, k.2)) != Some((s.state, s.period)) {
-                println!(
-                    "t = {:8.3} s  {:<12} {:<9}{} flag {:<5}  airspeed {:6.2} m/s  amplitude {:7.3}°  frequency {:6.2} Hz  margin {:+.3}",
-                    sample.sim_time_s, names[i], s.state.name(), if s.period > 0 { format!(" p{}", s.period) } else { "   ".into() },
-                    if s.flag { "UP" } else { "down" }, sample.airspeed_m_s, s.amplitude_rad.to_degrees(), finite_or(s.frequency, 0.0), sample.flutter_margin
-                );
-            }
-            if last_status[i] != Some(key) || sample.step % status_every == 0 {
-                let changed = last_status[i].map(|k| k.1) != Some(s.flag);
-                last_status[i] = Some(key);
-                last_states[i] = s.state.name();
-                let status = FlutterStatus {
-                    header,
-                    step: sample.step,
-                    state: s.state as u8,
-                    flag: s.flag,
-                    amplitude_rad: finite_or(s.amplitude_rad, 0.0),
-                    frequency_hz: s.frequency,
-                    period: s.period,
-                    growth_rate_per_s: s.growth_rate,
-                    damping_ratio: s.damping_ratio,
-                    linear_flutter_airspeed_m_s: finite_or(sample.linear_flutter_airspeed_m_s, 0.0),
-                    flutter_margin: finite_or(sample.flutter_margin, 0.0),
-                };
+            if let Some(status) = out.status {
+                last_states[i] = sample.status.state.name();
+                let t = status.header.stamp;
+                if recorder.is_some() {
+                    log(Payload::Status(i, status.clone()), t);
+                }
                 if let Err(e) = outputs[i].status.publish(status) {
                     eprintln!("freeplay: warning: publishing flutter status: {e:?}");
                 }
-                if changed || sample.step % status_every == 0 {
-                    if let Err(e) = outputs[i].flag.publish(msgs::Bool { data: s.flag }) {
+                if let Some(flag) = out.flag {
+                    log(Payload::Flag(i, flag), t);
+                    if let Err(e) = outputs[i].flag.publish(flag) {
                         eprintln!("freeplay: warning: publishing the LCO flag: {e:?}");
                     }
                 }
@@ -514,6 +583,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
                         KeyValue { key: "inputs_accepted".into(), value: accepted.to_string() },
                         KeyValue { key: "inputs_rejected".into(), value: rejected_total.to_string() },
                         KeyValue { key: "queue_drops".into(), value: load(&shared.queue_drops) },
+                        KeyValue { key: "record_drops".into(), value: recorder.as_ref().map_or(0, |r| r.drops()).to_string() },
                     ];
                     for (cause, n) in InputError::CAUSES.iter().zip(rejected) {
                         values.push(KeyValue { key: format!("rejected_{cause}"), value: n.to_string() });
@@ -526,8 +596,10 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
                     DiagnosticStatus { level, name: format!("{}: {name}", settings.name), message: last_states[i].to_string(), hardware_id: name.clone(), values }
                 })
                 .collect();
-            let now_ns = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0);
-            let array = DiagnosticArray { header: Header { stamp: msgs::Time::from_nanos(now_ns), frame_id: String::new() }, status };
+            let array = DiagnosticArray { header: Header { stamp: msgs::Time::from_nanos(unix_ns()), frame_id: String::new() }, status };
+            if recorder.is_some() {
+                log(Payload::Diagnostics(array.clone()), array.header.stamp);
+            }
             if let Err(e) = diagnostics.publish(array) {
                 eprintln!("freeplay: warning: publishing diagnostics: {e:?}");
             }
@@ -540,6 +612,8 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
         }
     }
     rt.join().map_err(|_| NodeError::Dds("the real-time thread panicked".into()))?;
+    // Finish the file (summary, index) and report its error, if any.
+    let recording = recorder.map(|r| r.finish()).transpose()?;
     Ok(RunSummary {
         steps: shared.steps.load(Ordering::Relaxed),
         overruns: shared.overruns.load(Ordering::Relaxed),
@@ -551,5 +625,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>) -> Re
         inputs_accepted: accepted,
         inputs_rejected: rejected.iter().sum(),
         final_states: names.into_iter().zip(last_states).collect(),
+        cpu_s: process_cpu_s(),
+        recording,
     })
 }

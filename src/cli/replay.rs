@@ -1,0 +1,131 @@
+//! `freeplay replay`: check a recording bit for bit, summarise it, or play it
+//! back over DDS.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+
+use super::{print_json, UsageError};
+use freeplay::node::NodeSettings;
+use freeplay::record::replay::{check, summarize, Recording};
+
+#[derive(Debug, Args)]
+#[command(after_help = "Exit status of --check: 0 identical, 1 a difference (the first is named: topic, step, field), 2 an unreadable or foreign file.\n\
+Examples:\n  freeplay replay --check recordings/*.mcap      (each file on its own; parts of a rotated run are given together with --parts)\n  freeplay replay --summary recordings/stabilator-20261212T094512Z.mcap\n  freeplay replay --publish --rate 2 FILE        (twice real time over DDS, on loopback)")]
+pub struct ReplayArgs {
+    /// Recording(s). With --parts, the parts of one rotated run (any order);
+    /// otherwise each file is a recording of its own.
+    #[arg(required = true, value_name = "FILE")]
+    pub files: Vec<PathBuf>,
+    /// Re-simulate from the recorded configuration and inputs and compare every recorded output bit for bit.
+    #[arg(long, group = "mode")]
+    pub check: bool,
+    /// List channels, counts, duration, surfaces and the configuration.
+    #[arg(long, group = "mode")]
+    pub summary: bool,
+    /// Re-publish the recorded outputs over DDS with their original spacing.
+    #[arg(long, group = "mode")]
+    pub publish: bool,
+    /// Playback speed for --publish (2 = twice real time).
+    #[arg(long, default_value_t = 1.0, requires = "publish")]
+    pub rate: f64,
+    /// With --publish, also publish the recorded inputs (air data, commands): careful, a live node would fly them.
+    #[arg(long, requires = "publish")]
+    pub with_inputs: bool,
+    /// The files are the parts of one rotated run.
+    #[arg(long)]
+    pub parts: bool,
+    /// One JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn open(files: &[PathBuf]) -> anyhow::Result<Recording> {
+    Recording::open(files).map_err(|e| UsageError(e.to_string()).into())
+}
+
+pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
+    let groups: Vec<Vec<PathBuf>> = if args.parts { vec![args.files.clone()] } else { args.files.iter().map(|f| vec![f.clone()]).collect() };
+    if args.publish {
+        if groups.len() != 1 {
+            return Err(UsageError("--publish plays one recording (use --parts for the parts of one run)".into()).into());
+        }
+        let recording = open(&groups[0])?;
+        let stop = super::node::stop_flag();
+        let settings = NodeSettings::default();
+        eprintln!("freeplay replay: publishing {} at {}× over DDS (loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise)", groups[0][0].display(), args.rate);
+        let report = freeplay::node::playback::play(&recording, &settings, args.rate, args.with_inputs, stop)?;
+        if args.json {
+            print_json(&serde_json::to_value(&report)?)?;
+        } else {
+            println!("published {} messages in {:.1} s ({} input messages left out)", report.published, report.wall_s, report.skipped_inputs);
+        }
+        return Ok(());
+    }
+    if !args.check && !args.summary {
+        return Err(UsageError("say what to do: --check, --summary or --publish".into()).into());
+    }
+    let mut reports = Vec::new();
+    let mut failed = Vec::new();
+    for files in &groups {
+        let name = files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(" ");
+        let recording = open(files)?;
+        if args.summary {
+            let s = summarize(&recording)?;
+            if args.json {
+                reports.push(serde_json::to_value(&s)?);
+                continue;
+            }
+            println!("{name}");
+            println!("  {} ({}), {} messages over {:.3} s, {} steps at {} Hz", s.software_version, if s.truncated.is_some() { "TRUNCATED" } else { "complete" }, s.messages, s.duration_s, s.steps, s.step_rate_hz);
+            if let Some(t) = &s.truncated {
+                println!("  {t}");
+            }
+            println!("  surfaces: {}", s.surfaces.join(", "));
+            println!("  {:<32} {:>9}", "channel", "messages");
+            for c in &s.channels {
+                println!("  {:<32} {:>9}", c.topic, c.messages);
+            }
+            println!("  configuration:");
+            for line in recording.config_toml.lines() {
+                println!("    {line}");
+            }
+            continue;
+        }
+        let started = Instant::now();
+        let report = check(&recording)?;
+        let wall_s = started.elapsed().as_secs_f64();
+        let simulated_s = report.steps as f64 / recording.config.fleet.step_rate_hz;
+        if args.json {
+            let mut v = serde_json::to_value(&report)?;
+            v["file"] = serde_json::json!(name);
+            v["wall_s"] = serde_json::json!(wall_s);
+            v["speed_vs_real_time"] = serde_json::json!(simulated_s / wall_s);
+            reports.push(v);
+        } else {
+            match &report.first_mismatch {
+                None => println!(
+                    "{name}: identical: {} messages compared over {} steps of {} surface(s), {} input events ({:.0}× real time){}",
+                    report.messages_compared,
+                    report.steps,
+                    report.surfaces.len(),
+                    report.input_events,
+                    simulated_s / wall_s,
+                    report.truncated.as_ref().map_or(String::new(), |t| format!("; {t}"))
+                ),
+                Some(m) => println!("{name}: DIFFERENT: first at {} step {}, field {}: recorded {}, replayed {}", m.topic, m.step, m.field, m.recorded, m.replayed),
+            }
+        }
+        if !report.identical {
+            failed.push(name);
+        }
+    }
+    if args.json {
+        print_json(&if reports.len() == 1 { reports.remove(0) } else { serde_json::json!({ "recordings": reports }) })?;
+    }
+    if !failed.is_empty() {
+        anyhow::bail!("replay differs from the recording: {}", failed.join(", "));
+    }
+    Ok(())
+}
