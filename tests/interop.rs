@@ -10,7 +10,10 @@
 //!   inputs at the same steps;
 //! - the refusals are counted in /diagnostics;
 //! - flutter status and LCO flag arrive;
-//! - SIGINT stops the node cleanly within a second.
+//! - SIGINT stops the node cleanly within a second, leaving a complete MCAP
+//!   recording that the Python `mcap` + `mcap-ros2-support` readers decode
+//!   message by message, equal to what Cyclone received, and that replays
+//!   bit for bit.
 //! Bounded in time; every process is ended by PID.
 
 use std::path::PathBuf;
@@ -58,7 +61,8 @@ fn node_interoperates_with_cyclone_dds() {
     std::fs::create_dir_all(&dir).unwrap();
     let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
     let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
-        .args(["run", "--no-record"])
+        .args(["run", "--record-dir"])
+        .arg(dir.join("rec"))
         .env("ROS_DOMAIN_ID", &domain)
         .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         .env("RUST_LOG", "error")
@@ -181,5 +185,68 @@ fn node_interoperates_with_cyclone_dds() {
     assert!(!report["flags"].as_array().unwrap().is_empty(), "the LCO flag arrives");
     let vf = report["statuses"][0]["vf"].as_f64().unwrap();
     assert!((vf - 87.4).abs() < 1.0, "linear flutter airspeed {vf} m/s (MODEL.md §6: about 87)");
+
+    // The recording, read by the independent Python reader (PyPI `mcap` +
+    // `mcap-ros2-support`): SIGINT left a complete file with summary and
+    // index; every message of every channel decodes; the states equal what
+    // Cyclone received from the node, field by field.
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "one recording: {files:?}");
+    let mcap_report = dir.join("mcap.json");
+    let status = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py"))
+        .args(["decode", files[0].to_str().unwrap(), "--out", mcap_report.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success(), "the Python reader reads the recording");
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&mcap_report).unwrap()).unwrap();
+    assert_eq!(rec["profile"], "ros2");
+    let summary = &rec["summary"];
+    assert!(!summary.is_null(), "SIGINT leaves a summary");
+    assert_eq!(summary["message_count"], rec["decoded"], "every message decodes");
+    assert!(summary["chunk_indexes"].as_u64().unwrap() >= 1, "chunk index present");
+    assert!(summary["metadata_indexes"].as_array().unwrap().iter().any(|m| m == "freeplay"));
+    for (topic, schema) in [
+        ("/stabilator/state", "freeplay_msgs/msg/AeroelasticState"),
+        ("/stabilator/flutter_status", "freeplay_msgs/msg/FlutterStatus"),
+        ("/stabilator/lco_flag", "std_msgs/msg/Bool"),
+        ("/stabilator/command", "freeplay_msgs/msg/SurfaceCommand"),
+        ("/air_data/airspeed", "freeplay_msgs/msg/Airspeed"),
+        ("/freeplay/input_events", "freeplay_msgs/msg/InputEvent"),
+        ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+    ] {
+        assert_eq!(rec["schemas"][topic], schema, "{topic}");
+        assert_eq!(rec["encodings"][topic], serde_json::json!(["ros2msg", "cdr"]), "{topic}");
+        assert_eq!(rec["qos"][topic], true, "{topic} has offered_qos_profiles");
+        assert_eq!(rec["channels"][topic], summary["channel_message_counts"][topic], "{topic}");
+    }
+    let received_air: Vec<String> = rec["airspeeds_received"].as_array().unwrap().iter().map(|v| v.to_string()).collect();
+    assert!(received_air.iter().any(|v| v == "\"nan\"") && received_air.iter().any(|v| v == "-5.0"), "inputs recorded as received, refused ones too: {received_air:?}");
+    let recorded: std::collections::HashMap<u64, &serde_json::Value> =
+        rec["states"].as_array().unwrap().iter().map(|s| (s["step"].as_u64().unwrap(), s)).collect();
+    assert!(recorded.len() >= states.len(), "the recording has every step ({} vs {} received over DDS)", recorded.len(), states.len());
+    for s in states {
+        let r = recorded[&s["step"].as_u64().unwrap()];
+        let stamp = r["header"]["stamp"]["sec"].as_u64().unwrap() * 1_000_000_000 + r["header"]["stamp"]["nanosec"].as_u64().unwrap();
+        assert_eq!(stamp, s["stamp_ns"].as_u64().unwrap());
+        assert_eq!(r["header"]["frame_id"], s["frame_id"]);
+        for (mcap_key, dds_key) in [
+            ("sim_time_s", "sim_time_s"),
+            ("true_airspeed_m_s", "airspeed"),
+            ("air_density_kg_m3", "density"),
+            ("commanded_deflection_rad", "command"),
+            ("pitch_rad", "pitch"),
+            ("plunge_m", "plunge"),
+            ("reduced_velocity", "reduced_velocity"),
+            ("pitch_rate_rad_s", "pitch_rate"),
+            ("plunge_rate_m_s", "plunge_rate"),
+            ("induced_flow_m_s", "induced_flow"),
+        ] {
+            assert_eq!(r[mcap_key].as_f64().unwrap().to_bits(), field(s, dds_key).to_bits(), "{mcap_key} at step {}", s["step"]);
+        }
+    }
+    // And it replays bit for bit.
+    let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
+    assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
     std::fs::remove_dir_all(&dir).unwrap();
 }

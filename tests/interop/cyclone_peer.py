@@ -127,6 +127,7 @@ def main():
     p.add_argument("--surface", default="stabilator")
     p.add_argument("--settle", type=float, default=1.0, help="seconds to wait after the first state arrives")
     p.add_argument("--out", required=True, help="write the JSON report here")
+    p.add_argument("--listen", type=float, default=0.0, help="only listen for this many seconds (no inputs sent)")
     args = p.parse_args()
 
     dp = DomainParticipant(args.domain)
@@ -149,7 +150,9 @@ def main():
             states.append({"step": m.step, "sim_time_s": m.sim_time_s, "airspeed": m.true_airspeed_m_s,
                            "density": m.air_density_kg_m3, "command": m.commanded_deflection_rad,
                            "pitch": m.pitch_rad, "plunge": m.plunge_m, "frame_id": m.header.frame_id,
-                           "stamp_ns": m.header.stamp.sec * 10**9 + m.header.stamp.nanosec})
+                           "stamp_ns": m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                           "reduced_velocity": m.reduced_velocity, "pitch_rate": m.pitch_rate_rad_s,
+                           "plunge_rate": m.plunge_rate_m_s, "induced_flow": m.induced_flow_m_s})
         for m in real(status_reader.take(N=1000)):
             statuses.append({"step": m.step, "state": m.state, "flag": m.flag, "margin": m.flutter_margin,
                              "vf": m.linear_flutter_airspeed_m_s})
@@ -186,6 +189,13 @@ def main():
                 if held["command"] is not None:
                     command_writer.write(SurfaceCommand(header(), held["command"]))
             time.sleep(0.002)
+
+    if args.listen:
+        # Listen only (for `freeplay replay --publish`): no inputs sent.
+        wait(args.listen)
+        with open(args.out, "w") as f:
+            json.dump({"states": states, "statuses": statuses, "flags": flags, "diagnostics": diagnostics, "sent": sent}, f)
+        return
 
     # Discovery: wait for the node's states, then a little more for the
     # other direction to match.

@@ -1,0 +1,359 @@
+//! Recording and replay (issue 4): every committed recording replays bit for
+//! bit; a tampered one fails naming the topic, step and field; a foreign file
+//! is refused with exit code 2; a node killed with SIGKILL leaves a file the
+//! independent Python reader (PyPI `mcap` + `mcap-ros2-support`) and
+//! `replay --check` read up to about the last second.
+//! Bounded in time; every process is ended by PID.
+
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use byteorder::LittleEndian;
+use freeplay::msgs::{AeroelasticState, FlutterStatus};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn python() -> PathBuf {
+    std::env::var_os("FREEPLAY_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"))
+}
+
+fn freeplay(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_freeplay")).args(args).output().expect("freeplay runs")
+}
+
+fn json(output: &Output) -> serde_json::Value {
+    serde_json::from_slice(&output.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&output.stdout)))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("freeplay-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn committed() -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(root().join("recordings"))
+        .expect("recordings/ exists")
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn every_committed_recording_replays_bit_for_bit() {
+    let files = committed();
+    let names: Vec<String> = files.iter().map(|f| f.file_stem().unwrap().to_string_lossy().into_owned()).collect();
+    for expected in ["linear-flutter", "cubic-v1.3", "cubic-v1.0", "freeplay-ramp", "two-surfaces"] {
+        assert!(names.iter().any(|n| n == expected), "recordings/{expected}.mcap is committed (have {names:?})");
+    }
+    for file in &files {
+        let out = freeplay(&["replay", "--check", "--json", file.to_str().unwrap()]);
+        let report = json(&out);
+        assert!(out.status.success(), "{}: {report}", file.display());
+        assert_eq!(report["identical"], true);
+        assert!(report["truncated"].is_null(), "{}: committed files are complete", file.display());
+        assert!(report["messages_compared"].as_u64().unwrap() > 10_000, "{}: {report}", file.display());
+        assert!(report["steps"].as_u64().unwrap() >= 14_000);
+        let size = std::fs::metadata(file).unwrap().len();
+        assert!(size < 5_000_000, "{}: {size} bytes is more than a few MB", file.display());
+    }
+}
+
+#[test]
+fn committed_recordings_show_what_they_are_named_for() {
+    // The classifications the recordings were made to show, read back through
+    // the same replay path (the last flutter status of each surface).
+    let last_status = |name: &str, surface: &str| -> (u8, bool, u32) {
+        let bytes = std::fs::read(root().join(format!("recordings/{name}.mcap"))).unwrap();
+        let mut last = None;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            if m.channel.topic == format!("/{surface}/flutter_status") {
+                let (s, _): (FlutterStatus, usize) = cdr_encoding::from_bytes::<FlutterStatus, LittleEndian>(&m.data[4..]).unwrap();
+                last = Some((s.state, s.flag, s.period));
+            }
+        }
+        last.unwrap()
+    };
+    assert_eq!(last_status("cubic-v1.3", "stabilator"), (1, true, 1), "period-1 LCO at V = 1.3");
+    assert_eq!(last_status("cubic-v1.0", "stabilator").0, 0, "rest at V = 1.0");
+    assert!(last_status("freeplay-ramp", "stabilator").1, "the flag is up at V = 2.6");
+}
+
+/// Copies `from` to `to` through the mcap crate, letting `edit` change any
+/// message payload (topic, payload) → new payload.
+fn rewrite(from: &Path, to: &Path, mut edit: impl FnMut(&str, &[u8]) -> Option<Vec<u8>>) {
+    let bytes = std::fs::read(from).unwrap();
+    let mut writer = mcap::WriteOptions::new()
+        .profile("ros2")
+        .compression(Some(mcap::Compression::Zstd))
+        .create(std::io::BufWriter::new(std::fs::File::create(to).unwrap()))
+        .unwrap();
+    for record in mcap::read::LinearReader::new(&bytes).unwrap() {
+        if let mcap::records::Record::Metadata(m) = record.unwrap() {
+            writer.write_metadata(&m).unwrap();
+        }
+    }
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let mut m = m.unwrap();
+        if let Some(new) = edit(&m.channel.topic, &m.data) {
+            if new.is_empty() {
+                continue; // deleted
+            }
+            m.data = Cow::Owned(new);
+        }
+        writer.write(&m).unwrap();
+    }
+    writer.finish().unwrap();
+}
+
+fn reencode<T: serde::Serialize>(message: &T) -> Vec<u8> {
+    let mut out = vec![0, 1, 0, 0];
+    out.extend(cdr_encoding::to_vec::<T, LittleEndian>(message).unwrap());
+    out
+}
+
+#[test]
+fn a_tampered_recording_fails_naming_topic_step_and_field() {
+    let dir = temp_dir("tamper");
+    let source = root().join("recordings/cubic-v1.3.mcap");
+
+    // An untouched copy through the same rewriter still passes (the rewrite
+    // itself changes nothing that matters).
+    let copy = dir.join("copy.mcap");
+    rewrite(&source, &copy, |_, _| None);
+    assert!(freeplay(&["replay", "--check", copy.to_str().unwrap()]).status.success());
+
+    // One pitch, one ulp off, at step 4321.
+    let state = dir.join("state.mcap");
+    rewrite(&source, &state, |topic, data| {
+        if topic != "/stabilator/state" {
+            return None;
+        }
+        let (mut s, _): (AeroelasticState, usize) = cdr_encoding::from_bytes::<AeroelasticState, LittleEndian>(&data[4..]).unwrap();
+        (s.step == 4321).then(|| {
+            s.pitch_rad = f64::from_bits(s.pitch_rad.to_bits() + 1);
+            reencode(&s)
+        })
+    });
+    let out = freeplay(&["replay", "--check", "--json", state.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1), "a difference exits 1");
+    let m = &json(&out)["first_mismatch"];
+    assert_eq!(m["topic"], "/stabilator/state");
+    assert_eq!(m["step"], 4321);
+    assert_eq!(m["field"], "pitch_rad");
+    let human = freeplay(&["replay", "--check", state.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&human.stdout);
+    assert!(text.contains("/stabilator/state step 4321, field pitch_rad"), "{text}");
+
+    // A flutter status whose amplitude was changed.
+    let status = dir.join("status.mcap");
+    let mut target = None;
+    rewrite(&source, &status, |topic, data| {
+        if topic != "/stabilator/flutter_status" {
+            return None;
+        }
+        let (mut s, _): (FlutterStatus, usize) = cdr_encoding::from_bytes::<FlutterStatus, LittleEndian>(&data[4..]).unwrap();
+        (s.step > 6000 && target.is_none()).then(|| {
+            target = Some(s.step);
+            s.amplitude_rad *= 1.001;
+            reencode(&s)
+        })
+    });
+    let m = json(&freeplay(&["replay", "--check", "--json", status.to_str().unwrap()]))["first_mismatch"].clone();
+    assert_eq!(m["topic"], "/stabilator/flutter_status");
+    assert_eq!(m["step"].as_u64(), target);
+    assert_eq!(m["field"], "amplitude_rad");
+
+    // A state whose step field was changed.
+    let restepped = dir.join("restepped.mcap");
+    rewrite(&source, &restepped, |topic, data| {
+        let (mut s, _): (AeroelasticState, usize) = cdr_encoding::from_bytes::<AeroelasticState, LittleEndian>(data.get(4..)?).ok().filter(|_| topic == "/stabilator/state")?;
+        (s.step == 777).then(|| {
+            s.step += 1;
+            reencode(&s)
+        })
+    });
+    let m = json(&freeplay(&["replay", "--check", "--json", restepped.to_str().unwrap()]))["first_mismatch"].clone();
+    assert_eq!((m["topic"].as_str(), m["step"].as_u64(), m["field"].as_str()), (Some("/stabilator/state"), Some(777), Some("step")));
+
+    // A state deleted: named as missing.
+    let gap = dir.join("gap.mcap");
+    rewrite(&source, &gap, |topic, data| {
+        let (s, _): (AeroelasticState, usize) = cdr_encoding::from_bytes::<AeroelasticState, LittleEndian>(data.get(4..)?).ok().filter(|_| topic == "/stabilator/state")?;
+        (s.step == 9000).then(Vec::new)
+    });
+    let m = json(&freeplay(&["replay", "--check", "--json", gap.to_str().unwrap()]))["first_mismatch"].clone();
+    assert_eq!((m["topic"].as_str(), m["step"].as_u64(), m["field"].as_str()), (Some("/stabilator/state"), Some(9000), Some("message")));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn foreign_and_unreadable_files_exit_2_with_the_reason() {
+    let dir = temp_dir("foreign");
+    let text = dir.join("notes.mcap");
+    std::fs::write(&text, "not an mcap file").unwrap();
+    let out = freeplay(&["replay", "--check", text.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no MCAP magic"));
+
+    // A valid MCAP without freeplay's metadata.
+    let plain = dir.join("plain.mcap");
+    let mut w = mcap::WriteOptions::new().profile("ros2").create(std::io::BufWriter::new(std::fs::File::create(&plain).unwrap())).unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let out = freeplay(&["replay", "--check", plain.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a freeplay recording"), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let missing = dir.join("missing.mcap");
+    let out = freeplay(&["replay", "--check", missing.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn summary_lists_channels_surfaces_and_configuration() {
+    let file = root().join("recordings/two-surfaces.mcap");
+    let s = json(&freeplay(&["replay", "--summary", "--json", file.to_str().unwrap()]));
+    assert_eq!(s["surfaces"], serde_json::json!(["left", "right"]));
+    let topics: Vec<&str> = s["channels"].as_array().unwrap().iter().map(|c| c["topic"].as_str().unwrap()).collect();
+    for t in ["/left/state", "/right/state", "/left/flutter_status", "/right/lco_flag", "/diagnostics", "/freeplay/input_events", "/left/command", "/air_data/airspeed"] {
+        assert!(topics.contains(&t), "{t} in {topics:?}");
+    }
+    assert!(s["duration_s"].as_f64().unwrap() > 13.0);
+    assert!(s["metadata"]["config"].as_str().unwrap().contains("name = \"right\""));
+    let human = freeplay(&["replay", "--summary", file.to_str().unwrap()]);
+    assert!(human.status.success());
+    assert!(String::from_utf8_lossy(&human.stdout).contains("/right/state"));
+}
+
+/// Ends a child by PID on drop.
+struct Guard(Child);
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn sigkill_loses_at_most_about_the_last_second() {
+    let py = python();
+    assert!(
+        Command::new(&py).args(["-c", "import mcap_ros2"]).output().is_ok_and(|o| o.status.success()),
+        "needs {} with mcap-ros2-support (run launch-scripts/test.sh, or set FREEPLAY_PYTHON)",
+        py.display()
+    );
+    let dir = temp_dir("sigkill");
+    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--record-dir"])
+        .arg(&dir)
+        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 77) % 150).to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut node = Guard(node);
+    std::thread::sleep(Duration::from_secs(4));
+    let killed_ns = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_nanos() as u64;
+    node.0.kill().unwrap(); // SIGKILL
+    node.0.wait().unwrap();
+    let files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "mcap")).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let file = &files[0];
+
+    let report_path = dir.join("recover.json");
+    let started = Instant::now();
+    let status = Command::new(&py)
+        .arg(root().join("tests/interop/mcap_reader.py"))
+        .args(["recover", file.to_str().unwrap(), "--out", report_path.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success() && started.elapsed() < Duration::from_secs(60));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    let states = report["states"].as_array().unwrap();
+    assert!(states.len() > 2000, "recovered {} states", states.len());
+    let last = states.iter().map(|s| s["publish_time"].as_u64().unwrap()).max().unwrap();
+    let lost_s = (killed_ns - last) as f64 * 1e-9;
+    assert!(lost_s < 1.5, "the last recovered state is {lost_s:.3} s before the kill");
+    let steps: Vec<u64> = states.iter().map(|s| s["step"].as_u64().unwrap()).collect();
+    assert!(steps.windows(2).all(|w| w[1] == w[0] + 1), "no gap before the cut");
+
+    // replay --check reads it up to the cut, and says so.
+    let out = freeplay(&["replay", "--check", "--json", file.to_str().unwrap()]);
+    let check = json(&out);
+    assert!(out.status.success(), "{check}");
+    assert!(check["truncated"].as_str().unwrap().contains("without its footer"));
+    assert!(check["steps"].as_u64().unwrap() as usize >= states.len() - 1);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn replay_publish_plays_the_recorded_states_over_dds() {
+    let py = python();
+    assert!(
+        Command::new(&py).args(["-c", "import cyclonedds"]).output().is_ok_and(|o| o.status.success()),
+        "needs {} with cyclonedds (run launch-scripts/test.sh, or set FREEPLAY_PYTHON)",
+        py.display()
+    );
+    let dir = temp_dir("publish");
+    let domain = (20 + (std::process::id() + 31) % 150).to_string();
+    let loopback = r#"<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>"#;
+    let report = dir.join("peer.json");
+    let peer = Command::new(&py)
+        .arg(root().join("tests/interop/cyclone_peer.py"))
+        .args(["--domain", &domain, "--listen", "9", "--out", report.to_str().unwrap()])
+        .env("CYCLONEDDS_URI", loopback)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut peer = Guard(peer);
+    std::thread::sleep(Duration::from_millis(500));
+    let file = root().join("recordings/cubic-v1.3.mcap");
+    let started = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["replay", "--publish", "--rate", "5", "--json", file.to_str().unwrap()])
+        .env("ROS_DOMAIN_ID", &domain)
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .output()
+        .unwrap();
+    let wall = started.elapsed().as_secs_f64();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!((3.0..6.0).contains(&wall), "15 s at 5× took {wall:.1} s");
+    let played = json(&out);
+    assert!(played["published"].as_u64().unwrap() > 15_000);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while peer.0.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < deadline, "the peer did not finish");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let got: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let states = got["states"].as_array().unwrap();
+    assert!(states.len() > 10_000, "{} states arrived", states.len());
+    // Bit for bit what the recording holds.
+    let bytes = std::fs::read(&file).unwrap();
+    let mut pitch = std::collections::HashMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/stabilator/state" {
+            let (s, _): (AeroelasticState, usize) = cdr_encoding::from_bytes::<AeroelasticState, LittleEndian>(&m.data[4..]).unwrap();
+            pitch.insert(s.step, s.pitch_rad.to_bits());
+        }
+    }
+    for s in states {
+        assert_eq!(Some(&s["pitch"].as_f64().unwrap().to_bits()), pitch.get(&s["step"].as_u64().unwrap()));
+    }
+    assert!(!got["statuses"].as_array().unwrap().is_empty(), "flutter status played too");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
