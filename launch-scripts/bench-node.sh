@@ -4,8 +4,10 @@
 #  2. latency from an airspeed published by an Eclipse Cyclone DDS peer to
 #     the first state reflecting it, received by the peer (1000 samples);
 #  3. capacity: the largest number of surfaces stepped at 1 kHz with no
-#     overrun (state decimated to 1 Hz), over 10 s each.
-# --quick: 5 s, 200 samples, two capacity points (the CI smoke).
+#     overrun (state decimated to 1 Hz), over 10 s each;
+#  4. recorder overhead: CPU time of the node (whole process, user + system)
+#     over 30 s without and with MCAP recording, and the bytes it recorded.
+# --quick: 5 s, 200 samples, two capacity points, 3 s recordings (the CI smoke).
 # DDS stays on loopback. Needs .venv (launch-scripts/test.sh makes it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,11 +19,11 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-91}
 export CYCLONEDDS_URI='<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>'
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-timing_s=60; samples=1000; capacity="250 500 1000 2000 3000"; capacity_s=10
+timing_s=60; samples=1000; capacity="250 500 1000 2000 3000"; capacity_s=10; record_s=30
 # Every surface has four DDS endpoints with their own sockets (about five
 # descriptors a surface): the open-file limit caps the sweep.
 ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
-if [ "${1:-}" = "--quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; fi
+if [ "${1:-}" = "--quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; record_s=3; fi
 
 field() { python3 -c "import json,sys; print(json.load(open('$1'))['$2'])"; }
 
@@ -53,6 +55,14 @@ PY
   if [ "$over" = "0" ]; then best=$n; fi
 done
 
+# 4. Recorder overhead.
+$bin run --no-record --duration "$record_s" --summary-json "$tmp/norec.json" > /dev/null 2>&1
+$bin run --record-dir "$tmp/rec" --duration "$record_s" --summary-json "$tmp/rec.json" > /dev/null 2>&1
+cpu_off=$(field "$tmp/norec.json" cpu_s); cpu_on=$(field "$tmp/rec.json" cpu_s)
+rec_bytes=$(python3 -c "import json; print(json.load(open('$tmp/rec.json'))['recording']['bytes'])")
+overhead=$(python3 -c "print(f'{100 * ($cpu_on - $cpu_off) / $cpu_off:+.1f} %')")
+per_hour=$(python3 -c "print(f'{$rec_bytes * 3600 / $record_s / 1e6:.0f} MB')")
+
 echo "## Node benchmarks ($(date -u +%Y-%m-%d), $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs))"
 echo
 echo "| figure | measured | target |"
@@ -60,5 +70,7 @@ echo "|---|---|---|"
 echo "| loop at 1 kHz, ${timing_s} s idle: step period p50 / p99 / max | $(field "$tmp/timing.json" period_p50_us) / $(field "$tmp/timing.json" period_p99_us) / $(field "$tmp/timing.json" period_max_us) µs, $(field "$tmp/timing.json" overruns) overruns, worst lateness $(field "$tmp/timing.json" worst_lateness_us) µs | p99 ≤ 100 µs error, no overrun |"
 echo "| airspeed (Cyclone peer) → first state reflecting it (peer), $(field "$tmp/latency.json" measured) of $samples samples | p50 $(field "$tmp/latency.json" p50_ms) ms, p99 $(field "$tmp/latency.json" p99_ms) ms | p99 ≤ 3 ms |"
 echo "| capacity at 1 kHz, no overrun (${capacity_s} s each) | $best surfaces | ≥ 1000 (aim 10,000) |"
+echo "| recorder overhead, 1 surface, ${record_s} s: node CPU without / with recording | $(printf '%.3f' "$cpu_off") s / $(printf '%.3f' "$cpu_on") s ($overhead) | ≤ +5 % |"
+echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"
 echo
 printf "%b" "$rows" | sed 's/^/  /'

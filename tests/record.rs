@@ -357,3 +357,35 @@ fn replay_publish_plays_the_recorded_states_over_dds() {
     assert!(!got["statuses"].as_array().unwrap().is_empty(), "flutter status played too");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn rotated_parts_replay_together_and_not_alone() {
+    let dir = temp_dir("rotate");
+    let config = dir.join("rotate.toml");
+    std::fs::write(&config, format!("[record]\ndir = {:?}\nmax_file_s = 1.2\n", dir.join("rec").to_str().unwrap())).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--duration", "4", "--config", config.to_str().unwrap()])
+        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 53) % 150).to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut parts: Vec<String> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path().to_string_lossy().into_owned()).collect();
+    parts.sort();
+    assert!(parts.len() >= 3, "rotation every 1.2 s of a 4 s run: {parts:?}");
+    let mut args = vec!["replay", "--check", "--json", "--parts"];
+    args.extend(parts.iter().rev().map(String::as_str)); // any order
+    let out = freeplay(&args);
+    let report = json(&out);
+    assert!(out.status.success(), "{report}");
+    assert_eq!(report["steps"], 4000);
+    // A later part alone cannot be replayed: it starts mid-run.
+    let later: Vec<&String> = parts.iter().filter(|p| {
+        let s = json(&freeplay(&["replay", "--summary", "--json", p.as_str()]));
+        s["metadata"]["part"] != "0"
+    }).collect();
+    let out = freeplay(&["replay", "--check", later[0]]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("give every part from 0 on"), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

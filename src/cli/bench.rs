@@ -124,6 +124,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         }
     };
     let ratio = scipy.get("elapsed_s").and_then(Value::as_f64).map(|t| t / run_s);
+    let replay = replay_bench(args.quick)?;
     let result = json!({
         "quick": args.quick,
         "rhs_ns": rhs_ns,
@@ -139,11 +140,21 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         },
         "scipy": scipy,
         "speedup_vs_scipy": ratio,
+        "replay": replay,
     });
     if args.json {
         return print_json(&result);
     }
     println!("freeplay model benchmarks{}", if args.quick { " (quick smoke: figures not meaningful)" } else { "" });
+    println!(
+        "  replay --check, 1 surface at 1 kHz: {:.0} s of flight in {:.3} s → {:.0}× real time ({} messages; recording {:.1} MB = {:.0} MB per surface-hour)",
+        replay["flight_s"].as_f64().unwrap_or(0.0),
+        replay["check_s"].as_f64().unwrap_or(0.0),
+        replay["speed_vs_real_time"].as_f64().unwrap_or(0.0),
+        replay["messages_compared"],
+        replay["bytes"].as_f64().unwrap_or(0.0) / 1e6,
+        replay["bytes_per_surface_hour"].as_f64().unwrap_or(0.0) / 1e6,
+    );
     println!("  right-hand side, N = 9          {rhs_ns:8.1} ns/evaluation");
     println!("  RK4 step, N = 9                 {rk4_ns:8.1} ns/step");
     println!("  thesis-length run (τ = {duration:e})  {run_s:8.3} s  ({} steps, {} rejected, amplitude {:.6} rad)",
@@ -154,4 +165,42 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         _ => println!("  SciPy peer skipped: {}", scipy.get("skipped").and_then(Value::as_str).unwrap_or("unknown")),
     }
     Ok(())
+}
+
+/// Replay speed: a recording of the default surface at 1 kHz (an hour; two
+/// minutes with --quick) with a flight-test airspeed ramp sent at 50 Hz,
+/// written by [`freeplay::record::synthesize`] (the node's own fleet, output
+/// stage and recorder, without DDS or real time), then checked by
+/// `replay --check`'s code. Timed: reading, rebuilding the fleet, stepping and
+/// comparing every message.
+fn replay_bench(quick: bool) -> anyhow::Result<Value> {
+    use freeplay::record::replay::{check, Recording};
+    let flight_s: f64 = if quick { 120.0 } else { 3600.0 };
+    let dir = std::env::temp_dir().join(format!("freeplay-bench-replay-{}", std::process::id()));
+    let mut config = freeplay::node::Config::default();
+    config.record.dir = dir.clone();
+    let steps = (flight_s * config.fleet.step_rate_hz) as u64;
+    // 30 → 80 → 30 m/s, a sawtooth of 10 minutes, sent at 50 Hz.
+    let airspeed = |k: u64| (k % 20 == 0).then(|| {
+        let t = (k as f64 * 1e-3) % 600.0;
+        30.0 + 50.0 * (1.0 - (t / 300.0 - 1.0).abs())
+    });
+    let written = Instant::now();
+    let report = freeplay::record::synthesize(&config, steps, airspeed, 1_797_000_000_000_000_000)?;
+    let write_s = written.elapsed().as_secs_f64();
+    let started = Instant::now();
+    let recording = Recording::open(&report.files)?;
+    let result = check(&recording)?;
+    let check_s = started.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&dir);
+    anyhow::ensure!(result.identical, "the synthetic recording does not replay: {:?}", result.first_mismatch);
+    Ok(json!({
+        "flight_s": flight_s,
+        "check_s": check_s,
+        "speed_vs_real_time": flight_s / check_s,
+        "messages_compared": result.messages_compared,
+        "bytes": report.bytes,
+        "bytes_per_surface_hour": report.bytes as f64 * 3600.0 / flight_s,
+        "write_s": write_s,
+    }))
 }

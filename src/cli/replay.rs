@@ -41,8 +41,8 @@ pub struct ReplayArgs {
     pub json: bool,
 }
 
-fn open(files: &[PathBuf]) -> anyhow::Result<Recording> {
-    Recording::open(files).map_err(|e| UsageError(e.to_string()).into())
+fn open(files: &[PathBuf], from_start: bool) -> anyhow::Result<Recording> {
+    Recording::open_parts(files, from_start).map_err(|e| UsageError(e.to_string()).into())
 }
 
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
@@ -51,7 +51,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         if groups.len() != 1 {
             return Err(UsageError("--publish plays one recording (use --parts for the parts of one run)".into()).into());
         }
-        let recording = open(&groups[0])?;
+        let recording = open(&groups[0], false)?;
         let stop = super::node::stop_flag();
         let settings = NodeSettings::default();
         eprintln!("freeplay replay: publishing {} at {}× over DDS (loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise)", groups[0][0].display(), args.rate);
@@ -70,7 +70,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let mut failed = Vec::new();
     for files in &groups {
         let name = files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(" ");
-        let recording = open(files)?;
+        let recording = open(files, !args.summary)?;
         if args.summary {
             let s = summarize(&recording)?;
             if args.json {

@@ -21,7 +21,7 @@ pub mod playback;
 
 use std::net::Ipv4Addr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -376,7 +376,7 @@ pub fn status_every(settings: &NodeSettings, step_s: f64) -> u64 {
 
 /// The metadata record of a recording: everything replay needs, and what a
 /// reviewer wants to know (DESIGN.md, MCAP recordings).
-fn run_metadata(config: &Config, fleet: &Fleet) -> Result<std::collections::BTreeMap<String, String>, NodeError> {
+pub fn run_metadata(config: &Config, fleet: &Fleet) -> Result<std::collections::BTreeMap<String, String>, NodeError> {
     let toml = toml::to_string(config).map_err(|e| NodeError::Config(format!("serialising the configuration: {e}")))?;
     let spec = &config.fleet;
     let model = serde_json::json!({
@@ -512,7 +512,10 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         // Outputs.
         let mut received = 0;
         loop {
-            let sample = match rx.recv_timeout(Duration::from_micros(500)) {
+            // Polled, never blocked on: a blocked receiver turns every
+            // try_send of the real-time thread into a futex wake-up (a system
+            // call on the real-time path). The loop sleeps 200 µs when idle.
+            let sample = match rx.try_recv() {
                 Ok(RtEvent::Sample(s)) => s,
                 Ok(RtEvent::AirApplied { step, airspeed_m_s, density_kg_m3 }) => {
                     let header = Header { stamp: stamp(start_ns, step as f64 * step_s), frame_id: String::new() };
@@ -526,8 +529,8 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
                     log(Payload::Applied(InputEvent { header, step, kind: InputEvent::COMMAND, true_airspeed_m_s: 0.0, air_density_kg_m3: 0.0, deflection_rad }), t);
                     continue;
                 }
-                Err(RecvTimeoutError::Timeout) => break,
-                Err(RecvTimeoutError::Disconnected) => break,
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => break,
             };
             received += 1;
             let i = sample.surface;

@@ -25,7 +25,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime};
@@ -251,6 +251,9 @@ fn open_part(dir: &Path, info: &RunInfo, topics: &[TopicSpec], part: u32, settin
         .library(format!("freeplay {}", env!("CARGO_PKG_VERSION")))
         .compression(Some(mcap::Compression::Zstd))
         .compression_level(settings.zstd_level)
+        // zstd's default here is a worker thread per physical CPU: they would
+        // compete with the real-time thread. Compress in the recorder thread.
+        .compression_threads(0)
         .chunk_size(Some(4 << 20));
     let mut writer = options.create(BufWriter::with_capacity(1 << 16, file)).map_err(mc)?;
     let mut metadata = info.metadata.clone();
@@ -327,6 +330,16 @@ impl Recorder {
         }
     }
 
+    /// Hands a message over, waiting while the queue is full: for offline
+    /// producers ([`synthesize`]), never for the node.
+    pub fn record_blocking(&self, entry: Entry) {
+        if let Some(tx) = &self.tx {
+            if tx.send(entry).is_err() {
+                self.drops.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
     /// Messages refused so far because the queue was full (or the writer failed).
     pub fn drops(&self) -> u64 {
         self.drops.load(Ordering::Relaxed)
@@ -370,11 +383,22 @@ fn writer_loop(rx: Receiver<Entry>, first: Part, settings: RecordSettings, info:
     let mut last_flush = Instant::now();
     let mut written_since_flush = false;
     let mc = |path: &Path, source| RecordError::Mcap { path: path.to_path_buf(), source };
-    loop {
-        let entry = match rx.recv_timeout(flush_every / 4) {
+    // Drain in batches on a short timer instead of blocking in recv: a
+    // blocked receiver makes every send a futex wake-up (a system call per
+    // message on the I/O thread); polling every 2 ms costs neither side that.
+    const POLL: Duration = Duration::from_millis(2);
+    let mut disconnected = false;
+    while !disconnected {
+        let entry = match rx.try_recv() {
             Ok(e) => Some(e),
-            Err(RecvTimeoutError::Timeout) => None,
-            Err(RecvTimeoutError::Disconnected) => break,
+            Err(TryRecvError::Empty) => {
+                std::thread::sleep(POLL);
+                None
+            }
+            Err(TryRecvError::Disconnected) => {
+                disconnected = true;
+                None
+            }
         };
         if let Some(entry) = entry {
             encode_payload(&entry.payload, &mut buffer)?;
@@ -405,4 +429,62 @@ fn writer_loop(rx: Receiver<Entry>, first: Part, settings: RecordSettings, info:
     }
     report.bytes += finish_part(&mut part)?;
     Ok(report)
+}
+
+/// Writes, without DDS and as fast as the machine goes, the recording the
+/// node would make of `steps` steps of `config` with air data `airspeed_at(k)`
+/// applied at the steps where it returns a value (for benchmarks: a long
+/// recording in seconds). It runs the same [`crate::surface::Fleet`] and
+/// [`crate::output::OutputStage`] as the node; log times are the step times.
+/// Diagnostics are not synthesised.
+pub fn synthesize(
+    config: &crate::node::Config,
+    steps: u64,
+    mut airspeed_at: impl FnMut(u64) -> Option<f64>,
+    start_unix_ns: i64,
+) -> Result<RecordReport, RecordError> {
+    use crate::msgs::{Header, Time};
+    use crate::output::{stamp, OutputStage};
+    let mut fleet = crate::surface::Fleet::new(config.fleet.clone()).map_err(|e| RecordError::Settings(e.to_string()))?;
+    let names: Vec<String> = fleet.surfaces().iter().map(|s| s.name.clone()).collect();
+    let step_s = 1.0 / config.fleet.step_rate_hz;
+    let metadata = crate::node::run_metadata(config, &fleet).map_err(|e| RecordError::Settings(e.to_string()))?;
+    let info = RunInfo {
+        run_name: format!("synthetic-{}", names[0]),
+        surfaces: names.clone(),
+        airspeed_topic: config.node.airspeed_topic.clone(),
+        start_unix_ns,
+        metadata,
+    };
+    let recorder = Recorder::start(config.record.clone(), info)?;
+    let mut stage = OutputStage::new(names.clone(), start_unix_ns, config.node.state_decimation as u64, crate::node::status_every(&config.node, step_s));
+    let density = config.fleet.scaling.reference_density_kg_m3;
+    let ns = |t: Time| t.to_nanos().max(0) as u64;
+    for k in 0..steps {
+        let t = stamp(start_unix_ns, k as f64 * step_s);
+        if let Some(u) = airspeed_at(k) {
+            let header = Header { stamp: t, frame_id: String::new() };
+            recorder.record_blocking(Entry { log_time_ns: ns(t), publish_time_ns: ns(t), payload: Payload::Airspeed(Airspeed { header: header.clone(), true_airspeed_m_s: u, air_density_kg_m3: 0.0 }) });
+            fleet.apply_air_data(u, density);
+            recorder.record_blocking(Entry {
+                log_time_ns: ns(t),
+                publish_time_ns: ns(t),
+                payload: Payload::Applied(InputEvent { header, step: k, kind: InputEvent::AIR_DATA, true_airspeed_m_s: u, air_density_kg_m3: density, deflection_rad: 0.0 }),
+            });
+        }
+        fleet.step(k, |sample| {
+            let out = stage.on_sample(sample);
+            let i = sample.surface;
+            if let Some(m) = out.state {
+                recorder.record_blocking(Entry { log_time_ns: ns(t), publish_time_ns: ns(t), payload: Payload::State(i, m) });
+            }
+            if let Some(m) = out.status {
+                recorder.record_blocking(Entry { log_time_ns: ns(t), publish_time_ns: ns(t), payload: Payload::Status(i, m) });
+            }
+            if let Some(m) = out.flag {
+                recorder.record_blocking(Entry { log_time_ns: ns(t), publish_time_ns: ns(t), payload: Payload::Flag(i, m) });
+            }
+        });
+    }
+    recorder.finish()
 }

@@ -92,14 +92,19 @@ pub fn read_part(path: &Path) -> Result<PartFile, ReplayError> {
 
 impl Recording {
     /// Opens a recording from its files (one, or every part of a rotated run
-    /// in any order).
+    /// in any order). Replay needs the parts from 0 on; a summary does not
+    /// (`from_start = false`).
     pub fn open(paths: &[PathBuf]) -> Result<Self, ReplayError> {
+        Self::open_parts(paths, true)
+    }
+
+    pub fn open_parts(paths: &[PathBuf], from_start: bool) -> Result<Self, ReplayError> {
         let mut parts: Vec<PartFile> = paths.iter().map(|p| read_part(p)).collect::<Result<_, _>>()?;
         parts.sort_by_key(|p| p.part);
         let first = parts.first().ok_or_else(|| ReplayError::Parts("no file given".into()))?;
         let start = first.metadata.get("start_unix_ns").cloned().unwrap_or_default();
         for (i, p) in parts.iter().enumerate() {
-            if p.part != i as u32 {
+            if from_start && p.part != i as u32 {
                 return Err(ReplayError::Parts(format!(
                     "{}: is part {} of its run; give every part from 0 on (the parts of one run share the run name and follow `previous_part` in their metadata)",
                     p.path.display(),
@@ -375,9 +380,9 @@ enum Expected {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 enum Kind {
-    State,
-    Status,
-    Flag,
+    State = 0,
+    Status = 1,
+    Flag = 2,
 }
 
 /// Where a topic's messages go.
@@ -408,87 +413,101 @@ pub fn check(recording: &Recording) -> Result<CheckReport, ReplayError> {
         roles.insert(format!("/{n}/lco_flag"), Role::Output(i, Kind::Flag));
     }
     let role = |topic: &str| roles.get(topic).copied().unwrap_or(Role::NotCompared);
-
-    // Pass 1: the input events, in recorded order within a step.
-    let mut events: Vec<InputEvent> = Vec::new();
-    let mut bad_event = None;
-    recording.for_each_message(|topic, _, data| {
-        if let Role::Inputs = role(topic) {
-            match decode::<InputEvent>(data) {
-                Some(e) => events.push(e),
-                None => {
-                    bad_event = Some(data.len());
-                    return false;
-                }
-            }
+    // Most messages are on a handful of channels: remember the last lookups.
+    let mut recent: Vec<(String, Role)> = Vec::with_capacity(8);
+    let mut cached_role = move |topic: &str| -> Role {
+        if let Some((_, r)) = recent.iter().find(|(t, _)| t == topic) {
+            return *r;
         }
-        true
-    })?;
-    if let Some(len) = bad_event {
-        return Err(unreadable(&first_path, format!("an input event of {len} bytes does not decode")));
-    }
-    events.sort_by_key(|e| e.step); // stable: the real-time loop's order within a step
-    let mut event_surface = Vec::with_capacity(events.len());
-    for e in &events {
-        event_surface.push(match e.kind {
-            InputEvent::AIR_DATA => None,
-            InputEvent::COMMAND => Some(
-                names.iter().position(|n| *n == e.header.frame_id).ok_or_else(|| foreign(&first_path, format!("input event for unknown surface {:?}", e.header.frame_id)))?,
-            ),
-            k => return Err(foreign(&first_path, format!("input event of unknown kind {k}"))),
-        });
-    }
+        let r = role(topic);
+        if recent.len() < 16 {
+            recent.push((topic.to_string(), r));
+        }
+        r
+    };
 
+    // One pass. The node records an input event before any output of the
+    // step it took effect at (one FIFO from the real-time thread), so events
+    // are queued as they are read and applied when their step is simulated.
+    let resolve = |e: &InputEvent| -> Result<Option<usize>, String> {
+        match e.kind {
+            InputEvent::AIR_DATA => Ok(None),
+            InputEvent::COMMAND => names.iter().position(|n| *n == e.header.frame_id).map(Some).ok_or_else(|| format!("input event for unknown surface {:?}", e.header.frame_id)),
+            k => Err(format!("input event of unknown kind {k}")),
+        }
+    };
+    let mut pending: VecDeque<(InputEvent, Option<usize>)> = VecDeque::new();
+    let mut input_events = 0u64;
+    let mut bad_input: Option<String> = None;
     // Pass 2: re-simulate just ahead of the recorded outputs and compare.
-    let mut expected: HashMap<(usize, Kind), VecDeque<(u64, Time, Expected)>> = HashMap::new();
+    // One queue per (surface, kind), indexed 3·surface + kind.
+    type Queues = Vec<VecDeque<(u64, Time, Expected)>>;
+    let slot = |i: usize, kind: Kind| 3 * i + kind as usize;
+    let mut expected: Queues = (0..3 * names.len()).map(|_| VecDeque::new()).collect();
     let mut next_step = 0u64;
-    let mut next_event = 0usize;
     let mut compared = 0u64;
     let mut not_compared = 0u64;
     let mut mismatch: Option<Mismatch> = None;
     let mut buffer = Vec::with_capacity(512);
     let mut encode_error = None;
     let start_ns = recording.start_unix_ns;
-    let mut simulate_through = |step: u64, expected: &mut HashMap<(usize, Kind), VecDeque<(u64, Time, Expected)>>, fleet: &mut Fleet, stage: &mut OutputStage| {
-        while next_step <= step {
-            let k = next_step;
-            while next_event < events.len() && events[next_event].step <= k {
-                let e = &events[next_event];
-                match event_surface[next_event] {
+    let simulate_through = |step: u64, next_step: &mut u64, pending: &mut VecDeque<(InputEvent, Option<usize>)>, expected: &mut Queues, fleet: &mut Fleet, stage: &mut OutputStage| {
+        while *next_step <= step {
+            let k = *next_step;
+            while pending.front().is_some_and(|(e, _)| e.step <= k) {
+                let (e, surface) = pending.pop_front().expect("checked");
+                match surface {
                     None => fleet.apply_air_data(e.true_airspeed_m_s, e.air_density_kg_m3),
                     Some(i) => fleet.apply_command(i, e.deflection_rad),
                 }
-                next_event += 1;
             }
             fleet.step(k, |sample| {
                 let out = stage.on_sample(sample);
                 let t = stamp(start_ns, sample.sim_time_s);
                 let i = sample.surface;
                 if let Some(m) = out.state {
-                    expected.entry((i, Kind::State)).or_default().push_back((k, t, Expected::State(m)));
+                    expected[slot(i, Kind::State)].push_back((k, t, Expected::State(m)));
                 }
                 if let Some(m) = out.status {
-                    expected.entry((i, Kind::Status)).or_default().push_back((k, t, Expected::Status(m)));
+                    expected[slot(i, Kind::Status)].push_back((k, t, Expected::Status(m)));
                 }
                 if let Some(m) = out.flag {
-                    expected.entry((i, Kind::Flag)).or_default().push_back((k, t, Expected::Flag(m)));
+                    expected[slot(i, Kind::Flag)].push_back((k, t, Expected::Flag(m)));
                 }
             });
-            next_step += 1;
+            *next_step += 1;
         }
     };
     let truncated = recording.for_each_message(|topic, header, data| {
-        let (i, kind) = match role(topic) {
+        let (i, kind) = match cached_role(topic) {
             Role::Output(i, kind) => (i, kind),
-            Role::Inputs => return true,
+            Role::Inputs => {
+                let Some(e) = decode::<InputEvent>(data) else {
+                    bad_input = Some(format!("an input event of {} bytes does not decode", data.len()));
+                    return false;
+                };
+                if e.step < next_step {
+                    bad_input = Some(format!("the input event for step {} comes after outputs of step {}: the file was reordered", e.step, next_step - 1));
+                    return false;
+                }
+                match resolve(&e) {
+                    Ok(surface) => pending.push_back((e, surface)),
+                    Err(reason) => {
+                        bad_input = Some(reason);
+                        return false;
+                    }
+                }
+                input_events += 1;
+                return true;
+            }
             Role::NotCompared => {
                 not_compared += 1;
                 return true;
             }
         };
         let step = step_of(header.publish_time, start_ns, rate);
-        simulate_through(step, &mut expected, &mut fleet, &mut stage);
-        let queue = expected.entry((i, kind)).or_default();
+        simulate_through(step, &mut next_step, &mut pending, &mut expected, &mut fleet, &mut stage);
+        let queue = &mut expected[slot(i, kind)];
         while let Some((s, _, _)) = queue.front() {
             if *s >= step {
                 break;
@@ -541,11 +560,18 @@ pub fn check(recording: &Recording) -> Result<CheckReport, ReplayError> {
     if let Some(e) = encode_error {
         return Err(unreadable(&first_path, e));
     }
+    if let Some(reason) = bad_input {
+        return Err(foreign(&first_path, reason));
+    }
     // A complete recording holds every output up to its last step.
     if mismatch.is_none() && truncated.is_none() {
         let last = next_step.saturating_sub(1);
         let mut leftovers: Vec<(u64, usize, Kind)> =
-            expected.iter().filter_map(|(&(i, kind), q)| q.front().filter(|(s, _, _)| *s <= last).map(|(s, _, _)| (*s, i, kind))).collect();
+            expected
+                .iter()
+                .enumerate()
+                .filter_map(|(j, q)| q.front().filter(|(s, _, _)| *s <= last).map(|(s, _, _)| (*s, j / 3, [Kind::State, Kind::Status, Kind::Flag][j % 3])))
+                .collect();
         leftovers.sort_by_key(|&(s, i, _)| (s, i));
         if let Some(&(s, i, kind)) = leftovers.first() {
             let suffix = match kind {
@@ -567,7 +593,7 @@ pub fn check(recording: &Recording) -> Result<CheckReport, ReplayError> {
         messages_compared: compared,
         surfaces: names,
         steps: next_step,
-        input_events: events.len() as u64,
+        input_events,
         messages_not_compared: not_compared,
         first_mismatch: mismatch,
         truncated,
