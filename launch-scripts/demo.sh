@@ -6,9 +6,12 @@
 # frequency, flutter margin): watch the flag go up as the airspeed passes the
 # LCO onset, well below the linear flutter airspeed (≈ 87 m/s).
 #
-# DDS stays on loopback, in its own domain. --quick shortens the profile (the
-# test script's smoke). --offline runs the offline analyses instead.
-# MCAP recording lands with issue 4; nothing is recorded yet.
+# Everything is recorded to recordings/<surface>-<UTC time>.mcap; the path is
+# printed at the end, with the command that replays it bit for bit.
+#
+# DDS stays on loopback, in its own domain. --quick shortens the profile and
+# records to a temporary directory (the test script's smoke). --offline runs
+# the offline analyses instead.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
@@ -24,7 +27,9 @@ fi
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-73}"
+record_dir=recordings
 if [ "${1:-}" = "--quick" ]; then
+  record_dir=$(mktemp -d)
   profile="hold:30:1,ramp:30:75:15,hold:75:2"
   raps="--command pulse:0.5:0.05:1 --command pulse:2.5:0.05:1"
 else
@@ -41,7 +46,7 @@ for s in segs:
 print(int(t)+3)")
 
 echo "freeplay demo: node + flight-test driver (profile $profile), DDS on loopback, domain $ROS_DOMAIN_ID"
-$bin run --no-record --duration "$total" &
+$bin run --record-dir "$record_dir" --duration "$total" &
 node=$!
 trap 'kill -INT $node 2>/dev/null || true' EXIT
 sleep 1
@@ -49,3 +54,8 @@ sleep 1
 $bin drive --profile "$profile" $raps
 wait $node
 trap - EXIT
+if [ "${1:-}" = "--quick" ]; then
+  # The smoke also checks that what it recorded replays bit for bit.
+  $bin replay --check "$record_dir"/*.mcap
+  rm -rf "$record_dir"
+fi
