@@ -6,7 +6,10 @@
 #  3. capacity: the largest number of surfaces stepped at 1 kHz with no
 #     overrun (state decimated to 1 Hz), over 10 s each;
 #  4. recorder overhead: CPU time of the node (whole process, user + system)
-#     over 30 s without and with MCAP recording, and the bytes it recorded.
+#     over 30 s without and with MCAP recording, and the bytes it recorded;
+#  5. the local iceoryx2 path: one-way latency from the real-time thread to
+#     `freeplay monitor --bench` (busy-polling) and the sample rate it
+#     sustains per surface, 100 surfaces at 1 kHz, over 10 s.
 # --quick: 5 s, 200 samples, two capacity points, 3 s recordings (the CI smoke).
 # DDS stays on loopback. Needs .venv (launch-scripts/test.sh makes it).
 set -euo pipefail
@@ -19,11 +22,11 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-91}
 export CYCLONEDDS_URI='<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>'
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-timing_s=60; samples=1000; capacity="250 500 1000 2000 3000"; capacity_s=10; record_s=30
+timing_s=60; samples=1000; capacity="250 500 1000 2000 3000"; capacity_s=10; record_s=30; local_s=10; local_n=100
 # Every surface has four DDS endpoints with their own sockets (about five
 # descriptors a surface): the open-file limit caps the sweep.
 ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
-if [ "${1:-}" = "--quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; record_s=3; fi
+if [ "${1:-}" = "--quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; record_s=3; local_s=2; local_n=10; fi
 
 field() { python3 -c "import json,sys; print(json.load(open('$1'))['$2'])"; }
 
@@ -63,6 +66,21 @@ rec_bytes=$(python3 -c "import json; print(json.load(open('$tmp/rec.json'))['rec
 overhead=$(python3 -c "print(f'{100 * ($cpu_on - $cpu_off) / $cpu_off:+.1f} %')")
 per_hour=$(python3 -c "print(f'{$rec_bytes * 3600 / $record_s / 1e6:.0f} MB')")
 
+# 5. Local path.
+python3 - "$local_n" > "$tmp/local.toml" <<'PY'
+import sys
+n = int(sys.argv[1])
+print("[node]\nstate_decimation = 1000\nstatus_rate_hz = 1.0\n")
+for i in range(n):
+    print(f'[[fleet.surfaces]]\nname = "local{i}"\nstiffness = "freeplay:0.3"\ntheta0_deg = 1.0\n')
+PY
+$bin run --no-record --config "$tmp/local.toml" --duration $((local_s + 6)) > /dev/null 2>&1 &
+node=$!
+sleep 2
+$bin monitor --bench "$local_s" --json > "$tmp/local.json"
+kill -INT "$node" 2>/dev/null || true
+wait "$node" || true
+
 echo "## Node benchmarks ($(date -u +%Y-%m-%d), $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs))"
 echo
 echo "| figure | measured | target |"
@@ -72,5 +90,6 @@ echo "| airspeed (Cyclone peer) → first state reflecting it (peer), $(field "$
 echo "| capacity at 1 kHz, no overrun (${capacity_s} s each) | $best surfaces | ≥ 1000 (aim 10,000) |"
 echo "| recorder overhead, 1 surface, ${record_s} s: node CPU without / with recording | $(printf '%.3f' "$cpu_off") s / $(printf '%.3f' "$cpu_on") s ($overhead) | ≤ +5 % |"
 echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"
+echo "| local iceoryx2 path, $(field "$tmp/local.json" surfaces) surfaces at 1 kHz, ${local_s} s: real-time thread → monitor, one way | p50 $(field "$tmp/local.json" latency_p50_us) µs, p99 $(field "$tmp/local.json" latency_p99_us) µs, max $(field "$tmp/local.json" latency_max_us) µs; $(python3 -c "import json; d=json.load(open('$tmp/local.json')); print(f\"{d['rate_per_surface_hz']:.0f} samples/s per surface, {d['lost_samples']} lost\")") | p99 ≤ 50 µs at 1 kHz × 100 surfaces |"
 echo
 printf "%b" "$rows" | sed 's/^/  /'

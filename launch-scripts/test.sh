@@ -14,6 +14,13 @@ fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r launch-scripts/requirements-test.txt
 export FREEPLAY_PYTHON="$PWD/.venv/bin/python"
 
+log "tmux (the monitor's terminal test drives it)"
+if ! command -v tmux >/dev/null; then
+  sudo=""; [ "$(id -u)" -eq 0 ] || sudo=sudo
+  $sudo apt-get update -qq && $sudo apt-get install -y -qq tmux
+fi
+tmux -V
+
 log "build"
 cargo build --release --all-targets
 
@@ -40,6 +47,12 @@ timeout 300 bash launch-scripts/bench-node.sh --quick
 
 log "demo smoke"
 timeout 300 bash launch-scripts/demo.sh --quick
+
+log "flight-test smoke"
+timeout 300 bash launch-scripts/flight-test.sh --quick
+
+log "replay check of the committed recordings (script)"
+timeout 300 bash launch-scripts/replay-check.sh recordings
 
 echo
 echo "tests: ${passed} passed, ${failed} failed"

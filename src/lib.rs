@@ -25,6 +25,8 @@
 //! - [`record`]: the MCAP recorder (its own thread, bounded queue) and
 //!   [`record::replay`], which re-simulates a recording and compares every
 //!   output bit for bit.
+//! - [`local`]: the iceoryx2 zero-copy path (`freeplay/<surface>/sample`):
+//!   the plain-data sample, the node's publishers, the monitor's discovery.
 //! - [`msgs`]: Rust mirrors of the ROS 2 messages, with their `.msg` text.
 //! - [`error`]: the one error type of the library.
 //!
@@ -35,6 +37,7 @@ pub mod analysis;
 pub mod detect;
 pub mod error;
 pub mod integrate;
+pub mod local;
 pub mod model;
 pub mod msgs;
 pub mod node;

@@ -24,6 +24,8 @@ enum Command {
     Run(cli::node::RunArgs),
     /// Flight-test driver: publishes airspeed profiles and command excitations.
     Drive(cli::node::DriveArgs),
+    /// Live terminal view of every surface on this machine (iceoryx2).
+    Monitor(cli::monitor::MonitorArgs),
     /// Check a recording bit for bit, summarise it, or play it back over DDS.
     Replay(cli::replay::ReplayArgs),
     /// Linear flutter and divergence speeds of the linearised section.
@@ -55,6 +57,7 @@ fn main() {
         Command::Run(args) => cli::node::run(args),
         Command::Drive(args) => cli::node::drive(args),
         Command::Replay(args) => cli::replay::run(args),
+        Command::Monitor(args) => cli::monitor::run(args),
         Command::Flutter(args) => cli::flutter::run(args),
         Command::Simulate(args) => cli::simulate::run(args),
         Command::Sweep(args) => cli::sweep::run(args),

@@ -363,7 +363,8 @@ fn replay_publish_plays_the_recorded_states_over_dds() {
 fn rotated_parts_replay_together_and_not_alone() {
     let dir = temp_dir("rotate");
     let config = dir.join("rotate.toml");
-    std::fs::write(&config, format!("[record]\ndir = {:?}\nmax_file_s = 1.2\n", dir.join("rec").to_str().unwrap())).unwrap();
+    // No iceoryx2 samples: the SIGKILL test runs a node with the same surface name in parallel.
+    std::fs::write(&config, format!("[node]\nlocal_samples = false\n[record]\ndir = {:?}\nmax_file_s = 1.2\n", dir.join("rec").to_str().unwrap())).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
         .args(["run", "--duration", "4", "--config", config.to_str().unwrap()])
         .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 53) % 150).to_string())

@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod eval;
 pub mod flutter;
+pub mod monitor;
 pub mod node;
 pub mod replay;
 pub mod risk;

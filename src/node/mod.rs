@@ -42,12 +42,15 @@ use crate::surface::{Fleet, FleetSpec, InputError, Sample, Validator};
 pub enum NodeError {
     #[error("configuration: {0}")]
     Config(String),
-    #[error("model: {0}")]
+    #[error("model")]
     Model(#[from] crate::error::Error),
     #[error("DDS: {0}")]
     Dds(String),
-    #[error("recording: {0}")]
+    // The inner error is the `source`: printed after these by `{:#}`.
+    #[error("recording")]
     Record(#[from] crate::record::RecordError),
+    #[error("local samples")]
+    Local(#[from] crate::local::LocalError),
 }
 
 /// Node settings (the `[node]` table).
@@ -67,6 +70,9 @@ pub struct NodeSettings {
     pub diagnostics_rate_hz: f64,
     /// Capacity of the queue out of the real-time thread, samples.
     pub queue_capacity: usize,
+    /// Publish every sample on the local iceoryx2 path (`freeplay/<surface>/sample`)
+    /// for `freeplay monitor`.
+    pub local_samples: bool,
 }
 
 impl Default for NodeSettings {
@@ -80,6 +86,7 @@ impl Default for NodeSettings {
             status_rate_hz: 10.0,
             diagnostics_rate_hz: 1.0,
             queue_capacity: 1 << 16,
+            local_samples: true,
         }
     }
 }
@@ -185,6 +192,7 @@ struct Shared {
     period_p99_us: AtomicU64,
     period_max_us: AtomicU64,
     queue_drops: AtomicU64,
+    local_drops: AtomicU64,
     // Whole-run period percentiles, written once when the loop ends.
     run_p50_us: AtomicU64,
     run_p99_us: AtomicU64,
@@ -275,7 +283,30 @@ fn request_realtime_priority(priority: i32) -> Result<(), String> {
     }
 }
 
-fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<RtEvent>, step_s: f64, max_steps: Option<u64>, stop: Arc<AtomicBool>) {
+#[allow(clippy::too_many_arguments)]
+fn rt_loop(
+    mut fleet: Fleet,
+    shared: Arc<Shared>,
+    queue: SyncSender<RtEvent>,
+    step_s: f64,
+    max_steps: Option<u64>,
+    stop: Arc<AtomicBool>,
+    local_surfaces: Option<Vec<String>>,
+    ready: std::sync::mpsc::Sender<Result<(), crate::local::LocalError>>,
+) {
+    // The iceoryx2 publishers are made here: their ports stay on the thread
+    // that created them. The outcome goes back before the first step.
+    let mut local = match local_surfaces.map(|names| crate::local::LocalPublisher::new(&names)).transpose() {
+        Ok(local) => {
+            let _ = ready.send(Ok(()));
+            local
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            shared.done.store(true, Ordering::Release);
+            return;
+        }
+    };
     if let Err(reason) = request_realtime_priority(50) {
         eprintln!("freeplay: note: no real-time priority for the step loop ({reason}); timing will jitter under load");
     }
@@ -339,7 +370,15 @@ fn rt_loop(mut fleet: Fleet, shared: Arc<Shared>, queue: SyncSender<RtEvent>, st
                 send(RtEvent::CommandApplied { step: k, surface: i, deflection_rad: deflection });
             }
         }
-        fleet.step(k, |sample| send(RtEvent::Sample(*sample)));
+        fleet.step(k, |sample| {
+            send(RtEvent::Sample(*sample));
+            if let Some(local) = &mut local {
+                local.publish(sample.surface, crate::local::LocalSample::new(sample, crate::local::monotonic_ns()));
+            }
+        });
+        if let Some(local) = &local {
+            shared.local_drops.store(local.drops, Ordering::Relaxed);
+        }
         k += 1;
         shared.steps.store(k, Ordering::Relaxed);
         // Percentiles once a second from the histogram (no allocation).
@@ -437,14 +476,32 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let (tx, rx): (SyncSender<RtEvent>, Receiver<RtEvent>) = sync_channel(settings.queue_capacity);
     let max_steps = duration_s.map(|d| (d / step_s).round() as u64);
     let start_ns = unix_ns();
-    let recorder = if record {
+    let metadata = if record { Some(run_metadata(&config, &fleet)?) } else { None };
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let local_surfaces = settings.local_samples.then(|| names.clone());
+    let rt = {
+        let (shared, stop) = (shared.clone(), stop.clone());
+        std::thread::Builder::new()
+            .name("freeplay-rt".into())
+            .spawn(move || rt_loop(fleet, shared, tx, step_s, max_steps, stop, local_surfaces, ready_tx))
+            .map_err(|e| NodeError::Dds(format!("spawning the real-time thread: {e}")))?
+    };
+    match ready_rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            let _ = rt.join();
+            return Err(e.into());
+        }
+        Err(_) => return Err(NodeError::Dds("the real-time thread ended before starting".into())),
+    }
+    let recorder = if let Some(metadata) = metadata {
         let run_name = if names.len() == 1 { names[0].clone() } else { settings.name.clone() };
         let info = RunInfo {
             run_name,
             surfaces: names.clone(),
             airspeed_topic: settings.airspeed_topic.clone(),
             start_unix_ns: start_ns,
-            metadata: run_metadata(&config, &fleet)?,
+            metadata,
         };
         let r = Recorder::start(config.record.clone(), info)?;
         eprintln!("freeplay: recording to {}", r.path().display());
@@ -456,13 +513,6 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         if let Some(r) = &recorder {
             r.record(Entry { log_time_ns: unix_ns() as u64, publish_time_ns: publish_time.to_nanos().max(0) as u64, payload });
         }
-    };
-    let rt = {
-        let (shared, stop) = (shared.clone(), stop.clone());
-        std::thread::Builder::new()
-            .name("freeplay-rt".into())
-            .spawn(move || rt_loop(fleet, shared, tx, step_s, max_steps, stop))
-            .map_err(|e| NodeError::Dds(format!("spawning the real-time thread: {e}")))?
     };
 
     let mut accepted = 0u64;
@@ -587,6 +637,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
                         KeyValue { key: "inputs_rejected".into(), value: rejected_total.to_string() },
                         KeyValue { key: "queue_drops".into(), value: load(&shared.queue_drops) },
                         KeyValue { key: "record_drops".into(), value: recorder.as_ref().map_or(0, |r| r.drops()).to_string() },
+                        KeyValue { key: "local_drops".into(), value: load(&shared.local_drops) },
                     ];
                     for (cause, n) in InputError::CAUSES.iter().zip(rejected) {
                         values.push(KeyValue { key: format!("rejected_{cause}"), value: n.to_string() });
