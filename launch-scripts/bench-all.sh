@@ -5,10 +5,18 @@
 # the same run. About 10 minutes; not part of CI (which runs the --quick
 # smoke of each benchmark). Needs .venv (launch-scripts/test.sh makes it).
 #
-#   launch-scripts/bench-all.sh [OUT.md]
+#   launch-scripts/bench-all.sh [--quick] [OUT.md]
+#
+# --quick: every benchmark in its smoke form, report to a temporary file
+# unless OUT.md is given (the CI smoke; figures not meaningful).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+quick=""
+if [ "${1:-}" = "--quick" ]; then quick=--quick; shift; fi
 out=${1:-BENCHMARKS.md}
+if [ -n "$quick" ] && [ $# -eq 0 ]; then out=$(mktemp --suffix=.md); fi
+speeds=0.5:4.2:0.01; sweep_tau=3e5; eval_args=""
+if [ -n "$quick" ]; then speeds=1.0:1.4:0.1; sweep_tau=3e3; eval_args="--duration 3000 --speeds 1.0:1.4:0.2"; fi
 cargo build --release --quiet
 bin=target/release/freeplay
 py=${FREEPLAY_PYTHON:-.venv/bin/python}
@@ -17,18 +25,20 @@ trap 'rm -rf "$tmp"' EXIT
 j() { python3 -c "import json,sys; d=json.load(open('$1')); v=eval(sys.argv[1], {}, {'d': d}); print(v)" "$2"; }
 
 echo "bench-all: model benchmarks and replay speed (freeplay bench, with the SciPy peer)" >&2
-$bin bench --json --python "$py" > "$tmp/model.json"
+$bin bench $quick --json --python "$py" > "$tmp/model.json"
 echo "bench-all: full cubic bifurcation diagram, τ = 3e5, 371 speeds" >&2
-start=$(date +%s.%N); $bin sweep --stiffness cubic:0.01,50 --speeds 0.5:4.2:0.01 --json > "$tmp/sweep.json"; sweep_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.1f}')")
-start=$(date +%s.%N); $bin sweep --stiffness cubic:0.01,50 --speeds 0.5:4.2:0.01 --until steady --json > "$tmp/steady.json"; steady_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.1f}')")
+start=$(date +%s.%N); $bin sweep --stiffness cubic:0.01,50 --speeds $speeds --duration $sweep_tau --json > "$tmp/sweep.json"; sweep_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.1f}')")
+start=$(date +%s.%N); $bin sweep --stiffness cubic:0.01,50 --speeds $speeds --duration $sweep_tau --until steady --json > "$tmp/steady.json"; steady_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.1f}')")
 echo "bench-all: detector against the offline classifier" >&2
-$bin detector-eval --json > "$tmp/eval.json"
+# shellcheck disable=SC2086
+$bin detector-eval --json $eval_args > "$tmp/eval.json"
 echo "bench-all: node (loop timing, DDS latency with the Cyclone peer, capacity, recorder)" >&2
-bash launch-scripts/bench-node.sh > "$tmp/node.md"
+bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
 
 {
   echo "# Benchmarks"
   echo
+  [ -z "$quick" ] || echo "**Quick smoke (\`--quick\`): these figures are not meaningful.**" && echo
   echo "Measured by \`launch-scripts/bench-all.sh\` on $(date -u '+%Y-%m-%d %H:%M UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown)."
   echo "Machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2 / 1048576}' /proc/meminfo), $(uname -sr)."
   echo
@@ -38,7 +48,7 @@ bash launch-scripts/bench-node.sh > "$tmp/node.md"
   echo "|---|---|---|---|"
   echo "| right-hand side, N = 9 | $(j "$tmp/model.json" "f\"{d['rhs_ns']:.1f} ns\"") | | |"
   echo "| RK4 step, N = 9 | $(j "$tmp/model.json" "f\"{d['rk4_step_ns']:.1f} ns\"") | | ≤ 60 ns |"
-  echo "| thesis-length run (τ = 3e5, DP45, RelTol 1e-7, cubic, V = 1.3) | $(j "$tmp/model.json" "f\"{d['thesis_run']['elapsed_s']:.3f} s, amplitude {d['thesis_run']['amplitude_rad']:.6f} rad\"") | $(j "$tmp/model.json" "f\"SciPy solve_ivp RK45 {d['scipy']['elapsed_s']:.1f} s, amplitude {d['scipy']['amplitude_rad']:.6f} rad → {d['speedup_vs_scipy']:.0f}×\" if d['speedup_vs_scipy'] else 'skipped'") | ≥ 200× |"
+  echo "| thesis-length run (τ = $(j "$tmp/model.json" "f\"{d['thesis_run']['duration_tau']:g}\""), DP45, RelTol 1e-7, cubic, V = 1.3) | $(j "$tmp/model.json" "f\"{d['thesis_run']['elapsed_s']:.3f} s, amplitude {d['thesis_run']['amplitude_rad']:.6f} rad\"") | $(j "$tmp/model.json" "f\"SciPy solve_ivp RK45 {d['scipy']['elapsed_s']:.1f} s, amplitude {d['scipy']['amplitude_rad']:.6f} rad → {d['speedup_vs_scipy']:.0f}×\" if d['speedup_vs_scipy'] else 'skipped'") | ≥ 200× |"
   echo "| replay --check, 1 surface at 1 kHz | $(j "$tmp/model.json" "f\"{d['replay']['flight_s']:.0f} s of flight in {d['replay']['check_s']:.2f} s = {d['replay']['speed_vs_real_time']:.0f}× real time\"") | | ≥ 1000× |"
   echo "| recording size at 1 kHz (zstd 3) | $(j "$tmp/model.json" "f\"{d['replay']['bytes_per_surface_hour'] / 1e6:.0f} MB per surface-hour\"") | | |"
   echo
@@ -46,7 +56,7 @@ bash launch-scripts/bench-node.sh > "$tmp/node.md"
   echo
   echo "| figure | measured | target |"
   echo "|---|---|---|"
-  echo "| full cubic diagram, 371 speeds, τ = 3e5, RelTol 1e-7 | $sweep_s s | ≤ 60 s |"
+  echo "| full cubic diagram, $(j "$tmp/sweep.json" "len(d['series'][0]['points'])") speeds, τ = $sweep_tau, RelTol 1e-7 | $sweep_s s | ≤ 60 s (371 speeds, τ = 3e5) |"
   echo "| same, \`--until steady\` | $steady_s s | seconds |"
   echo "| detector vs offline classifier, $(j "$tmp/eval.json" "len(d['cases'])") cases (τ = $(j "$tmp/eval.json" "f\"{d['duration_tau']:g}\"")) | $(j "$tmp/eval.json" "f\"{100 * d['agreement']:.1f} % agreement, {d['false_alarms']} false alarms on {d['stable_cases']} stable cases\"") | ≥ 95 %, 0 false alarms |"
   echo "| LCO flag latency after the oscillation settles | $(j "$tmp/eval.json" "f\"median {d['latency_cycles_median']:.1f}, worst {d['latency_cycles_max']:.1f} cycles\"") | ≤ 5 cycles |"

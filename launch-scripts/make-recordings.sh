@@ -7,7 +7,7 @@
 # (and say so in the commit). A failing replay of an unchanged recording is a
 # regression: fix the code, not the recording.
 #
-#   launch-scripts/make-recordings.sh [NAME…]    (default: all of them)
+#   launch-scripts/make-recordings.sh [--out DIR] [NAME…]    (default: all of them, into recordings/)
 #
 # DDS stays on loopback, in a private domain.
 set -euo pipefail
@@ -16,7 +16,9 @@ cargo build --release --quiet
 bin=target/release/freeplay
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-77}"
-mkdir -p recordings
+out=recordings
+if [ "${1:-}" = "--out" ]; then out=$2; shift 2; fi
+mkdir -p "$out"
 
 # name | seconds of node time | driver arguments ("" = no driver: the
 # configured initial airspeed holds)
@@ -48,9 +50,9 @@ for row in "${table[@]}"; do
   if [ -n "$drive" ]; then kill $driver 2>/dev/null || true; wait $driver 2>/dev/null || true; fi
   files=("$tmp"/*.mcap)
   if [ ${#files[@]} -ne 1 ]; then echo "expected one file, got ${files[*]}"; exit 1; fi
-  mv "${files[0]}" "recordings/$name.mcap"
+  mv "${files[0]}" "$out/$name.mcap"
   grep -E "STABLE|LCO|IRREGULAR|DIVERGENT" "$tmp/node.out" | head -8 || true
-  $bin replay --check "recordings/$name.mcap"
-  ls -l "recordings/$name.mcap"
+  $bin replay --check "$out/$name.mcap"
+  ls -l "$out/$name.mcap"
   rm -rf "$tmp"
 done

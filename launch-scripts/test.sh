@@ -39,11 +39,13 @@ if [ "$status" -ne 0 ]; then
   exit "$status"
 fi
 
-log "benchmark smoke (figures not meaningful)"
-timeout 300 target/release/freeplay bench --quick --python "$FREEPLAY_PYTHON"
+log "benchmark smoke: every benchmark, quick (figures not meaningful)"
+timeout 600 bash launch-scripts/bench-all.sh --quick
 
-log "node benchmark smoke (figures not meaningful)"
-timeout 300 bash launch-scripts/bench-node.sh --quick
+log "recording generator smoke (one recording, to a temporary directory)"
+rec_tmp=$(mktemp -d)
+timeout 300 bash launch-scripts/make-recordings.sh --out "$rec_tmp" cubic-v1.0
+rm -rf "$rec_tmp"
 
 log "demo smoke"
 timeout 300 bash launch-scripts/demo.sh --quick

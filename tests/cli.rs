@@ -162,3 +162,29 @@ fn detector_eval_json_smoke() {
     let out = freeplay(&["sweep", "--speeds", "2:1:0.1"]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn the_ros2_launch_file_is_well_formed_and_uses_real_flags() {
+    // No ROS 2 here to run it: check what can be checked. XML comments may not
+    // contain "--"; the command it runs must parse (`--print-config` stops
+    // before any DDS), with the configuration it names by default.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("launch-scripts/freeplay.launch.xml")).unwrap();
+    let mut rest = text.as_str();
+    while let Some(start) = rest.find("<!--") {
+        let end = rest[start + 4..].find("-->").expect("comment closed") + start + 4;
+        assert!(!rest[start + 4..end].contains("--"), "`--` inside an XML comment: {}", &rest[start..end]);
+        rest = &rest[end + 3..];
+    }
+    let cmd = text.split("cmd=\"").nth(1).and_then(|c| c.split('"').next()).expect("an executable cmd");
+    let args: Vec<String> = cmd
+        .split_whitespace()
+        .skip(1)
+        .map(|a| a.replace("$(var config)", root.join("launch-scripts/freeplay.toml").to_str().unwrap()).replace("$(var record_dir)", "/tmp/unused"))
+        .collect();
+    let mut args: Vec<&str> = args.iter().map(String::as_str).collect();
+    args.push("--print-config");
+    let out = freeplay(&args);
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("[record]"));
+}

@@ -192,7 +192,12 @@ fn replay_bench(quick: bool) -> anyhow::Result<Value> {
     let recording = Recording::open(&report.files)?;
     let result = check(&recording)?;
     let check_s = started.elapsed().as_secs_f64();
-    let _ = std::fs::remove_dir_all(&dir);
+    // FREEPLAY_BENCH_KEEP=1 keeps the synthetic recording (for profiling replay).
+    if std::env::var_os("FREEPLAY_BENCH_KEEP").is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    } else {
+        eprintln!("freeplay bench: kept {}", report.files[0].display());
+    }
     anyhow::ensure!(result.identical, "the synthetic recording does not replay: {:?}", result.first_mismatch);
     Ok(json!({
         "flight_s": flight_s,

@@ -35,7 +35,9 @@ pub enum ReplayError {
 #[derive(Debug)]
 pub struct PartFile {
     pub path: PathBuf,
-    pub bytes: Vec<u8>,
+    /// The file, memory-mapped: an hour of recording is ~270 MB, and reading
+    /// it into the heap costs a copy and a page-zeroing pass for nothing.
+    pub bytes: memmap2::Mmap,
     pub metadata: BTreeMap<String, String>,
     pub part: u32,
     /// Whether the file ends with its footer and magic (false after a crash).
@@ -61,7 +63,12 @@ fn foreign(path: &Path, reason: impl ToString) -> ReplayError {
 
 /// Reads one file: MCAP magic, profile, and the freeplay metadata record.
 pub fn read_part(path: &Path) -> Result<PartFile, ReplayError> {
-    let bytes = std::fs::read(path).map_err(|e| unreadable(path, e))?;
+    let file = std::fs::File::open(path).map_err(|e| unreadable(path, e))?;
+    // SAFETY: the map is read-only; a recording being appended to while it is
+    // read only shows more bytes past the end we saw (the linear reader
+    // stops at the last complete record). Truncating it under us would be a
+    // SIGBUS, as with any reader of a file someone else destroys.
+    let bytes = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| unreadable(path, e))?;
     if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
         return Err(foreign(path, "no MCAP magic at the start"));
     }
