@@ -177,11 +177,11 @@ fn the_ros2_launch_file_is_well_formed_and_uses_real_flags() {
         rest = &rest[end + 3..];
     }
     let cmd = text.split("cmd=\"").nth(1).and_then(|c| c.split('"').next()).expect("an executable cmd");
-    let args: Vec<String> = cmd
-        .split_whitespace()
-        .skip(1)
-        .map(|a| a.replace("$(var config)", root.join("launch-scripts/freeplay.toml").to_str().unwrap()).replace("$(var record_dir)", "/tmp/unused"))
-        .collect();
+    let cmd = cmd
+        .replace("$(var binary)", "freeplay")
+        .replace("$(var config)", root.join("launch-scripts/freeplay.toml").to_str().unwrap())
+        .replace("$(var record_dir)", "/tmp/unused");
+    let args: Vec<String> = cmd.split_whitespace().skip(1).map(String::from).collect();
     let mut args: Vec<&str> = args.iter().map(String::as_str).collect();
     args.push("--print-config");
     let out = freeplay(&args);
