@@ -38,7 +38,7 @@ bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
 {
   echo "# Benchmarks"
   echo
-  [ -z "$quick" ] || echo "**Quick smoke (\`--quick\`): these figures are not meaningful.**" && echo
+  if [ -n "$quick" ]; then echo "**Quick smoke (\`--quick\`): these figures are not meaningful.**"; echo; fi
   echo "Measured by \`launch-scripts/bench-all.sh\` on $(date -u '+%Y-%m-%d %H:%M UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown)."
   echo "Machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2 / 1048576}' /proc/meminfo), $(uname -sr)."
   echo
