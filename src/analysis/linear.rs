@@ -66,6 +66,19 @@ fn jacobian_determinant(params: &SectionParams, v: f64, slope: f64) -> Result<f6
     Ok(LinearModel::modal(params, v)?.jacobian(slope).determinant())
 }
 
+/// Bisection of [lo, hi] (stable at lo, unstable at hi) down to `tolerance`.
+fn bisect(mut lo: f64, mut hi: f64, tolerance: f64, unstable: &dyn Fn(f64) -> Result<bool>) -> Result<f64> {
+    while hi - lo > tolerance {
+        let mid = 0.5 * (lo + hi);
+        if unstable(mid)? {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    Ok(0.5 * (lo + hi))
+}
+
 /// Sweeps V for the first flutter and divergence speeds, then refines each by
 /// bisection. Divergence is found from sign changes of det J(V): complex
 /// pairs contribute |λ|² > 0, so only a real eigenvalue through zero flips it.
@@ -82,17 +95,7 @@ pub fn flutter_analysis(params: &SectionParams, slope: f64, search: &FlutterSear
     let det0 = jacobian_determinant(params, search.step, slope)?;
     let diverged_at = |v: f64| -> Result<bool> { Ok(jacobian_determinant(params, v, slope)?.signum() != det0.signum()) };
 
-    let refine = |mut lo: f64, mut hi: f64, unstable: &dyn Fn(f64) -> Result<bool>| -> Result<f64> {
-        while hi - lo > search.tolerance {
-            let mid = 0.5 * (lo + hi);
-            if unstable(mid)? {
-                hi = mid;
-            } else {
-                lo = mid;
-            }
-        }
-        Ok(0.5 * (lo + hi))
-    };
+    let refine = |lo: f64, hi: f64, unstable: &dyn Fn(f64) -> Result<bool>| bisect(lo, hi, search.tolerance, unstable);
 
     let mut flutter_speed = None;
     let mut divergence_speed = None;
@@ -129,16 +132,7 @@ pub fn flutter_speed(params: &SectionParams, slope: f64, search: &FlutterSearch)
     for i in 2..=steps {
         let v = i as f64 * search.step;
         if unstable(v)? {
-            let (mut lo, mut hi) = (previous, v);
-            while hi - lo > search.tolerance {
-                let mid = 0.5 * (lo + hi);
-                if unstable(mid)? {
-                    hi = mid;
-                } else {
-                    lo = mid;
-                }
-            }
-            return Ok(Some(0.5 * (lo + hi)));
+            return bisect(previous, v, search.tolerance, &unstable).map(Some);
         }
         previous = v;
     }
