@@ -180,16 +180,22 @@ fn open_or_create(node: &Node<ipc::Service>, surface: &str) -> Result<iceoryx2::
 /// thread (iceoryx2 ports stay on the thread that made them).
 pub struct LocalPublisher {
     _node: Node<ipc::Service>,
+    services: Vec<PubSub>,
     publishers: Vec<Publisher<ipc::Service, LocalSample, ()>>,
+    /// Whether anyone subscribes to each surface (see [`Self::refresh_listeners`]).
+    listening: Vec<bool>,
     /// Samples not delivered (pool exhausted or a subscriber queue full).
     pub drops: u64,
 }
+
+type PubSub = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, LocalSample, ()>;
 
 impl LocalPublisher {
     pub fn new(surfaces: &[String]) -> Result<Self, LocalError> {
         remove_stale_nodes();
         let node = node("freeplay")?;
         let mut publishers = Vec::with_capacity(surfaces.len());
+        let mut services = Vec::with_capacity(surfaces.len());
         for surface in surfaces {
             let service = open_or_create(&node, surface)?;
             if service.dynamic_config().number_of_publishers() > 0 {
@@ -204,8 +210,28 @@ impl LocalPublisher {
                     s => LocalError::Iceoryx(s),
                 })?;
             publishers.push(publisher);
+            services.push(service);
         }
-        Ok(Self { _node: node, publishers, drops: 0 })
+        let listening = vec![false; publishers.len()];
+        let mut local = Self { _node: node, services, publishers, listening, drops: 0 };
+        local.refresh_listeners();
+        Ok(local)
+    }
+
+    /// Looks up which surfaces have a subscriber (a few atomic loads each).
+    /// The node calls it a few times a second: a publish costs about 0.4 µs,
+    /// which at a thousand surfaces is 40 % of a 1 ms step, so surfaces no
+    /// one watches are skipped. A monitor that subscribes sees samples from
+    /// the next refresh on.
+    pub fn refresh_listeners(&mut self) {
+        for (listening, service) in self.listening.iter_mut().zip(&self.services) {
+            *listening = service.dynamic_config().number_of_subscribers() > 0;
+        }
+    }
+
+    /// Whether anyone watches `surface` (as of the last refresh).
+    pub fn is_listened(&self, surface: usize) -> bool {
+        self.listening.get(surface).copied().unwrap_or(false)
     }
 
     /// Publishes one surface's sample. Never blocks, never allocates.

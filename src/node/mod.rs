@@ -373,11 +373,17 @@ fn rt_loop(
         fleet.step(k, |sample| {
             send(RtEvent::Sample(*sample));
             if let Some(local) = &mut local {
-                local.publish(sample.surface, crate::local::LocalSample::new(sample, crate::local::monotonic_ns()));
+                if local.is_listened(sample.surface) {
+                    local.publish(sample.surface, crate::local::LocalSample::new(sample, crate::local::monotonic_ns()));
+                }
             }
         });
-        if let Some(local) = &local {
+        if let Some(local) = &mut local {
             shared.local_drops.store(local.drops, Ordering::Relaxed);
+            // Five times a second: who is watching (no allocation, no lock).
+            if k % ((0.2 / step_s).max(1.0) as u64) == 0 {
+                local.refresh_listeners();
+            }
         }
         k += 1;
         shared.steps.store(k, Ordering::Relaxed);
