@@ -6,10 +6,12 @@
 #  3. capacity: the largest number of surfaces stepped at 1 kHz with no
 #     overrun (state decimated to 1 Hz), over 10 s each;
 #  4. recorder overhead: CPU time of the node (whole process, user + system)
-#     over 30 s without and with MCAP recording, and the bytes it recorded;
+#     over 15 s without and with MCAP recording (three alternating pairs,
+#     the median reported), and the bytes it recorded;
 #  5. the local iceoryx2 path: one-way latency from the real-time thread to
 #     `freeplay monitor --bench` (busy-polling) and the sample rate it
-#     sustains per surface, 100 surfaces at 1 kHz, over 10 s.
+#     sustains per surface, 100 surfaces at 1 kHz: three runs of 5 s, the
+#     median p99 reported with the others.
 # --quick: 5 s, 200 samples, two capacity points, 3 s recordings (the CI smoke).
 # DDS stays on loopback. Needs .venv (launch-scripts/test.sh makes it).
 set -euo pipefail
@@ -22,7 +24,7 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-91}
 export CYCLONEDDS_URI='<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>'
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-timing_s=60; samples=1000; capacity="250 500 1000 2000 3000"; capacity_s=10; record_s=30; local_s=10; local_n=100
+timing_s=60; samples=1000; capacity="250 500 1000 2000 3000"; capacity_s=10; record_s=15; local_s=5; local_n=100
 # Every surface has four DDS endpoints with their own sockets (about five
 # descriptors a surface): the open-file limit caps the sweep.
 ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
@@ -58,12 +60,23 @@ PY
   if [ "$over" = "0" ]; then best=$n; fi
 done
 
-# 4. Recorder overhead.
-$bin run --no-record --duration "$record_s" --summary-json "$tmp/norec.json" > /dev/null 2>&1
-$bin run --record-dir "$tmp/rec" --duration "$record_s" --summary-json "$tmp/rec.json" > /dev/null 2>&1
-cpu_off=$(field "$tmp/norec.json" cpu_s); cpu_on=$(field "$tmp/rec.json" cpu_s)
-rec_bytes=$(python3 -c "import json; print(json.load(open('$tmp/rec.json'))['recording']['bytes'])")
-overhead=$(python3 -c "print(f'{100 * ($cpu_on - $cpu_off) / $cpu_off:+.1f} %')")
+# 4. Recorder overhead: three pairs of runs, alternating, the median pair
+#    reported (one pair swings by ±10 % on this shared VM).
+pairs=""
+for i in 1 2 3; do
+  $bin run --no-record --duration "$record_s" --summary-json "$tmp/norec$i.json" > /dev/null 2>&1
+  rm -rf "$tmp/rec"
+  $bin run --record-dir "$tmp/rec" --duration "$record_s" --summary-json "$tmp/rec$i.json" > /dev/null 2>&1
+  pairs="$pairs $(field "$tmp/norec$i.json" cpu_s):$(field "$tmp/rec$i.json" cpu_s)"
+done
+read -r cpu_off cpu_on overhead all_overheads <<<"$(python3 -c "
+import sys
+pairs = [tuple(map(float, p.split(':'))) for p in sys.argv[1:]]
+ratios = sorted((100 * (on - off) / off, off, on) for off, on in pairs)
+mid = ratios[len(ratios) // 2]
+print(f'{mid[1]:.3f} {mid[2]:.3f} {mid[0]:+.1f}% ' + '/'.join(f'{r[0]:+.1f}%' for r in ratios))
+" $pairs)"
+rec_bytes=$(python3 -c "import json; print(json.load(open('$tmp/rec1.json'))['recording']['bytes'])")
 per_hour=$(python3 -c "print(f'{$rec_bytes * 3600 / $record_s / 1e6:.0f} MB')")
 
 # 5. Local path.
@@ -74,12 +87,21 @@ print("[node]\nstate_decimation = 1000\nstatus_rate_hz = 1.0\n")
 for i in range(n):
     print(f'[[fleet.surfaces]]\nname = "local{i}"\nstiffness = "freeplay:0.3"\ntheta0_deg = 1.0\n')
 PY
-$bin run --no-record --config "$tmp/local.toml" --duration $((local_s + 6)) > /dev/null 2>&1 &
+$bin run --no-record --config "$tmp/local.toml" --duration $((3 * local_s + 10)) > /dev/null 2>&1 &
 node=$!
 sleep 2
-$bin monitor --bench "$local_s" --json > "$tmp/local.json"
+for i in 1 2 3; do $bin monitor --bench "$local_s" --json > "$tmp/local$i.json"; done
 kill -INT "$node" 2>/dev/null || true
 wait "$node" || true
+# The run with the median p99 stands for the three.
+python3 - "$tmp" <<'PY'
+import json, shutil, sys
+rs = [json.load(open(f"{sys.argv[1]}/local{i}.json")) for i in (1, 2, 3)]
+rs.sort(key=lambda r: r["latency_p99_us"])
+median = rs[1]
+median["p99_runs"] = "/".join(f"{r['latency_p99_us']:.1f}" for r in rs)
+json.dump(median, open(f"{sys.argv[1]}/local.json", "w"))
+PY
 
 echo "## Node benchmarks ($(date -u +%Y-%m-%d), $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs))"
 echo
@@ -88,8 +110,8 @@ echo "|---|---|---|"
 echo "| loop at 1 kHz, ${timing_s} s idle: step period p50 / p99 / max | $(field "$tmp/timing.json" period_p50_us) / $(field "$tmp/timing.json" period_p99_us) / $(field "$tmp/timing.json" period_max_us) µs, $(field "$tmp/timing.json" overruns) overruns, worst lateness $(field "$tmp/timing.json" worst_lateness_us) µs | p99 ≤ 100 µs error, no overrun |"
 echo "| airspeed (Cyclone peer) → first state reflecting it (peer), $(field "$tmp/latency.json" measured) of $samples samples | p50 $(field "$tmp/latency.json" p50_ms) ms, p99 $(field "$tmp/latency.json" p99_ms) ms | p99 ≤ 3 ms |"
 echo "| capacity at 1 kHz, no overrun (${capacity_s} s each) | $best surfaces | ≥ 1000 (aim 10,000) |"
-echo "| recorder overhead, 1 surface, ${record_s} s: node CPU without / with recording | $(printf '%.3f' "$cpu_off") s / $(printf '%.3f' "$cpu_on") s ($overhead) | ≤ +5 % |"
+echo "| recorder overhead, 1 surface, ${record_s} s, median of 3 pairs: node CPU without / with recording | $cpu_off s / $cpu_on s ($overhead; all pairs $all_overheads) | ≤ +5 % |"
 echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"
-echo "| local iceoryx2 path, $(field "$tmp/local.json" surfaces) surfaces at 1 kHz, ${local_s} s: real-time thread → monitor, one way | p50 $(field "$tmp/local.json" latency_p50_us) µs, p99 $(field "$tmp/local.json" latency_p99_us) µs, max $(field "$tmp/local.json" latency_max_us) µs; $(python3 -c "import json; d=json.load(open('$tmp/local.json')); print(f\"{d['rate_per_surface_hz']:.0f} samples/s per surface, {d['lost_samples']} lost\")") | p99 ≤ 50 µs at 1 kHz × 100 surfaces |"
+echo "| local iceoryx2 path, $(field "$tmp/local.json" surfaces) surfaces at 1 kHz, 3 × ${local_s} s: real-time thread → monitor, one way | p50 $(field "$tmp/local.json" latency_p50_us) µs, p99 $(field "$tmp/local.json" latency_p99_us) µs (the median of three runs: $(field "$tmp/local.json" p99_runs) µs), max $(field "$tmp/local.json" latency_max_us) µs; $(python3 -c "import json; d=json.load(open('$tmp/local.json')); print(f\"{d['rate_per_surface_hz']:.0f} samples/s per surface, {d['lost_samples']} lost\")") | p99 ≤ 50 µs at 1 kHz × 100 surfaces |"
 echo
 printf "%b" "$rows" | sed 's/^/  /'
