@@ -40,7 +40,7 @@ enum Command {
     Risk(cli::risk::RiskArgs),
     /// Score the online detector against the offline classifier.
     DetectorEval(cli::eval::EvalArgs),
-    /// Model benchmarks (ns per evaluation, thesis-length run vs SciPy).
+    /// Model and replay benchmarks (ns per evaluation, thesis-length run vs SciPy, replay speed); all: launch-scripts/bench-all.sh.
     Bench(cli::bench::BenchArgs),
 }
 
