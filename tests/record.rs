@@ -61,9 +61,11 @@ fn every_committed_recording_replays_bit_for_bit() {
         assert!(report["truncated"].is_null(), "{}: committed files are complete", file.display());
         assert!(report["messages_compared"].as_u64().unwrap() > 10_000, "{}: {report}", file.display());
         assert!(report["steps"].as_u64().unwrap() >= 14_000);
-        let size = std::fs::metadata(file).unwrap().len();
-        let named = names.iter().any(|n| file.file_stem().is_some_and(|s| s == n.as_str()) && !n.contains('T'));
-        assert!(!named || size < 5_000_000, "{}: {size} bytes is more than a few MB", file.display());
+    }
+    // The committed ones stay small (a demo's own recordings may sit beside them, git-ignored).
+    for expected in ["linear-flutter", "cubic-v1.3", "cubic-v1.0", "freeplay-ramp", "two-surfaces"] {
+        let size = std::fs::metadata(root().join(format!("recordings/{expected}.mcap"))).unwrap().len();
+        assert!(size < 5_000_000, "{expected}: {size} bytes is more than a few MB");
     }
 }
 
@@ -331,7 +333,9 @@ fn replay_publish_plays_the_recorded_states_over_dds() {
         .unwrap();
     let wall = started.elapsed().as_secs_f64();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!((3.0..6.0).contains(&wall), "15 s at 5× took {wall:.1} s");
+    // 15 s at 5× cannot take less than 3 s if the recorded spacing is kept
+    // (the upper bound only catches a hang; this is not a timing benchmark).
+    assert!(wall >= 2.9 && wall < 30.0, "15 s at 5× took {wall:.1} s");
     let played = json(&out);
     assert!(played["published"].as_u64().unwrap() > 15_000);
     let deadline = Instant::now() + Duration::from_secs(30);

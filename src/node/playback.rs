@@ -8,13 +8,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use byteorder::LittleEndian;
 use ros2_client::{NodeName, NodeOptions, Publisher};
 
 use super::{best_effort_qos, context, latched_qos, reliable_qos, topic, NodeError, NodeSettings};
 use crate::msgs::{AeroelasticState, Airspeed, Bool, DiagnosticArray, FlutterStatus, InputEvent, SurfaceCommand};
 use crate::record::replay::Recording;
-use crate::record::{topics, Qos, INPUT_EVENTS_TOPIC};
+use crate::record::{decode, topics, Qos, INPUT_EVENTS_TOPIC};
 
 enum AnyPublisher {
     Airspeed(Publisher<Airspeed>),
@@ -24,10 +23,6 @@ enum AnyPublisher {
     Status(Publisher<FlutterStatus>),
     Flag(Publisher<Bool>),
     Diagnostics(Publisher<DiagnosticArray>),
-}
-
-fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Option<T> {
-    (data.len() >= 4).then(|| cdr_encoding::from_bytes::<T, LittleEndian>(&data[4..]).ok().map(|(m, _)| m)).flatten()
 }
 
 impl AnyPublisher {

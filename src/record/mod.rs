@@ -209,6 +209,15 @@ pub fn encode<T: Serialize>(message: &T, out: &mut Vec<u8>) -> Result<(), Record
     cdr_encoding::to_writer::<_, LittleEndian, _>(&mut *out, message).map_err(|e| RecordError::Encode(e.to_string()))
 }
 
+/// The inverse of [`encode`]: a little-endian CDR payload with its
+/// encapsulation header, or None if it is not one or does not decode.
+pub fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Option<T> {
+    if data.len() < 4 || data[..2] != [0, 1] {
+        return None;
+    }
+    cdr_encoding::from_bytes::<T, LittleEndian>(&data[4..]).ok().map(|(m, _)| m)
+}
+
 fn encode_payload(payload: &Payload, out: &mut Vec<u8>) -> Result<(), RecordError> {
     match payload {
         Payload::Airspeed(m) => encode(m, out),

@@ -10,11 +10,10 @@
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 
-use byteorder::LittleEndian;
 use serde::Serialize;
 use thiserror::Error;
 
-use super::{encode, FORMAT, INPUT_EVENTS_TOPIC, METADATA_NAME};
+use super::{decode, encode, FORMAT, INPUT_EVENTS_TOPIC, METADATA_NAME};
 use crate::msgs::{AeroelasticState, Bool, FlutterStatus, InputEvent, Time};
 use crate::node::Config;
 use crate::output::{stamp, OutputStage};
@@ -353,13 +352,6 @@ impl Fields for Bool {
     fn fields(&self) -> Vec<(&'static str, Value)> {
         vec![("data", Value::B(self.data))]
     }
-}
-
-fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Option<T> {
-    if data.len() < 4 || data[..2] != [0, 1] {
-        return None;
-    }
-    cdr_encoding::from_bytes::<T, LittleEndian>(&data[4..]).ok().map(|(m, _)| m)
 }
 
 /// Names the first field where `recorded` (CDR) differs from `replayed`.
