@@ -91,11 +91,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     eprintln!(
         "freeplay: stopped after {} steps: {} overruns, {} queue drops, {} inputs accepted, {} rejected; final states: {}",
         summary.steps, summary.overruns, summary.queue_drops, summary.inputs_accepted, summary.inputs_rejected,
-        summary.final_states.iter().map(|(n, s)| format!("{n} {s}")).collect::<Vec<_>>().join(", ")
+        final_states_line(&summary.final_states)
     );
     eprintln!(
-        "freeplay: step period p50 {} µs, p99 {} µs, max {} µs; worst lateness {} µs",
-        summary.period_p50_us, summary.period_p99_us, summary.period_max_us, summary.worst_lateness_us
+        "freeplay: step period p50 {} µs, p99 {} µs, max {} µs; worst lateness {} µs; work per step p50 {} µs, p99 {} µs, max {} µs",
+        summary.period_p50_us, summary.period_p99_us, summary.period_max_us, summary.worst_lateness_us,
+        summary.busy_p50_us, summary.busy_p99_us, summary.busy_max_us
     );
     if let Some(report) = &summary.recording {
         for file in &report.files {
@@ -276,4 +277,27 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// "stabilator STABLE" for a few surfaces; counts per state, with the
+/// flagged surfaces named (at most ten), for a fleet.
+fn final_states_line(states: &[(String, &'static str)]) -> String {
+    if states.len() <= 5 {
+        return states.iter().map(|(n, s)| format!("{n} {s}")).collect::<Vec<_>>().join(", ");
+    }
+    let mut counts: Vec<(&str, usize)> = Vec::new();
+    for (_, s) in states {
+        match counts.iter_mut().find(|(state, _)| state == s) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((s, 1)),
+        }
+    }
+    let mut line = counts.iter().map(|(s, n)| format!("{n} {s}")).collect::<Vec<_>>().join(", ");
+    let flagged: Vec<&str> = states.iter().filter(|(_, s)| *s != "STABLE").map(|(n, _)| n.as_str()).collect();
+    if !flagged.is_empty() {
+        let shown = flagged.iter().take(10).copied().collect::<Vec<_>>().join(", ");
+        let more = if flagged.len() > 10 { format!(", … ({} more)", flagged.len() - 10) } else { String::new() };
+        line.push_str(&format!(" (not STABLE: {shown}{more})"));
+    }
+    line
 }

@@ -73,6 +73,33 @@ pub struct NodeSettings {
     /// Publish every sample on the local iceoryx2 path (`freeplay/<surface>/sample`)
     /// for `freeplay monitor`.
     pub local_samples: bool,
+    /// How the real-time thread waits for its next deadline: "sleep"
+    /// (default) or "spin". See [`WaitMode`].
+    pub wait: WaitMode,
+    /// CPU the real-time thread runs on (and every other thread of the node
+    /// keeps off). `None`: no pinning with "sleep", the last CPU with "spin".
+    pub rt_cpu: Option<usize>,
+}
+
+/// How the real-time thread waits for its deadlines.
+///
+/// - `Sleep`: SCHED_FIFO when permitted, no timer slack, sleep to 150 µs
+///   before the deadline and spin the rest. Costs almost no CPU. On a
+///   virtual machine whose idle vCPU halts into the hypervisor the wake-up
+///   can be late by milliseconds (measured here: 3–19 wake-ups later than
+///   1 ms per 5 s; see BENCHMARKS.md).
+/// - `Spin`: never sleep; poll the clock to the deadline on a pinned CPU
+///   that the node's other threads keep off. Costs one whole CPU. It stays
+///   SCHED_OTHER on purpose: a SCHED_FIFO thread that never sleeps is
+///   stopped by the kernel's RT bandwidth limit (`sched_rt_runtime_us`,
+///   950 ms in every second by default), which measured as a 50 ms stall
+///   each second. For deployments that can dedicate a core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitMode {
+    #[default]
+    Sleep,
+    Spin,
 }
 
 impl Default for NodeSettings {
@@ -87,6 +114,8 @@ impl Default for NodeSettings {
             diagnostics_rate_hz: 1.0,
             queue_capacity: 1 << 16,
             local_samples: true,
+            wait: WaitMode::Sleep,
+            rt_cpu: None,
         }
     }
 }
@@ -197,6 +226,13 @@ struct Shared {
     run_p50_us: AtomicU64,
     run_p99_us: AtomicU64,
     run_max_us: AtomicU64,
+    // Work per step (wake-up to the end of the step), µs: the load itself,
+    // apart from how late the machine woke the thread.
+    busy_p99_us: AtomicU64,
+    busy_max_us: AtomicU64,
+    run_busy_p50_us: AtomicU64,
+    run_busy_p99_us: AtomicU64,
+    run_busy_max_us: AtomicU64,
     done: AtomicBool,
 }
 
@@ -229,6 +265,10 @@ pub struct RunSummary {
     pub period_p99_us: u64,
     pub period_max_us: u64,
     pub worst_lateness_us: u64,
+    /// Work per step over the whole run (wake-up to end of step), µs.
+    pub busy_p50_us: u64,
+    pub busy_p99_us: u64,
+    pub busy_max_us: u64,
     pub queue_drops: u64,
     pub inputs_accepted: u64,
     pub inputs_rejected: u64,
@@ -283,6 +323,64 @@ fn request_realtime_priority(priority: i32) -> Result<(), String> {
     }
 }
 
+/// Raises the soft open-file limit to the hard one: every surface holds
+/// about five descriptors (DDS endpoints and iceoryx2 services), and the
+/// common soft limit of 1024 would cap a node near 200 surfaces.
+fn raise_open_file_limit() {
+    #[cfg(unix)]
+    // SAFETY: getrlimit/setrlimit with a valid, initialised struct.
+    unsafe {
+        let mut limit = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) == 0 && limit.rlim_cur < limit.rlim_max {
+            limit.rlim_cur = limit.rlim_max;
+            let _ = libc::setrlimit(libc::RLIMIT_NOFILE, &limit);
+        }
+    }
+}
+
+/// Number of CPUs this process may run on.
+fn cpu_count() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Pins thread `tid` (0 = the caller) to the CPUs of `cpus`.
+#[cfg(target_os = "linux")]
+fn set_affinity(tid: libc::pid_t, cpus: impl Iterator<Item = usize>) -> Result<(), String> {
+    // SAFETY: cpu_set_t is plain data; CPU_SET stays within it for cpu < CPU_SETSIZE.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for cpu in cpus.filter(|c| *c < libc::CPU_SETSIZE as usize) {
+            libc::CPU_SET(cpu, &mut set);
+        }
+        if libc::sched_setaffinity(tid, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error().to_string())
+        }
+    }
+}
+
+/// Keeps every thread of this process but `rt_tid` off `rt_cpu` (threads
+/// made later inherit the mask of the thread that makes them).
+#[cfg(target_os = "linux")]
+fn keep_off_cpu(rt_cpu: usize, rt_tid: libc::pid_t) -> Result<(), String> {
+    let n = cpu_count();
+    if n < 2 {
+        return Err("only one CPU".into());
+    }
+    let others = || (0..n).filter(move |c| *c != rt_cpu);
+    let tasks = std::fs::read_dir("/proc/self/task").map_err(|e| e.to_string())?;
+    for task in tasks.flatten() {
+        if let Some(tid) = task.file_name().to_str().and_then(|t| t.parse::<libc::pid_t>().ok()) {
+            if tid != rt_tid {
+                // A thread that ended meanwhile is not an error.
+                let _ = set_affinity(tid, others());
+            }
+        }
+    }
+    Ok(())
+}
+
 #[allow(clippy::too_many_arguments)]
 fn rt_loop(
     mut fleet: Fleet,
@@ -292,13 +390,26 @@ fn rt_loop(
     max_steps: Option<u64>,
     stop: Arc<AtomicBool>,
     local_surfaces: Option<Vec<String>>,
-    ready: std::sync::mpsc::Sender<Result<(), crate::local::LocalError>>,
+    wait: WaitMode,
+    rt_cpu: Option<usize>,
+    ready: std::sync::mpsc::Sender<Result<i32, crate::local::LocalError>>,
 ) {
+    #[cfg(target_os = "linux")]
+    // SAFETY: gettid has no preconditions.
+    let tid = unsafe { libc::gettid() };
+    #[cfg(not(target_os = "linux"))]
+    let tid = 0;
+    #[cfg(target_os = "linux")]
+    if let Some(cpu) = rt_cpu {
+        if let Err(reason) = set_affinity(0, std::iter::once(cpu)) {
+            eprintln!("freeplay: note: could not pin the step loop to CPU {cpu} ({reason})");
+        }
+    }
     // The iceoryx2 publishers are made here: their ports stay on the thread
     // that created them. The outcome goes back before the first step.
     let mut local = match local_surfaces.map(|names| crate::local::LocalPublisher::new(&names)).transpose() {
         Ok(local) => {
-            let _ = ready.send(Ok(()));
+            let _ = ready.send(Ok(tid));
             local
         }
         Err(e) => {
@@ -307,8 +418,10 @@ fn rt_loop(
             return;
         }
     };
-    if let Err(reason) = request_realtime_priority(50) {
-        eprintln!("freeplay: note: no real-time priority for the step loop ({reason}); timing will jitter under load");
+    if wait == WaitMode::Sleep {
+        if let Err(reason) = request_realtime_priority(50) {
+            eprintln!("freeplay: note: no real-time priority for the step loop ({reason}); timing will jitter under load");
+        }
     }
     // Wake-up precision: no timer slack (the default 50 µs is added to every
     // sleep), and the last SPIN of each wait spent polling the clock.
@@ -320,6 +433,8 @@ fn rt_loop(
     const SPIN: Duration = Duration::from_micros(150);
     let mut histogram = vec![0u32; HISTOGRAM_US + 1]; // allocated before the loop
     let mut whole_run = vec![0u32; HISTOGRAM_US + 1];
+    let mut busy = vec![0u32; HISTOGRAM_US + 1];
+    let mut whole_busy = vec![0u32; HISTOGRAM_US + 1];
     let mut whole_count = 0u64;
     let mut seen_air = 0u64;
     let mut seen_commands = vec![0u64; shared.commands.len()];
@@ -330,7 +445,7 @@ fn rt_loop(
     while !stop.load(Ordering::Relaxed) && max_steps.map_or(true, |m| k < m) {
         let deadline = start + Duration::from_secs_f64(k as f64 * step_s);
         let now = Instant::now();
-        if deadline > now + SPIN {
+        if wait == WaitMode::Sleep && deadline > now + SPIN {
             std::thread::sleep(deadline - now - SPIN);
         }
         while Instant::now() < deadline {
@@ -385,6 +500,9 @@ fn rt_loop(
                 local.refresh_listeners();
             }
         }
+        let busy_us = woke.elapsed().as_micros().min(HISTOGRAM_US as u128) as usize;
+        busy[busy_us] += 1;
+        whole_busy[busy_us] += 1;
         k += 1;
         shared.steps.store(k, Ordering::Relaxed);
         // Percentiles once a second from the histogram (no allocation).
@@ -393,7 +511,11 @@ fn rt_loop(
             shared.period_p50_us.store(p50, Ordering::Relaxed);
             shared.period_p99_us.store(p99, Ordering::Relaxed);
             shared.period_max_us.store(max, Ordering::Relaxed);
+            let (_, p99, max) = percentiles(&busy, window_count);
+            shared.busy_p99_us.store(p99, Ordering::Relaxed);
+            shared.busy_max_us.store(max, Ordering::Relaxed);
             histogram.iter_mut().for_each(|n| *n = 0);
+            busy.iter_mut().for_each(|n| *n = 0);
             window_count = 0;
         }
     }
@@ -401,6 +523,10 @@ fn rt_loop(
     shared.run_p50_us.store(p50, Ordering::Relaxed);
     shared.run_p99_us.store(p99, Ordering::Relaxed);
     shared.run_max_us.store(max, Ordering::Relaxed);
+    let (p50, p99, max) = percentiles(&whole_busy, k);
+    shared.run_busy_p50_us.store(p50, Ordering::Relaxed);
+    shared.run_busy_p99_us.store(p99, Ordering::Relaxed);
+    shared.run_busy_max_us.store(max, Ordering::Relaxed);
     shared.done.store(true, Ordering::Release);
 }
 
@@ -451,6 +577,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         return Err(NodeError::Config("state_decimation, status_rate_hz, diagnostics_rate_hz and queue_capacity must be positive".into()));
     }
     let fleet = Fleet::new(config.fleet.clone())?;
+    raise_open_file_limit();
     let validator: Validator = fleet.validator();
     let names: Vec<String> = fleet.surfaces().iter().map(|s| s.name.clone()).collect();
     let step_s = 1.0 / config.fleet.step_rate_hz;
@@ -485,15 +612,32 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let metadata = if record { Some(run_metadata(&config, &fleet)?) } else { None };
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let local_surfaces = settings.local_samples.then(|| names.clone());
+    let rt_cpu = match (settings.rt_cpu, settings.wait) {
+        (Some(cpu), _) if cpu >= cpu_count() => {
+            return Err(NodeError::Config(format!("rt_cpu = {cpu}, but this machine has CPUs 0 to {}", cpu_count() - 1)));
+        }
+        (Some(cpu), _) => Some(cpu),
+        (None, WaitMode::Spin) if cpu_count() >= 2 => Some(cpu_count() - 1),
+        (None, _) => None,
+    };
     let rt = {
-        let (shared, stop) = (shared.clone(), stop.clone());
+        let (shared, stop, wait) = (shared.clone(), stop.clone(), settings.wait);
         std::thread::Builder::new()
             .name("freeplay-rt".into())
-            .spawn(move || rt_loop(fleet, shared, tx, step_s, max_steps, stop, local_surfaces, ready_tx))
+            .spawn(move || rt_loop(fleet, shared, tx, step_s, max_steps, stop, local_surfaces, wait, rt_cpu, ready_tx))
             .map_err(|e| NodeError::Dds(format!("spawning the real-time thread: {e}")))?
     };
     match ready_rx.recv() {
-        Ok(Ok(())) => {}
+        Ok(Ok(rt_tid)) => {
+            #[cfg(target_os = "linux")]
+            if let Some(cpu) = rt_cpu {
+                if let Err(reason) = keep_off_cpu(cpu, rt_tid) {
+                    eprintln!("freeplay: note: could not keep the other threads off CPU {cpu} ({reason})");
+                }
+            }
+            #[cfg(not(target_os = "linux"))]
+            let _ = rt_tid;
+        }
         Ok(Err(e)) => {
             let _ = rt.join();
             return Err(e.into());
@@ -639,6 +783,8 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
                         KeyValue { key: "period_p50_us".into(), value: load(&shared.period_p50_us) },
                         KeyValue { key: "period_p99_us".into(), value: load(&shared.period_p99_us) },
                         KeyValue { key: "period_max_us".into(), value: load(&shared.period_max_us) },
+                        KeyValue { key: "busy_p99_us".into(), value: load(&shared.busy_p99_us) },
+                        KeyValue { key: "busy_max_us".into(), value: load(&shared.busy_max_us) },
                         KeyValue { key: "inputs_accepted".into(), value: accepted.to_string() },
                         KeyValue { key: "inputs_rejected".into(), value: rejected_total.to_string() },
                         KeyValue { key: "queue_drops".into(), value: load(&shared.queue_drops) },
@@ -681,6 +827,9 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         period_p99_us: shared.run_p99_us.load(Ordering::Relaxed),
         period_max_us: shared.run_max_us.load(Ordering::Relaxed),
         worst_lateness_us: shared.worst_lateness_us.load(Ordering::Relaxed),
+        busy_p50_us: shared.run_busy_p50_us.load(Ordering::Relaxed),
+        busy_p99_us: shared.run_busy_p99_us.load(Ordering::Relaxed),
+        busy_max_us: shared.run_busy_max_us.load(Ordering::Relaxed),
         queue_drops: shared.queue_drops.load(Ordering::Relaxed),
         inputs_accepted: accepted,
         inputs_rejected: rejected.iter().sum(),
