@@ -1,5 +1,5 @@
 //! `Surface` and `Fleet`: what the live node and replay step. Pure and
-//! deterministic: model + RK4 + detector + the inputs in force, advanced one
+//! deterministic: model + RK4 (matrix form, integrate::semilinear) + detector + the inputs in force, advanced one
 //! fixed step Δt at a time by the step index the caller passes. No clock, no
 //! I/O, no allocation in [`Surface::step`].
 //!
@@ -21,7 +21,7 @@ use thiserror::Error;
 use crate::analysis::linear::{flutter_speed, FlutterSearch};
 use crate::detect::{Detector, DetectorConfig, FlutterState, Status};
 use crate::error::{Error, Result};
-use crate::integrate::Rk4;
+use crate::integrate::SemiLinearRk4;
 use crate::model::{ModalBasis, PetersInflow, PhysicalScaling, Section, SectionParams, State, Stiffness, StiffnessLaw};
 
 /// State size of the node's sections (N = 9 inflow states).
@@ -197,7 +197,7 @@ pub struct Surface {
     section: Section<NODE_STATE_SIZE>,
     x: State<NODE_STATE_SIZE>,
     x0: State<NODE_STATE_SIZE>,
-    rk4: Rk4,
+    substeps: u32,
     step_tau: f64,
     step_s: f64,
     detector: Detector,
@@ -226,7 +226,7 @@ impl Surface {
             section,
             x: x0,
             x0,
-            rk4: Rk4 { substeps: fleet.substeps.max(1) },
+            substeps: fleet.substeps.max(1),
             step_tau: fleet.scaling.tau(step_s),
             step_s,
             detector: Detector::new(spec.detector),
@@ -261,7 +261,7 @@ impl Surface {
     }
 
     /// The sample at the start of step `k`, then advances over step k.
-    pub fn step(&mut self, k: u64) -> Sample {
+    pub fn step(&mut self, k: u64, stepper: &SemiLinearRk4<NODE_STATE_SIZE>) -> Sample {
         let b = self.scaling.semi_chord_m;
         let omega = self.scaling.omega_theta_rad_s();
         let sim_time_s = k as f64 * self.step_s;
@@ -290,7 +290,7 @@ impl Surface {
             flutter_margin: if v_f.is_finite() { 1.0 - self.airspeed_m_s / v_f } else { 1.0 },
             resets: self.resets,
         };
-        self.rk4.advance(&mut self.section, &mut self.x, self.step_tau);
+        stepper.advance(&mut self.section, &mut self.x, self.substeps);
         if !(self.x.iter().all(|v| v.is_finite()) && self.x[1].abs() <= self.divergence_limit_rad) {
             self.x = self.x0;
             self.section.reset_branch(&self.x);
@@ -308,6 +308,9 @@ pub struct Fleet {
     pub spec: FleetSpec,
     surfaces: Vec<Surface>,
     max_airspeed_m_s: f64,
+    /// The RK4 step of the fleet's section at the current air data
+    /// (integrate::semilinear), shared by every surface.
+    stepper: SemiLinearRk4<NODE_STATE_SIZE>,
 }
 
 impl Fleet {
@@ -350,7 +353,10 @@ impl Fleet {
         }
         let reference_vf = surfaces[0].flutter.at(spec.section.mu);
         let max_airspeed_m_s = spec.limits.max_airspeed_m_s.unwrap_or(3.0 * reference_vf);
-        Ok(Self { spec, surfaces, max_airspeed_m_s })
+        // Every surface flies the same section at the same air data, and the
+        // RK4 table does not depend on the stiffness law: one for the fleet.
+        let stepper = SemiLinearRk4::new(&surfaces[0].section, surfaces[0].step_tau / surfaces[0].substeps as f64);
+        Ok(Self { spec, surfaces, max_airspeed_m_s, stepper })
     }
 
     pub fn surfaces(&self) -> &[Surface] {
@@ -417,6 +423,9 @@ impl Fleet {
         for s in &mut self.surfaces {
             s.apply_air_data(airspeed_m_s, density_kg_m3);
         }
+        if let Some(first) = self.surfaces.first() {
+            self.stepper.update(&first.section);
+        }
     }
 
     /// Applies a validated command to surface `index`.
@@ -430,7 +439,7 @@ impl Fleet {
     /// Allocation-free.
     pub fn step(&mut self, k: u64, mut out: impl FnMut(&Sample)) {
         for s in &mut self.surfaces {
-            let sample = s.step(k);
+            let sample = s.step(k, &self.stepper);
             out(&sample);
         }
     }

@@ -21,7 +21,7 @@ use rustfft::{num_complex::Complex, FftPlanner};
 use serde::Serialize;
 
 use crate::analysis::history::ExtremaObserver;
-use crate::integrate::{DenseStep, Observer, Rk4};
+use crate::integrate::{DenseStep, Observer, SemiLinearRk4};
 use crate::model::Section;
 
 /// Largest exponent (per τ) above which a bounded response is chaotic. The
@@ -132,7 +132,8 @@ impl<const S: usize> Observer<S> for ClassifierObserver {
 /// renormalised every Δτ = 1 over `span_tau`.
 pub fn largest_lyapunov<const S: usize>(section: &Section<S>, x0: &nalgebra::SVector<f64, S>, span_tau: f64) -> f64 {
     const D0: f64 = 1e-8;
-    let rk4 = Rk4 { substeps: 20 };
+    // RK4 in matrix form (integrate::semilinear), h = 0.05: 20 steps per Δτ.
+    let rk4 = SemiLinearRk4::new(section, 0.05);
     let mut main = section.clone();
     let mut shadow = section.clone();
     let mut x = *x0;
@@ -143,8 +144,8 @@ pub fn largest_lyapunov<const S: usize>(section: &Section<S>, x0: &nalgebra::SVe
     let intervals = span_tau.round().max(1.0) as usize;
     let mut sum = 0.0;
     for _ in 0..intervals {
-        rk4.advance(&mut main, &mut x, 1.0);
-        rk4.advance(&mut shadow, &mut y, 1.0);
+        rk4.advance(&mut main, &mut x, 20);
+        rk4.advance(&mut shadow, &mut y, 20);
         let d = (y - x).norm();
         if !(d.is_finite() && d > 0.0) {
             return f64::NAN;

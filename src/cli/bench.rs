@@ -1,6 +1,7 @@
 //! `freeplay bench`: the model benchmarks, printed as figures (never asserted).
 //!
-//! - ns per right-hand-side evaluation and per RK4 step (N = 9);
+//! - ns per right-hand-side evaluation and per RK4 step (N = 9), both for the
+//!   node's matrix form of the step and the generic four-stage form;
 //! - one thesis-length run (τ = 3e5, DP45, RelTol 1e-7, AbsTol 1e-6, cubic
 //!   C₁ = 0.01, C₃ = 50, V = 1.3) and the same run in SciPy's `solve_ivp`
 //!   (RK45, same tolerances, same equations), measured in this invocation
@@ -19,7 +20,7 @@ use serde_json::{json, Value};
 
 use super::print_json;
 use freeplay::analysis::history::{simulate, SimulationSpec};
-use freeplay::integrate::{NoObserver, Rk4};
+use freeplay::integrate::{NoObserver, Rk4, SemiLinearRk4};
 use freeplay::model::{SectionParams, Section, StiffnessLaw};
 
 #[derive(Debug, Args)]
@@ -98,6 +99,17 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         y
     });
     let rk4_ns = rk4_s * 1e9 / rk4_steps as f64;
+    // The node's RK4: the same step as one matrix–vector product and four
+    // spring evaluations (integrate::semilinear).
+    let semilinear = SemiLinearRk4::new(&section, 0.01);
+    let (semilinear_s, _) = best_of(3, || {
+        let mut y = x;
+        for _ in 0..rk4_steps {
+            semilinear.advance(&mut section, black_box(&mut y), 1);
+        }
+        y
+    });
+    let semilinear_ns = semilinear_s * 1e9 / rk4_steps as f64;
     x[0] = 0.0;
 
     let duration = if args.quick { 3e3 } else { 3e5 };
@@ -128,7 +140,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let result = json!({
         "quick": args.quick,
         "rhs_ns": rhs_ns,
-        "rk4_step_ns": rk4_ns,
+        "rk4_step_ns": semilinear_ns,
+        "rk4_generic_step_ns": rk4_ns,
         "thesis_run": {
             "case": "cubic C1=0.01 C3=50, V=1.3, DP45 rtol 1e-7 atol 1e-6",
             "duration_tau": duration,
@@ -156,7 +169,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         replay["bytes_per_surface_hour"].as_f64().unwrap_or(0.0) / 1e6,
     );
     println!("  right-hand side, N = 9          {rhs_ns:8.1} ns/evaluation");
-    println!("  RK4 step, N = 9                 {rk4_ns:8.1} ns/step");
+    println!("  RK4 step, N = 9 (node's form)   {semilinear_ns:8.1} ns/step  (matrix form of the step: integrate::semilinear)");
+    println!("  RK4 step, N = 9 (generic)       {rk4_ns:8.1} ns/step  (four right-hand sides: integrate::rk4)");
     println!("  thesis-length run (τ = {duration:e})  {run_s:8.3} s  ({} steps, {} rejected, amplitude {:.6} rad)",
         report.stats.accepted_steps, report.stats.rejected_steps, report.steady.amplitude);
     match (scipy.get("elapsed_s").and_then(Value::as_f64), ratio) {

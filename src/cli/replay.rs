@@ -114,7 +114,12 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
                     simulated_s / wall_s,
                     report.truncated.as_ref().map_or(String::new(), |t| format!("; {t}"))
                 ),
-                Some(m) => println!("{name}: DIFFERENT: first at {} step {}, field {}: recorded {}, replayed {}", m.topic, m.step, m.field, m.recorded, m.replayed),
+                Some(m) => {
+                    println!("{name}: DIFFERENT: first at {} step {}, field {}: recorded {}, replayed {}", m.topic, m.step, m.field, m.recorded, m.replayed);
+                    for note in build_differences(&recording) {
+                        println!("  note: {note}");
+                    }
+                }
             }
         }
         if !report.identical {
@@ -128,4 +133,23 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         anyhow::bail!("replay differs from the recording: {}", failed.join(", "));
     }
     Ok(())
+}
+
+/// What this build would record differently from `recording` (integrator,
+/// model constants, version): the usual reason for a mismatch after an
+/// upgrade, said beside it so nobody hunts for a bug that is a re-record.
+fn build_differences(recording: &freeplay::record::replay::Recording) -> Vec<String> {
+    let Ok(fleet) = freeplay::surface::Fleet::new(recording.config.fleet.clone()) else { return Vec::new() };
+    let Ok(now) = freeplay::node::run_metadata(&recording.config, &fleet) else { return Vec::new() };
+    let mut notes: Vec<String> = ["integrator", "model", "software_version"]
+        .iter()
+        .filter_map(|key| {
+            let (then, here) = (recording.metadata.get(*key)?, now.get(*key)?);
+            (then != here).then(|| format!("recorded with {key} `{then}`; this build has `{here}`"))
+        })
+        .collect();
+    if !notes.is_empty() {
+        notes.push("a recording replays bit for bit on the build that made it; re-record after such a change (launch-scripts/make-recordings.sh for the committed ones)".into());
+    }
+    notes
 }

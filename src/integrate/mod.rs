@@ -10,14 +10,18 @@
 //!   (RMS norm of err/(atol + rtol·max(|y|, |y_new|)), safety 0.9, step
 //!   factor in [0.2, 10]), dense output and event location. Tolerances are
 //!   always explicit ([`Tolerances`]).
-//! - [`rk4`]: classic fixed-step RK4 with sub-steps, what the real-time node
-//!   runs; allocation-free.
+//! - [`rk4`]: classic fixed-step RK4 with sub-steps and switching, for any
+//!   system; allocation-free.
+//! - [`semilinear`]: the same RK4 step for the section written as one
+//!   matrix–vector product and four spring evaluations (the model is linear
+//!   but for one scalar): what the real-time node runs.
 //! - [`dense`]: the dense-output step both hand to [`Observer`]s, and the
 //!   guard root-finding.
 
 pub mod dense;
 pub mod dopri5;
 pub mod rk4;
+pub mod semilinear;
 
 use std::ops::ControlFlow;
 
@@ -30,6 +34,7 @@ use crate::model::{Section, GUARD_COUNT};
 pub use dense::{DenseStep, Observer, NoObserver};
 pub use dopri5::{integrate_dopri5, Dopri5Options};
 pub use rk4::{integrate_rk4, Rk4};
+pub use semilinear::SemiLinearRk4;
 
 /// A system the integrators can advance: a right-hand side that is smooth on
 /// the current branch, guard functions that stay ≥ 0 while the branch holds,

@@ -106,6 +106,12 @@ fn substep<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
     }
 }
 
+/// One sub-step of size `h` with switching and no output (the fallback of
+/// [`super::semilinear::SemiLinearRk4`] when a step crosses a kink).
+pub(crate) fn substep_generic<const S: usize, Sys: OdeSystem<S>>(sys: &mut Sys, x: &mut SVector<f64, S>, h: f64, stats: &mut IntegrationStats) {
+    substep(sys, x, 0.0, h, &mut NoObserver, false, stats);
+}
+
 impl Rk4 {
     /// Advances `x` by `h_tau` in `self.substeps` sub-steps, without output.
     /// Allocation-free: this is the real-time path. Returns switches located.

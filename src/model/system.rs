@@ -338,7 +338,15 @@ impl<const S: usize> Section<S> {
     /// returns dλ̄₀/dτ (see `OdeSystem::tracked` for why).
     #[inline(always)]
     pub fn derivative_given_induced_flow(&self, x: &State<S>, lambda0: f64, dx: &mut State<S>) -> f64 {
-        let m = self.spring_moment(x);
+        self.derivative_given_moment(x, lambda0, self.spring_moment(x), dx)
+    }
+
+    /// x′ = A₀x + ℓ·m with the spring moment `m` given rather than taken
+    /// from the law: the affine part of the model, which integrators that
+    /// treat the linear part as a matrix probe column by column. Returns
+    /// dλ̄₀/dτ like [`Self::derivative_given_induced_flow`].
+    #[inline(always)]
+    pub fn derivative_given_moment(&self, x: &State<S>, lambda0: f64, m: f64, dx: &mut State<S>) -> f64 {
         let rate_base = inflow_dot(&self.lambda0_rate_state, x);
         let r = &self.rows;
         // Fused multiply-adds ordered so that the values that arrive last

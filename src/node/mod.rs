@@ -562,7 +562,7 @@ pub fn run_metadata(config: &Config, fleet: &Fleet) -> Result<std::collections::
     Ok(std::collections::BTreeMap::from([
         ("config".to_string(), toml),
         ("model".to_string(), model.to_string()),
-        ("integrator".to_string(), format!("rk4 fixed step: step_s = {:e}, substeps = {}", 1.0 / spec.step_rate_hz, spec.substeps)),
+        ("integrator".to_string(), format!("rk4 fixed step in matrix form (integrate::semilinear): step_s = {:e}, substeps = {}", 1.0 / spec.step_rate_hz, spec.substeps)),
         ("software_version".to_string(), format!("freeplay {}", env!("CARGO_PKG_VERSION"))),
         ("node_name".to_string(), config.node.name.clone()),
     ]))
