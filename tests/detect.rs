@@ -56,6 +56,23 @@ fn sine_is_a_period_one_lco_with_its_amplitude_and_frequency() {
     assert!(first_flag.unwrap() * f <= 8.0, "flagged after {} cycles", first_flag.unwrap() * f);
 }
 
+/// Released from a pitch the orbit never returns to (the thesis' −3°
+/// against a ±2.3° LCO), the trigger re-centres after one top and one
+/// bottom, not after the 1 s quiet timeout: the LCO is flagged within
+/// seven cycles of the release (five closed cycles of evidence, one of
+/// re-centring; it took 8.3 with the timeout alone).
+#[test]
+fn lco_released_outside_its_orbit_is_flagged_within_seven_cycles() {
+    let (f, a, release) = (1.6, 0.04, -0.052);
+    // The release decays into the orbit within a cycle.
+    let signal = |t: f64| a * (2.0 * PI * f * t - PI / 2.0).sin() * (1.0 - (-10.0 * t).exp()) + release * (-10.0 * t).exp();
+    let (d, changes, first_flag) = run(signal, 20.0, 8.0);
+    assert_eq!(d.status().state, FlutterState::Lco);
+    assert_eq!(changes, 0);
+    let cycles = first_flag.expect("flagged") * f;
+    assert!(cycles <= 7.0, "flagged after {cycles:.1} cycles");
+}
+
 #[test]
 fn lco_is_found_through_noise_and_a_static_offset() {
     let mut n = noise(1e-4, 3);

@@ -90,6 +90,15 @@ pub struct DetectorConfig {
     pub max_period: u32,
     /// Cycles a new state must hold before it is taken.
     pub confirm_cycles: u32,
+    /// The same for an LCO whose amplitude is large enough that the
+    /// repetition tolerance is not widened by the hysteresis (amplitude ×
+    /// `periodicity_tolerance` ≥ `hysteresis_rad`/2, 1.4° by default). Its
+    /// evidence already spans four cycles or more (maxima and minima
+    /// repeating over two periods, the amplitude held over four cycles), so
+    /// one evaluation suffices, when it grows out of STABLE. Smaller orbits
+    /// and leaving LCO take `confirm_cycles`; leaving IRREGULAR takes twice
+    /// that (chaos passes for periodic, decaying or growing now and then).
+    pub lco_confirm_cycles: u32,
     /// Cycles of monotone growth before DIVERGENT (below the amplitude limit).
     pub divergent_cycles: u32,
     /// Periods without an extremum after which the oscillation has stopped.
@@ -112,6 +121,7 @@ impl Default for DetectorConfig {
             growth_tolerance_per_cycle: 0.005,
             max_period: 8,
             confirm_cycles: 2,
+            lco_confirm_cycles: 1,
             divergent_cycles: 6,
             quiet_periods: 3.0,
             quiet_time: 0.0,
@@ -184,6 +194,12 @@ pub struct Detector {
     samples_in_cycle: u32,
     samples_since_crossing: u32,
     last_cycle_samples: u32,
+    // Range since the last crossing of the centre, and whether the motion
+    // has turned back from its top and from its bottom within it.
+    span_max: f64,
+    span_min: f64,
+    turned_down: bool,
+    turned_up: bool,
     pending: FlutterState,
     pending_period: u32,
     pending_cycles: u32,
@@ -207,6 +223,10 @@ impl Detector {
             samples_in_cycle: 0,
             samples_since_crossing: 0,
             last_cycle_samples: 0,
+            span_max: 0.0,
+            span_min: 0.0,
+            turned_down: false,
+            turned_up: false,
             pending: FlutterState::Stable,
             pending_period: 0,
             pending_cycles: 0,
@@ -257,6 +277,8 @@ impl Detector {
             self.cycle_max = pitch_rad;
             self.cycle_min = pitch_rad;
             self.cycle_start_t = t;
+            self.span_max = pitch_rad;
+            self.span_min = pitch_rad;
             return &self.status;
         }
         self.cycle_max = self.cycle_max.max(pitch_rad);
@@ -268,9 +290,20 @@ impl Detector {
         // either way for two cycle-lengths, re-centre on the range seen.
         self.samples_since_crossing = self.samples_since_crossing.saturating_add(1);
         let recentre_after = if self.last_cycle_samples > 0 { 2 * self.last_cycle_samples } else { self.config.quiet_samples / 2 };
-        if self.samples_since_crossing > recentre_after && self.cycle_max - self.cycle_min > 4.0 * h {
+        // Before the first cycle, sooner: a top and a bottom passed with no
+        // crossing in between mean the centre (the release pitch) lies
+        // outside the motion. Each turn must be a quarter of the range, so
+        // that small wiggles do not count.
+        self.span_max = self.span_max.max(pitch_rad);
+        self.span_min = self.span_min.min(pitch_rad);
+        let turn = (0.25 * (self.span_max - self.span_min)).max(2.0 * h);
+        self.turned_down |= pitch_rad < self.span_max - turn;
+        self.turned_up |= pitch_rad > self.span_min + turn;
+        let outside = self.last_cycle_samples == 0 && self.turned_down && self.turned_up;
+        if (outside || self.samples_since_crossing > recentre_after) && self.cycle_max - self.cycle_min > 4.0 * h {
             self.center = 0.5 * (self.cycle_max + self.cycle_min);
             self.samples_since_crossing = 0;
+            self.reset_span(pitch_rad);
         }
         // A crossing within a quarter of the last cycle of the previous one is
         // the same cycle: moving the centre at a close can put the very next
@@ -281,6 +314,7 @@ impl Detector {
         } else if !self.above && pitch_rad > self.center + h {
             self.above = true;
             self.samples_since_crossing = 0;
+            self.reset_span(pitch_rad);
             if self.cycle_open {
                 self.last_cycle_samples = self.samples_in_cycle;
                 let cycle = Cycle { t_start: self.cycle_start_t, period: t - self.cycle_start_t, max: self.cycle_max, min: self.cycle_min };
@@ -297,6 +331,7 @@ impl Detector {
         } else if self.above && pitch_rad < self.center - h {
             self.above = false;
             self.samples_since_crossing = 0;
+            self.reset_span(pitch_rad);
         }
         // An oscillation that stops leaves no crossings: time it out.
         let period = if self.status.frequency > 0.0 { 1.0 / self.status.frequency } else { 0.0 };
@@ -313,9 +348,16 @@ impl Detector {
             self.status.amplitude_rad = 0.0;
             self.status.growth_rate = f64::NAN;
             self.status.damping_ratio = f64::NAN;
-            self.consider(FlutterState::Stable, 0);
+            self.consider(FlutterState::Stable, 0, false);
         }
         &self.status
+    }
+
+    fn reset_span(&mut self, pitch_rad: f64) {
+        self.span_max = pitch_rad;
+        self.span_min = pitch_rad;
+        self.turned_down = false;
+        self.turned_up = false;
     }
 
     /// Re-estimates from the cycles and weighs the new candidate.
@@ -366,7 +408,11 @@ impl Detector {
         } else {
             (self.pending, self.pending_period)
         };
-        self.consider(candidate, period);
+        // Above the noise-widened tolerance the LCO evidence is sharp enough
+        // for `lco_confirm_cycles`; a small orbit near the floor must hold
+        // for the full `confirm_cycles`.
+        let sharp = amplitude * self.config.periodicity_tolerance >= 0.5 * self.config.hysteresis_rad;
+        self.consider(candidate, period, sharp);
     }
 
     /// The smallest n ≤ max_period such that the cycle maxima and minima
@@ -403,7 +449,7 @@ impl Detector {
     }
 
     /// Hysteresis: a candidate becomes the state after holding long enough.
-    fn consider(&mut self, candidate: FlutterState, period: u32) {
+    fn consider(&mut self, candidate: FlutterState, period: u32, sharp: bool) {
         if candidate == self.pending && period == self.pending_period {
             self.pending_cycles += 1;
         } else {
@@ -412,7 +458,16 @@ impl Detector {
             self.pending_cycles = 1;
         }
         let same = candidate == self.status.state && period == self.status.period;
-        if same || self.pending_cycles >= self.config.confirm_cycles.max(1) {
+        // Hysteresis by where the state comes from: an LCO growing out of
+        // rest is called on sharp evidence at once; chaos passes for
+        // periodic, decaying or growing now and then, so leaving IRREGULAR
+        // takes twice the evidence.
+        let needed = match (candidate, self.status.state) {
+            (FlutterState::Lco, FlutterState::Stable) if sharp => self.config.lco_confirm_cycles,
+            (_, FlutterState::Irregular) => 2 * self.config.confirm_cycles,
+            _ => self.config.confirm_cycles,
+        };
+        if same || self.pending_cycles >= needed.max(1) {
             self.take(candidate, period);
         }
     }
