@@ -38,6 +38,53 @@ pub struct BenchArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Only measure the machine: spin on the last CPU for SECONDS reading the
+    /// clock, and report every gap (the thread not running) longer than
+    /// 100 µs and 1 ms. The floor under the node's loop timing: a stall seen
+    /// here is the host's, not the node's. Prints JSON.
+    #[arg(long, value_name = "SECONDS")]
+    pub stall_probe: Option<f64>,
+}
+
+/// See `BenchArgs::stall_probe`.
+fn stall_probe(seconds: f64) -> anyhow::Result<()> {
+    anyhow::ensure!(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0, "--stall-probe takes 0 < SECONDS <= 3600");
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    #[cfg(target_os = "linux")]
+    // SAFETY: cpu_set_t is plain data; the CPU index is below CPU_SETSIZE.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpus - 1, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+    let start = Instant::now();
+    let end = std::time::Duration::from_secs_f64(seconds);
+    let (mut over_100us, mut over_1ms, mut worst_ns, mut stalled_ns) = (0u64, 0u64, 0u128, 0u128);
+    let mut previous = start;
+    loop {
+        let now = Instant::now();
+        let gap = (now - previous).as_nanos();
+        if gap > 100_000 {
+            over_100us += 1;
+            stalled_ns += gap;
+        }
+        if gap > 1_000_000 {
+            over_1ms += 1;
+        }
+        worst_ns = worst_ns.max(gap);
+        previous = now;
+        if now - start >= end {
+            break;
+        }
+    }
+    print_json(&json!({
+        "seconds": seconds,
+        "cpu": cpus - 1,
+        "gaps_over_100us": over_100us,
+        "gaps_over_1ms": over_1ms,
+        "worst_gap_us": worst_ns as f64 / 1e3,
+        "stalled_fraction": stalled_ns as f64 / (seconds * 1e9),
+    }))
 }
 
 fn best_of<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, T) {
@@ -70,6 +117,9 @@ fn python_path(args: &BenchArgs) -> PathBuf {
 const SCIPY_PEER: &str = include_str!("../../launch-scripts/bench_scipy.py");
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    if let Some(seconds) = args.stall_probe {
+        return stall_probe(seconds);
+    }
     let params = SectionParams::default();
     let cubic: StiffnessLaw = "cubic:0.01,50".parse()?;
     let mut section = Section::<13>::new(&params, cubic.compile()?, 1.3)?;
