@@ -58,7 +58,9 @@ for n in $capacity; do
   python3 - "$n" > "$tmp/cap.toml" <<'PY'
 import sys
 n = int(sys.argv[1])
-print('[node]\nstate_decimation = 1000\nstatus_rate_hz = 1.0\nqueue_capacity = 1048576\nwait = "spin"\n')
+# No iceoryx2 samples here: their services take descriptors too, and the
+# open-file limit would stop the sweep near 1400 surfaces instead of 1900.
+print('[node]\nstate_decimation = 1000\nstatus_rate_hz = 1.0\nqueue_capacity = 1048576\nwait = "spin"\nlocal_samples = false\n')
 for i in range(n):
     print(f'[[fleet.surfaces]]\nname = "s{i}"\nstiffness = "freeplay:{0.05 + 0.95 * i / max(n - 1, 1):.4f}"\ntheta0_deg = 1.0\n')
 PY
@@ -130,7 +132,7 @@ echo "| loop at 1 kHz, ${timing_s} s idle, \`wait = \"spin\"\`: step period p50 
 echo "| same, default \`wait = \"sleep\"\` | $(field "$tmp/timing.json" period_p50_us) / $(field "$tmp/timing.json" period_p99_us) / $(field "$tmp/timing.json" period_max_us) µs, $(field "$tmp/timing.json" overruns) overruns, worst lateness $(field "$tmp/timing.json" worst_lateness_us) µs | |"
 echo "| airspeed (Cyclone peer) → first state reflecting it (peer), spin, $(field "$tmp/latency_spin.json" measured) of $samples samples | p50 $(field "$tmp/latency_spin.json" p50_ms) ms, p99 $(field "$tmp/latency_spin.json" p99_ms) ms | p99 ≤ 3 ms |"
 echo "| same, sleep, $(field "$tmp/latency_sleep.json" measured) of $samples samples | p50 $(field "$tmp/latency_sleep.json" p50_ms) ms, p99 $(field "$tmp/latency_sleep.json" p99_ms) ms | |"
-echo "| capacity at 1 kHz (spin; work per step p99 under 500 µs; ${capacity_s} s each) | $best surfaces (open-file limit $(ulimit -Hn): about 1900 surfaces) | ≥ 1000 (aim 10,000) |"
+echo "| capacity at 1 kHz (spin, no iceoryx2; work per step p99 under 500 µs; ${capacity_s} s each) | $best surfaces (open-file limit $(ulimit -Hn): about 1900 surfaces) | ≥ 1000 (aim 10,000) |"
 echo "| recorder overhead, 1 surface, ${record_s} s, median of 3 pairs: node CPU without / with recording | $cpu_off s / $cpu_on s ($overhead; all pairs $all_overheads) | ≤ +5 % |"
 echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"
 echo "| local iceoryx2 path, $(field "$tmp/local.json" surfaces) surfaces at 1 kHz, 3 × ${local_s} s: real-time thread → monitor, one way | p50 $(field "$tmp/local.json" latency_p50_us) µs, p99 $(field "$tmp/local.json" latency_p99_us) µs (the median of three runs: $(field "$tmp/local.json" p99_runs) µs), max $(field "$tmp/local.json" latency_max_us) µs; $(python3 -c "import json; d=json.load(open('$tmp/local.json')); print(f\"{d['rate_per_surface_hz']:.0f} samples/s per surface, {d['lost_samples']} lost\")") | p99 ≤ 50 µs at 1 kHz × 100 surfaces |"

@@ -188,3 +188,35 @@ fn the_ros2_launch_file_is_well_formed_and_uses_real_flags() {
     assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("[record]"));
 }
+
+/// `[node] wait = "spin"` steps in real time on a pinned CPU and reports the
+/// work per step beside the period; an `rt_cpu` the machine lacks is a
+/// configuration error (exit 2) naming the key.
+#[test]
+fn spin_wait_runs_and_a_missing_rt_cpu_is_refused() {
+    let dir = std::env::temp_dir().join(format!("freeplay-spin-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |config: &str, summary: &std::path::Path| {
+        let path = dir.join("spin.toml");
+        std::fs::write(&path, config).unwrap();
+        Command::new(env!("CARGO_BIN_EXE_freeplay"))
+            .args(["run", "--no-record", "--duration", "1", "--config", path.to_str().unwrap(), "--summary-json", summary.to_str().unwrap()])
+            .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 71) % 150).to_string())
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .output()
+            .unwrap()
+    };
+    let summary = dir.join("summary.json");
+    let out = run("[node]\nlocal_samples = false\nwait = \"spin\"\n", &summary);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["steps"], 1000);
+    let (busy_p50, period_p50) = (s["busy_p50_us"].as_u64().unwrap(), s["period_p50_us"].as_u64().unwrap());
+    assert!(busy_p50 < 200, "one surface's step takes microseconds: {s}");
+    assert!((990..=1010).contains(&period_p50), "1 kHz: {s}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("work per step"));
+    let out = run("[node]\nlocal_samples = false\nwait = \"spin\"\nrt_cpu = 4096\n", &dir.join("none.json"));
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("rt_cpu = 4096"), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
