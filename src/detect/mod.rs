@@ -24,7 +24,9 @@
 //!    phase at least 4 cycles apart, it is LCO(n).
 //!    Decaying monotonically over 3 cycles is STABLE; growing monotonically
 //!    over `divergent_cycles` cycles, or any |θ| past `amplitude_limit_rad`,
-//!    is DIVERGENT. Anything else, once 8 cycles are in, is IRREGULAR.
+//!    is DIVERGENT. Anything else, once 8 cycles are in, is IRREGULAR, unless
+//!    the 8-cycle trend is decaying by over 4× the growth tolerance a cycle
+//!    (an irregular transient dying out): then the verdict stands as it was.
 //! 4. **Hysteresis.** A new state is taken only after the same candidate has
 //!    held for `confirm_cycles` cycles. With no crossing for `quiet_periods`
 //!    periods (or `quiet_time`), the oscillation has stopped: STABLE, and the
@@ -403,6 +405,11 @@ impl Detector {
             (FlutterState::Stable, 0)
         } else if growth_per_cycle > steady_tolerance && monotone(self.config.divergent_cycles as usize, true) {
             (FlutterState::Divergent, 0)
+        } else if cycles >= 8 && growth_per_cycle < -4.0 * steady_tolerance {
+            // Decaying on the 8-cycle trend, though not monotonically (a
+            // transient with beating modes, a dead band's stick-slip): no
+            // new verdict either way until the trend says more.
+            (self.status.state, self.status.period)
         } else if cycles >= 8 {
             (FlutterState::Irregular, 0)
         } else {
