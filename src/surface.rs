@@ -197,8 +197,6 @@ pub struct Surface {
     section: Section<NODE_STATE_SIZE>,
     x: State<NODE_STATE_SIZE>,
     x0: State<NODE_STATE_SIZE>,
-    substeps: u32,
-    step_tau: f64,
     step_s: f64,
     detector: Detector,
     scaling: PhysicalScaling,
@@ -226,8 +224,6 @@ impl Surface {
             section,
             x: x0,
             x0,
-            substeps: fleet.substeps.max(1),
-            step_tau: fleet.scaling.tau(step_s),
             step_s,
             detector: Detector::new(spec.detector),
             scaling: fleet.scaling,
@@ -290,7 +286,7 @@ impl Surface {
             flutter_margin: if v_f.is_finite() { 1.0 - self.airspeed_m_s / v_f } else { 1.0 },
             resets: self.resets,
         };
-        stepper.advance(&mut self.section, &mut self.x, self.substeps);
+        stepper.advance(&mut self.section, &mut self.x);
         if !(self.x.iter().all(|v| v.is_finite()) && self.x[1].abs() <= self.divergence_limit_rad) {
             self.x = self.x0;
             self.section.reset_branch(&self.x);
@@ -355,7 +351,7 @@ impl Fleet {
         let max_airspeed_m_s = spec.limits.max_airspeed_m_s.unwrap_or(3.0 * reference_vf);
         // Every surface flies the same section at the same air data, and the
         // RK4 table does not depend on the stiffness law: one for the fleet.
-        let stepper = SemiLinearRk4::new(&surfaces[0].section, surfaces[0].step_tau / surfaces[0].substeps as f64);
+        let stepper = SemiLinearRk4::new(&surfaces[0].section, spec.scaling.tau(1.0 / spec.step_rate_hz), spec.substeps);
         Ok(Self { spec, surfaces, max_airspeed_m_s, stepper })
     }
 

@@ -73,6 +73,19 @@ fn lco_released_outside_its_orbit_is_flagged_within_seven_cycles() {
     assert!(cycles <= 7.0, "flagged after {cycles:.1} cycles");
 }
 
+/// Two beating modes dying out together: the cycle amplitudes rise and fall
+/// (never three monotone decays in a row) while the 8-cycle trend decays by
+/// about 9 % a cycle. That transient is not an alert (without the trend rule
+/// it read IRREGULAR from 4.6 s). Limitation: the rule's threshold widens
+/// with the hysteresis at small amplitude, so below about 0.01 rad such a
+/// tail can still read IRREGULAR for a while (here from 18 s, 0.007 rad).
+#[test]
+fn a_beating_transient_that_dies_out_raises_no_flag() {
+    let signal = |t: f64| (-0.2 * t).exp() * (0.25 * (2.0 * PI * 2.0 * t).sin() + 0.2 * (2.0 * PI * 2.6 * t).sin());
+    let (d, _, first_flag) = run(signal, 12.0, 0.0);
+    assert_eq!(first_flag, None, "flagged at {first_flag:?}, now {:?}", d.status().state);
+}
+
 #[test]
 fn lco_is_found_through_noise_and_a_static_offset() {
     let mut n = noise(1e-4, 3);

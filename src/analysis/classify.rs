@@ -132,8 +132,8 @@ impl<const S: usize> Observer<S> for ClassifierObserver {
 /// renormalised every Δτ = 1 over `span_tau`.
 pub fn largest_lyapunov<const S: usize>(section: &Section<S>, x0: &nalgebra::SVector<f64, S>, span_tau: f64) -> f64 {
     const D0: f64 = 1e-8;
-    // RK4 in matrix form (integrate::semilinear), h = 0.05: 20 steps per Δτ.
-    let rk4 = SemiLinearRk4::new(section, 0.05);
+    // RK4 in matrix form (integrate::semilinear), h = 0.05: 20 sub-steps per Δτ.
+    let rk4 = SemiLinearRk4::new(section, 1.0, 20);
     let mut main = section.clone();
     let mut shadow = section.clone();
     let mut x = *x0;
@@ -144,8 +144,8 @@ pub fn largest_lyapunov<const S: usize>(section: &Section<S>, x0: &nalgebra::SVe
     let intervals = span_tau.round().max(1.0) as usize;
     let mut sum = 0.0;
     for _ in 0..intervals {
-        rk4.advance(&mut main, &mut x, 20);
-        rk4.advance(&mut shadow, &mut y, 20);
+        rk4.advance(&mut main, &mut x);
+        rk4.advance(&mut shadow, &mut y);
         let d = (y - x).norm();
         if !(d.is_finite() && d > 0.0) {
             return f64::NAN;

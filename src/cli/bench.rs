@@ -49,14 +49,8 @@ pub struct BenchArgs {
 /// See `BenchArgs::stall_probe`.
 fn stall_probe(seconds: f64) -> anyhow::Result<()> {
     anyhow::ensure!(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0, "--stall-probe takes 0 < SECONDS <= 3600");
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-    #[cfg(target_os = "linux")]
-    // SAFETY: cpu_set_t is plain data; the CPU index is below CPU_SETSIZE.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpus - 1, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
+    let cpu = freeplay::node::default_rt_cpu();
+    freeplay::node::pin_current_thread(cpu).map_err(|e| anyhow::anyhow!("pinning the probe to CPU {cpu}: {e}"))?;
     let start = Instant::now();
     let end = std::time::Duration::from_secs_f64(seconds);
     let (mut over_100us, mut over_1ms, mut worst_ns, mut stalled_ns) = (0u64, 0u64, 0u128, 0u128);
@@ -79,7 +73,7 @@ fn stall_probe(seconds: f64) -> anyhow::Result<()> {
     }
     print_json(&json!({
         "seconds": seconds,
-        "cpu": cpus - 1,
+        "cpu": cpu,
         "gaps_over_100us": over_100us,
         "gaps_over_1ms": over_1ms,
         "worst_gap_us": worst_ns as f64 / 1e3,
@@ -151,11 +145,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let rk4_ns = rk4_s * 1e9 / rk4_steps as f64;
     // The node's RK4: the same step as one matrix–vector product and four
     // spring evaluations (integrate::semilinear).
-    let semilinear = SemiLinearRk4::new(&section, 0.01);
+    let semilinear = SemiLinearRk4::new(&section, 0.01, 1);
     let (semilinear_s, _) = best_of(3, || {
         let mut y = x;
         for _ in 0..rk4_steps {
-            semilinear.advance(&mut section, black_box(&mut y), 1);
+            semilinear.advance(&mut section, black_box(&mut y));
         }
         y
     });

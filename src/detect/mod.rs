@@ -7,9 +7,9 @@
 //! 1. **Cycles.** A Schmitt trigger around the centre of the last cycle
 //!    ((max + min)/2) starts a new cycle at each upward crossing of
 //!    centre + `hysteresis_rad`. A centre the motion has not crossed for two
-//!    cycle-lengths (half of `quiet_samples` before the first cycle; the
-//!    release pitch, a moved mean) is replaced by the middle
-//!    of the range seen. Sensor noise smaller than that makes no
+//!    cycle-lengths (a moved mean), or, before the first cycle, one the
+//!    motion has turned back from at a top and at a bottom without crossing
+//!    (the release pitch), is replaced by the middle of the range seen. Sensor noise smaller than that makes no
 //!    cycle. A static offset (rest at a non-zero pitch) is only a centre, and
 //!    secondary wiggles within a cycle only move its max and min.
 //! 2. **Estimates.** Each closed cycle gives its max, min and period, kept in
@@ -28,7 +28,9 @@
 //!    the 8-cycle trend is decaying by over 4× the growth tolerance a cycle
 //!    (an irregular transient dying out): then the verdict stands as it was.
 //! 4. **Hysteresis.** A new state is taken only after the same candidate has
-//!    held for `confirm_cycles` cycles. With no crossing for `quiet_periods`
+//!    held for `confirm_cycles` cycles; an LCO large enough for sharp
+//!    evidence, growing out of STABLE, after `lco_confirm_cycles`; anything
+//!    leaving IRREGULAR after twice `confirm_cycles`. With no crossing for `quiet_periods`
 //!    periods (or `quiet_time`), the oscillation has stopped: STABLE, and the
 //!    centre moves to the current pitch.
 //!

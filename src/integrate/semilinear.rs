@@ -19,7 +19,7 @@
 //! (one column of A₀ or one stage moment at a time), so they are the RK4
 //! tableau by construction and need no symbolic algebra. The method, its
 //! order and its stability region are RK4's; only the rounding differs from
-//! [`super::Rk4`] (the two agree to about 1e-15 per step, tested below).
+//! [`super::Rk4`] (one step agrees to 1e-14 relative, tested below).
 //!
 //! Why: a generic RK4 step evaluates the 13-state right-hand side four times
 //! along a chain of dependent stages (latency-bound, about 65 ns here); this
@@ -39,11 +39,13 @@ use super::rk4::substep_generic;
 use super::IntegrationStats;
 use crate::model::Section;
 
-/// The RK4 step of size `h` of one section's affine part (see the module
-/// documentation). Allocation-free to apply; rebuilt by [`Self::update`].
+/// RK4 with `substeps` sub-steps of size h per call, for one section's
+/// affine part (see the module documentation). Allocation-free to apply;
+/// rebuilt by [`Self::update`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct SemiLinearRk4<const S: usize> {
     h: f64,
+    substeps: u32,
     r: SMatrix<f64, S, S>,
     /// Rows aᵢ of the stage pitches θ₂, θ₃, θ₄.
     a: [SVector<f64, S>; 3],
@@ -72,9 +74,12 @@ fn affine_rk4<const S: usize>(section: &Section<S>, x: &SVector<f64, S>, m: [f64
 }
 
 impl<const S: usize> SemiLinearRk4<S> {
-    /// The step of size `h` at the section's current flight condition.
-    pub fn new(section: &Section<S>, h: f64) -> Self {
-        let mut table = Self { h, r: SMatrix::zeros(), a: [SVector::zeros(); 3], d: [[0.0; 3]; 3], c: [SVector::zeros(); 4] };
+    /// Steps of `step_tau` in `substeps` equal sub-steps, at the section's
+    /// current flight condition.
+    pub fn new(section: &Section<S>, step_tau: f64, substeps: u32) -> Self {
+        let substeps = substeps.max(1);
+        let h = step_tau / substeps as f64;
+        let mut table = Self { h, substeps, r: SMatrix::zeros(), a: [SVector::zeros(); 3], d: [[0.0; 3]; 3], c: [SVector::zeros(); 4] };
         table.update(section);
         table
     }
@@ -97,17 +102,12 @@ impl<const S: usize> SemiLinearRk4<S> {
             m[k] = 1.0;
             let (stages, next) = affine_rk4(section, &SVector::zeros(), m, h);
             self.c[k] = next;
-            for i in 0..3 {
-                if k < 3 {
+            if k < 3 {
+                for i in 0..3 {
                     self.d[i][k] = stages[i][1];
                 }
             }
         }
-    }
-
-    /// Step size.
-    pub fn h(&self) -> f64 {
-        self.h
     }
 
     /// One RK4 step on the branch in force, without any guard check.
@@ -129,14 +129,15 @@ impl<const S: usize> SemiLinearRk4<S> {
         next
     }
 
-    /// Advances `x` by `substeps` steps of size h. A step that ends with a
-    /// guard violated is redone by the generic RK4 sub-step, which locates
-    /// the switching point. Returns switches located.
+    /// Advances `x` by one step (`substeps` sub-steps of size h). A
+    /// sub-step that ends with a guard violated is redone by the generic
+    /// RK4 sub-step, which locates the switching point. Returns switches
+    /// located.
     #[inline]
-    pub fn advance(&self, section: &mut Section<S>, x: &mut SVector<f64, S>, substeps: u32) -> u64 {
+    pub fn advance(&self, section: &mut Section<S>, x: &mut SVector<f64, S>) -> u64 {
         let smooth = section.stiffness().is_smooth();
         let mut switches = 0;
-        for _ in 0..substeps {
+        for _ in 0..self.substeps {
             let next = self.step_on_branch(section, x);
             if smooth || section.guards(&next).iter().all(|g| *g >= 0.0) {
                 *x = next;
@@ -172,7 +173,7 @@ mod tests {
                 *xi += 0.01 * (i as f64 + 1.0).sin();
             }
             s.set_command(0.01, &x);
-            let fast = SemiLinearRk4::new(&s, 0.03);
+            let fast = SemiLinearRk4::new(&s, 0.03, 1);
             let mut y = x;
             Rk4 { substeps: 1 }.advance(&mut s, &mut y, 0.03);
             let z = fast.step_on_branch(&s, &x);
@@ -187,13 +188,13 @@ mod tests {
     fn long_run_tracks_generic_rk4() {
         let mut s = section("cubic:0.01,50", 1.3);
         let x0 = s.initial_state((-3.0f64).to_radians());
-        let fast = SemiLinearRk4::new(&s, 0.05);
+        let fast = SemiLinearRk4::new(&s, 0.05, 1);
         let (mut y, mut z) = (x0, x0);
         let mut s2 = s.clone();
         let mut amplitude: f64 = 0.0;
         for i in 0..100_000 {
             Rk4 { substeps: 1 }.advance(&mut s, &mut y, 0.05);
-            fast.advance(&mut s2, &mut z, 1);
+            fast.advance(&mut s2, &mut z);
             if i > 90_000 {
                 amplitude = amplitude.max(y[1].abs());
             }
@@ -206,11 +207,11 @@ mod tests {
     #[test]
     fn update_follows_the_flight_condition() {
         let mut s = section("linear", 1.0);
-        let mut table = SemiLinearRk4::new(&s, 0.02);
+        let mut table = SemiLinearRk4::new(&s, 0.02, 1);
         s.set_flight_condition(2.0, 40.0);
         table.update(&s);
-        assert_eq!(table, SemiLinearRk4::new(&s, 0.02));
-        assert_ne!(table, SemiLinearRk4::new(&section("linear", 1.0), 0.02));
+        assert_eq!(table, SemiLinearRk4::new(&s, 0.02, 1));
+        assert_ne!(table, SemiLinearRk4::new(&section("linear", 1.0), 0.02, 1));
     }
 
     /// Dead band: steps that cross a kink are redone with switching, so the
@@ -220,13 +221,13 @@ mod tests {
         let mut s = section("freeplay:0.5", 2.0);
         let x0 = s.initial_state(3f64.to_radians());
         s.reset_branch(&x0);
-        let fast = SemiLinearRk4::new(&s, 0.02);
+        let fast = SemiLinearRk4::new(&s, 0.02, 1);
         let (mut y, mut z) = (x0, x0);
         let mut s2 = s.clone();
         let (mut switches_generic, mut switches_fast) = (0, 0);
         for _ in 0..20_000 {
             switches_generic += Rk4 { substeps: 1 }.advance(&mut s, &mut y, 0.02);
-            switches_fast += fast.advance(&mut s2, &mut z, 1);
+            switches_fast += fast.advance(&mut s2, &mut z);
         }
         assert!(switches_generic > 10, "the run crossed the kinks: {switches_generic}");
         assert_eq!(switches_generic, switches_fast);

@@ -3,12 +3,13 @@
 //! flutter status, the LCO flag and `/diagnostics`.
 //!
 //! Threads:
-//! - **real time** (`rt_loop`): owns the fleet, sleeps to absolute
-//!   monotonic deadlines (SCHED_FIFO when permitted, no timer slack, the last
-//!   150 µs spent spinning), picks up the latest inputs from atomic slots (no
-//!   lock), steps, and hands samples to a bounded queue (`try_send`; a full
-//!   queue counts a drop, never waits). Its timing statistics live in a
-//!   histogram preallocated before the loop and are exported through atomics.
+//! - **real time** (`rt_loop`): owns the fleet, waits for absolute
+//!   monotonic deadlines ([`WaitMode`]: by default a SCHED_FIFO sleep with no
+//!   timer slack and the last 150 µs spun; or a busy-wait on a pinned CPU),
+//!   picks up the latest inputs from atomic slots (no lock), steps, and hands
+//!   samples to a bounded queue (`try_send`; a full queue counts a drop, never
+//!   waits). Its timing statistics (step period, work per step) live in
+//!   histograms preallocated before the loop and are exported through atomics.
 //! - **I/O** (the caller's thread): takes DDS messages, validates them (bad
 //!   input is refused, counted, logged at most once a second per cause, and
 //!   never reaches the core), converts samples to messages and publishes.
@@ -324,8 +325,9 @@ fn request_realtime_priority(priority: i32) -> Result<(), String> {
 }
 
 /// Raises the soft open-file limit to the hard one: every surface holds
-/// about five descriptors (DDS endpoints and iceoryx2 services), and the
-/// common soft limit of 1024 would cap a node near 200 surfaces.
+/// about ten descriptors (RustDDS sockets for its endpoints, iceoryx2
+/// services), and the common soft limit of 1024 would cap a node near 100
+/// surfaces.
 fn raise_open_file_limit() {
     #[cfg(unix)]
     // SAFETY: getrlimit/setrlimit with a valid, initialised struct.
@@ -341,6 +343,25 @@ fn raise_open_file_limit() {
 /// Number of CPUs this process may run on.
 fn cpu_count() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// The CPU a spinning step loop takes when `rt_cpu` is not set: the last.
+pub fn default_rt_cpu() -> usize {
+    cpu_count() - 1
+}
+
+/// Pins the calling thread to `cpu` (what the step loop does with
+/// `rt_cpu`; `freeplay bench --stall-probe` uses it to measure that CPU).
+pub fn pin_current_thread(cpu: usize) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        set_affinity(0, std::iter::once(cpu))
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = cpu;
+        Err("not supported on this platform".into())
+    }
 }
 
 /// Pins thread `tid` (0 = the caller) to the CPUs of `cpus`.
@@ -399,9 +420,8 @@ fn rt_loop(
     let tid = unsafe { libc::gettid() };
     #[cfg(not(target_os = "linux"))]
     let tid = 0;
-    #[cfg(target_os = "linux")]
     if let Some(cpu) = rt_cpu {
-        if let Err(reason) = set_affinity(0, std::iter::once(cpu)) {
+        if let Err(reason) = pin_current_thread(cpu) {
             eprintln!("freeplay: note: could not pin the step loop to CPU {cpu} ({reason})");
         }
     }
@@ -617,7 +637,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
             return Err(NodeError::Config(format!("rt_cpu = {cpu}, but this machine has CPUs 0 to {}", cpu_count() - 1)));
         }
         (Some(cpu), _) => Some(cpu),
-        (None, WaitMode::Spin) if cpu_count() >= 2 => Some(cpu_count() - 1),
+        (None, WaitMode::Spin) if cpu_count() >= 2 => Some(default_rt_cpu()),
         (None, _) => None,
     };
     let rt = {
