@@ -154,14 +154,15 @@ fn the_terminal_ui_shows_surfaces_live_and_quits_on_q() {
             std::thread::sleep(Duration::from_millis(200));
         }
     };
+    // Live: the step column moves. The first frames may not have filled the
+    // row yet (no rate known), so wait for a row whose step parses.
+    let step_of = |s: &str| s.lines().find(|l| l.contains("mon_tui_a") && l.contains("62.83")).and_then(|l| l.split_whitespace().rev().nth(1)?.parse::<u64>().ok());
     let screen = wait_screen(
-        &|s: &str| s.contains("freeplay monitor") && s.contains("mon_tui_a") && s.contains("mon_tui_b") && s.contains("pitch") && s.contains("62.83"),
-        "the monitor shows both surfaces",
+        &|s: &str| s.contains("freeplay monitor") && s.contains("mon_tui_a") && s.contains("mon_tui_b") && s.contains("pitch") && step_of(s).is_some(),
+        "the monitor shows both surfaces, with a step on the row",
     );
     assert!(["STABLE", "LCO", "IRREGULAR", "DIVERGENT"].iter().any(|st| screen.contains(st)), "{screen}");
-    // Live: the step column moves.
-    let step_of = |s: &str| s.lines().find(|l| l.contains("mon_tui_a") && l.contains("62.83")).and_then(|l| l.split_whitespace().rev().nth(1)?.parse::<u64>().ok());
-    let first = step_of(&screen).expect("a step on the row");
+    let first = step_of(&screen).expect("checked by the wait");
     wait_screen(&|s: &str| step_of(s).is_some_and(|k| k > first + 200), "the steps advance");
     // The node goes away: the monitor says so.
     node_a.0.kill().unwrap();
