@@ -112,6 +112,9 @@ impl<const S: usize> Observer<S> for ClassifierObserver {
             self.samples.push_back(step.component_at(1, s));
             self.next_tau += self.sample_tau;
         }
+        if step.component_bound(2) < crate::analysis::history::RATE_NOISE_FLOOR {
+            return ControlFlow::Continue(());
+        }
         let from = self.from_tau;
         let poincare = &mut self.poincare;
         step.crossings(2, 0.0, |s, direction| {

@@ -15,13 +15,18 @@ use crate::analysis::classify::{classify, largest_lyapunov, Classification, Clas
 use crate::detect::{Detector, DetectorConfig, FlutterState};
 use crate::error::{Error, Result};
 use crate::integrate::{
-    integrate_dopri5, integrate_rk4, DenseStep, Dopri5Options, Integration, IntegrationStats, NoObserver, Observer,
+    integrate_dopri5, integrate_exp_adams, integrate_rk4, DenseStep, Dopri5Options, Integration, IntegrationStats, NoObserver, Observer,
     Termination, Tolerances,
 };
 use crate::model::{SectionParams, Section, StiffnessLaw};
 
 /// Peaks closer than this are the same fixed point (thesis §4.5.1).
 pub const FIXED_POINT_TOLERANCE: f64 = 1e-8;
+
+/// Rates (rad or semi-chords per τ) below which a zero crossing is rounding
+/// noise at rest, not a turning point: an oscillation that slow has an
+/// amplitude far below [`FIXED_POINT_TOLERANCE`].
+pub const RATE_NOISE_FLOOR: f64 = 1e-12;
 
 /// Which integrator, with its explicit settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -31,6 +36,9 @@ pub enum Method {
     Dp45 { rtol: f64, atol: f64, max_step: f64 },
     /// Fixed-step RK4 with step `step` (τ units).
     Rk4 { step: f64 },
+    /// Exponential Adams–Bashforth–Moulton with step `step` (smooth laws
+    /// only): [`crate::integrate::expadams`].
+    ExpAdams { step: f64 },
 }
 
 impl Default for Method {
@@ -342,6 +350,11 @@ impl<const S: usize> Observer<S> for ExtremaObserver {
         if step.t_end() < self.from_tau {
             return ControlFlow::Continue(());
         }
+        // At rest θ′ is rounding noise that changes sign every step: those
+        // are not extrema (and would cost millions of entries per run).
+        if step.component_bound(3) < RATE_NOISE_FLOOR {
+            return ControlFlow::Continue(());
+        }
         let from = self.from_tau;
         let mut found: [(f64, f64, i8); 8] = [(0.0, 0.0, 0); 8];
         let mut count = 0;
@@ -399,6 +412,7 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
                 integrate_dopri5(&mut section, &mut x, 0.0, spec.duration_tau, &options, &mut all)?
             }
             Method::Rk4 { step } => integrate_rk4(&mut section, &mut x, 0.0, spec.duration_tau, step, spec.blowup_limit, &mut all)?,
+            Method::ExpAdams { step } => integrate_exp_adams(&section, &mut x, 0.0, spec.duration_tau, step, spec.blowup_limit, &mut all)?,
         }
     };
     let tau_end = integration.tau;

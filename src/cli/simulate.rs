@@ -21,6 +21,8 @@ pub enum MethodName {
     Dp45,
     /// Classic fixed-step RK4.
     Rk4,
+    /// Exponential Adams-Bashforth-Moulton (linear part exact; fixed step; smooth laws only).
+    ExpAdams,
 }
 
 #[derive(Debug, Args)]
@@ -138,6 +140,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let method = match args.method {
         MethodName::Dp45 => Method::Dp45 { rtol: args.rtol, atol: args.atol, max_step: args.max_step },
         MethodName::Rk4 => Method::Rk4 { step: args.step },
+        MethodName::ExpAdams => Method::ExpAdams { step: args.step },
     };
     let spec = SimulationSpec {
         params,

@@ -7,8 +7,9 @@ use nalgebra::SVector;
 use crate::model::GUARD_COUNT;
 
 /// One accepted step [t0, t0 + s_end·h] with a polynomial interpolant
-/// x(t0 + s h) = x0 + h (q₀ s + q₁ s² + q₂ s³ + q₃ s⁴), s ∈ [0, s_end].
-/// Dormand–Prince gives its 4th-order continuous extension; RK4 a cubic Hermite.
+/// x(t0 + s h) = x0 + h (q₀ s + q₁ s² + q₂ s³ + q₃ s⁴ + q₄ s⁵), s ∈ [0, s_end].
+/// Dormand–Prince gives its 4th-order continuous extension (q₄ = 0); RK4 a
+/// cubic Hermite; the exponential Adams method a quintic Hermite.
 #[derive(Debug, Clone, Copy)]
 pub struct DenseStep<const S: usize> {
     pub t0: f64,
@@ -16,7 +17,7 @@ pub struct DenseStep<const S: usize> {
     /// Fraction of `h` actually taken (< 1 when the step ended at a switch).
     pub s_end: f64,
     pub x0: SVector<f64, S>,
-    pub q: [SVector<f64, S>; 4],
+    pub q: [SVector<f64, S>; 5],
     /// False when only the structural components (h̄, θ, h̄′, θ′) of `q` were
     /// computed, because no observer asked for the inflow states (saves a
     /// third of the adaptive integrator's bookkeeping).
@@ -32,7 +33,7 @@ impl<const S: usize> DenseStep<S> {
             h,
             s_end: 1.0,
             x0: *x0,
-            q: [*f0, slope * 3.0 - f0 * 2.0 - f1, f0 + f1 - slope * 2.0, SVector::zeros()],
+            q: [*f0, slope * 3.0 - f0 * 2.0 - f1, f0 + f1 - slope * 2.0, SVector::zeros(), SVector::zeros()],
             full: true,
         }
     }
@@ -47,8 +48,8 @@ impl<const S: usize> DenseStep<S> {
     pub fn state_at(&self, s: f64) -> SVector<f64, S> {
         debug_assert!(self.full, "state_at on a step with structural dense output only");
         let mut x = self.x0;
-        let c = [s, s * s, s * s * s, s * s * s * s];
-        for k in 0..4 {
+        let c = [s, s * s, s * s * s, s * s * s * s, s * s * s * s * s];
+        for k in 0..5 {
             x.axpy(self.h * c[k], &self.q[k], 1.0);
         }
         x
@@ -59,13 +60,19 @@ impl<const S: usize> DenseStep<S> {
     #[inline]
     pub fn component_at(&self, i: usize, s: f64) -> f64 {
         debug_assert!(self.full || i < crate::model::STRUCTURAL_STATES);
-        let poly = ((self.q[3][i] * s + self.q[2][i]) * s + self.q[1][i]) * s + self.q[0][i];
+        let poly = (((self.q[4][i] * s + self.q[3][i]) * s + self.q[2][i]) * s + self.q[1][i]) * s + self.q[0][i];
         self.x0[i] + self.h * s * poly
+    }
+
+    /// A bound on |component `i`| over the step: |x0| + |h| Σₖ|qₖ|.
+    #[inline]
+    pub fn component_bound(&self, i: usize) -> f64 {
+        self.x0[i].abs() + self.h.abs() * self.q.iter().map(|q| q[i].abs()).sum::<f64>()
     }
 
     /// Derivative d/dτ of component `i` of the interpolant at fraction `s`.
     pub fn component_rate_at(&self, i: usize, s: f64) -> f64 {
-        ((4.0 * self.q[3][i] * s + 3.0 * self.q[2][i]) * s + 2.0 * self.q[1][i]) * s + self.q[0][i]
+        (((5.0 * self.q[4][i] * s + 4.0 * self.q[3][i]) * s + 3.0 * self.q[2][i]) * s + 2.0 * self.q[1][i]) * s + self.q[0][i]
     }
 
     /// The time at fraction `s`.
@@ -76,10 +83,18 @@ impl<const S: usize> DenseStep<S> {
     /// Roots s ∈ (0, s_end] where component `i` crosses `level`, in order,
     /// with the direction (+1 upward). Sampled on 8 sub-intervals so a double
     /// crossing within one step is still seen, then refined.
+    ///
+    /// Most steps cross nothing, so they are excluded first by the bound
+    /// |x(s) − x0| ≤ |h| Σₖ|qₖ| (s ≤ 1): exact, so the result is the same.
+    #[inline]
     pub fn crossings(&self, i: usize, level: f64, mut on_root: impl FnMut(f64, f64)) {
         const SAMPLES: usize = 8;
         let mut s_prev = 0.0;
         let mut g_prev = self.component_at(i, 0.0) - level;
+        let reach = self.h.abs() * self.q.iter().map(|q| q[i].abs()).sum::<f64>();
+        if g_prev.abs() > reach * (1.0 + 1e-12) {
+            return;
+        }
         for k in 1..=SAMPLES {
             let s = self.s_end * k as f64 / SAMPLES as f64;
             let g = self.component_at(i, s) - level;

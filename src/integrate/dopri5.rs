@@ -233,7 +233,7 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
         stats.accepted_steps += 1;
         // Guards may read any component, so non-smooth systems get it all.
         let full = !smooth || obs.needs_inflow_states();
-        let mut step = DenseStep { t0: t, h, s_end: 1.0, x0: *x, q: [SVector::zeros(); 4], full };
+        let mut step = DenseStep { t0: t, h, s_end: 1.0, x0: *x, q: [SVector::zeros(); 5], full };
         let components = if full { S } else { STRUCTURAL_STATES };
         for j in 0..4 {
             let qj = &mut step.q[j];

@@ -10,6 +10,9 @@
 //!   (RMS norm of err/(atol + rtol·max(|y|, |y_new|)), safety 0.9, step
 //!   factor in [0.2, 10]), dense output and event location. Tolerances are
 //!   always explicit ([`Tolerances`]).
+//! - [`expadams`]: exponential Adams–Bashforth–Moulton for smooth laws:
+//!   the linear part exact, the spring moment interpolated; fixed step, not
+//!   held to small steps by the fast inflow modes (what sweeps run).
 //! - [`rk4`]: classic fixed-step RK4 with sub-steps and switching, for any
 //!   system; allocation-free.
 //! - [`semilinear`]: the same RK4 step for the section written as one
@@ -20,6 +23,7 @@
 
 pub mod dense;
 pub mod dopri5;
+pub mod expadams;
 pub mod rk4;
 pub mod semilinear;
 
@@ -33,6 +37,7 @@ use crate::model::{Section, GUARD_COUNT};
 
 pub use dense::{DenseStep, Observer, NoObserver};
 pub use dopri5::{integrate_dopri5, Dopri5Options};
+pub use expadams::integrate_exp_adams;
 pub use rk4::{integrate_rk4, Rk4};
 pub use semilinear::SemiLinearRk4;
 
