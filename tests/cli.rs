@@ -154,6 +154,24 @@ fn sweep_json_and_plot() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Smooth laws sweep with the exponential Adams method by default (and its
+/// own tolerances); laws with switches with DP45, and asking for exp-adams
+/// on one is refused with exit code 2.
+#[test]
+fn sweep_picks_its_integrator_by_the_law() {
+    let v = json(&["sweep", "--stiffness", "cubic:0.01,50", "--speeds", "1.3:1.3:0.1", "--duration", "3e3", "--json"]);
+    assert_eq!(v["method"], "exp_adams");
+    assert_eq!(v["rtol"].as_f64(), Some(1e-10));
+    let lco = &v["series"][0]["points"][0];
+    assert_eq!(lco["classification"]["class"], "periodic", "{lco}");
+    let v = json(&["sweep", "--stiffness", "freeplay:0.3", "--speeds", "1.0:1.0:0.1", "--duration", "2e3", "--json"]);
+    assert_eq!(v["method"], "dp45");
+    assert_eq!(v["rtol"].as_f64(), Some(1e-7));
+    let out = freeplay(&["sweep", "--method", "exp-adams", "--stiffness", "freeplay:0.3", "--speeds", "1.0:1.0:0.1", "--duration", "100"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("dp45"));
+}
+
 #[test]
 fn detector_eval_json_smoke() {
     let v = json(&["detector-eval", "--duration", "5000", "--speeds", "1.0:1.3:0.3", "--json"]);

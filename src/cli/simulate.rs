@@ -21,7 +21,7 @@ pub enum MethodName {
     Dp45,
     /// Classic fixed-step RK4.
     Rk4,
-    /// Exponential Adams-Bashforth-Moulton (linear part exact; fixed step; smooth laws only).
+    /// Exponential Adams–Bashforth–Moulton, order 8: the linear part exact, so not held to short steps by the fast inflow modes; smooth laws only. Its error is what its tolerance asks, so it defaults to 1e-10 (matches dp45 at RelTol 1e-7, which stability holds to steps far shorter than its tolerance asks).
     ExpAdams,
 }
 
@@ -42,13 +42,13 @@ pub struct SimulateArgs {
     /// Integrator.
     #[arg(long, value_enum, default_value_t = MethodName::Dp45)]
     pub method: MethodName,
-    /// Relative tolerance (dp45).
-    #[arg(long, default_value_t = 1e-7)]
-    pub rtol: f64,
-    /// Absolute tolerance (dp45).
-    #[arg(long, default_value_t = 1e-6)]
-    pub atol: f64,
-    /// Largest step in τ (dp45).
+    /// Relative tolerance (dp45: default 1e-7, the thesis; exp-adams: 1e-10).
+    #[arg(long)]
+    pub rtol: Option<f64>,
+    /// Absolute tolerance (dp45: default 1e-6, the thesis; exp-adams: 1e-10).
+    #[arg(long)]
+    pub atol: Option<f64>,
+    /// Largest step in τ (dp45, exp-adams).
     #[arg(long, default_value_t = f64::INFINITY)]
     pub max_step: f64,
     /// Fixed step in τ (rk4; the thesis needed 0.01 at V = 1.17).
@@ -138,9 +138,9 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         return Err(UsageError("--csv-interval must be positive".into()).into());
     }
     let method = match args.method {
-        MethodName::Dp45 => Method::Dp45 { rtol: args.rtol, atol: args.atol, max_step: args.max_step },
+        MethodName::Dp45 => Method::Dp45 { rtol: args.rtol.unwrap_or(1e-7), atol: args.atol.unwrap_or(1e-6), max_step: args.max_step },
         MethodName::Rk4 => Method::Rk4 { step: args.step },
-        MethodName::ExpAdams => Method::ExpAdams { step: args.step },
+        MethodName::ExpAdams => Method::ExpAdams { rtol: args.rtol.unwrap_or(1e-10), atol: args.atol.unwrap_or(1e-10), max_step: args.max_step },
     };
     let spec = SimulationSpec {
         params,

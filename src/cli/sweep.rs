@@ -33,6 +33,16 @@ pub enum UntilChoice {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SweepMethod {
+    /// exp-adams for smooth laws, dp45 for laws with switches.
+    Auto,
+    /// Adaptive Dormand–Prince 5(4), the thesis' ode45 (default tolerances RelTol 1e-7, AbsTol 1e-6).
+    Dp45,
+    /// Exponential Adams–Bashforth–Moulton, order 8: the linear part exact, so not held to short steps by the fast inflow modes; smooth laws only (default tolerances 1e-10, 1e-10: see --rtol).
+    ExpAdams,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum FreeplayLaw {
     /// The best-fit cubic of each free play (the thesis' 3-D diagram).
     Bestfit,
@@ -62,12 +72,18 @@ pub struct SweepArgs {
     pub init: InitChoice,
     #[arg(long, value_enum, default_value_t = UntilChoice::Duration)]
     pub until: UntilChoice,
-    /// Relative tolerance (the thesis: 1e-7 below V_f).
-    #[arg(long, default_value_t = 1e-7)]
-    pub rtol: f64,
-    /// Absolute tolerance.
-    #[arg(long, default_value_t = 1e-6)]
-    pub atol: f64,
+    /// Integrator.
+    #[arg(long, value_enum, default_value_t = SweepMethod::Auto)]
+    pub method: SweepMethod,
+    /// Relative tolerance. Default: the thesis' 1e-7 for dp45; 1e-10 for
+    /// exp-adams, whose error is what its tolerance asks (dp45 at 1e-7 is held
+    /// by stability to steps far shorter than its tolerance asks, so it is
+    /// more accurate than 1e-7: exp-adams at 1e-10 matches or beats it).
+    #[arg(long)]
+    pub rtol: Option<f64>,
+    /// Absolute tolerance. Default: 1e-6 for dp45 (the thesis), 1e-10 for exp-adams.
+    #[arg(long)]
+    pub atol: Option<f64>,
     /// Relative tolerance at and above the linear flutter speed (the thesis
     /// used MATLAB's default 1e-3 there); default: --rtol.
     #[arg(long)]
@@ -112,6 +128,26 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     } else {
         ProgressBar::hidden()
     };
+    let smooth = laws.iter().all(|(_, law)| law.compile().map(|s| s.is_smooth()).unwrap_or(false));
+    let chosen = match args.method {
+        SweepMethod::Auto if smooth => SweepMethod::ExpAdams,
+        SweepMethod::Auto => SweepMethod::Dp45,
+        SweepMethod::ExpAdams if !smooth => {
+            let law = laws.iter().map(|(_, law)| law).find(|law| !law.compile().map(|s| s.is_smooth()).unwrap_or(false));
+            return Err(UsageError(format!(
+                "--method exp-adams needs a smooth stiffness law; {} switches (use --method dp45)",
+                law.map(|l| l.to_string()).unwrap_or_default()
+            ))
+            .into());
+        }
+        other => other,
+    };
+    let (rtol_default, atol_default) = if chosen == SweepMethod::ExpAdams { (1e-10, 1e-10) } else { (1e-7, 1e-6) };
+    let (rtol, atol) = (args.rtol.unwrap_or(rtol_default), args.atol.unwrap_or(atol_default));
+    let method = |rtol: f64| match chosen {
+        SweepMethod::ExpAdams => Method::ExpAdams { rtol, atol, max_step: f64::INFINITY },
+        _ => Method::Dp45 { rtol, atol, max_step: f64::INFINITY },
+    };
     let started = std::time::Instant::now();
     let mut series = Vec::new();
     for (delta, law) in &laws {
@@ -119,7 +155,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             params,
             theta0_rad: args.model.theta0_deg.to_radians(),
             until_steady: args.until == UntilChoice::Steady,
-            method: Method::Dp45 { rtol: args.rtol, atol: args.atol, max_step: f64::INFINITY },
+            method: method(rtol),
             ..SimulationSpec::thesis(*law, 1.0, args.duration)
         };
         let init = if args.init == InitChoice::Continue { SweepInit::Continue } else { SweepInit::Fixed };
@@ -129,7 +165,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         match (args.rtol_above_flutter, init) {
             (Some(loose), SweepInit::Fixed) if !above.is_empty() => {
                 points.extend(sweep(&base, *law, &below, init, &|| bar.inc(1))?);
-                let base_above = SimulationSpec { method: Method::Dp45 { rtol: loose, atol: args.atol, max_step: f64::INFINITY }, ..base.clone() };
+                let base_above = SimulationSpec { method: method(loose), ..base.clone() };
                 points.extend(sweep(&base_above, *law, &above, init, &|| bar.inc(1))?);
             }
             _ => points.extend(sweep(&base, *law, &speeds, init, &|| bar.inc(1))?),
@@ -148,7 +184,8 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         "duration": args.duration,
         "init": args.init == InitChoice::Continue,
         "until_steady": args.until == UntilChoice::Steady,
-        "rtol": args.rtol, "atol": args.atol, "rtol_above_flutter": args.rtol_above_flutter,
+        "method": if chosen == SweepMethod::ExpAdams { "exp_adams" } else { "dp45" },
+        "rtol": rtol, "atol": atol, "rtol_above_flutter": args.rtol_above_flutter,
         "elapsed_s": elapsed_s,
         "series": series,
     });

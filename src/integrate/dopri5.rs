@@ -103,7 +103,7 @@ fn rms_norm<const S: usize>(v: &SVector<f64, S>, scale: &SVector<f64, S>) -> f64
     (sum / S as f64).sqrt()
 }
 
-fn initial_step<const S: usize, Sys: OdeSystem<S>>(
+pub(super) fn initial_step<const S: usize, Sys: OdeSystem<S>>(
     sys: &Sys,
     x0: &SVector<f64, S>,
     f0: &SVector<f64, S>,
