@@ -2,7 +2,7 @@
 # Every benchmark of the project, written as one markdown report
 # (BENCHMARKS.md, or the file given): the machine, the date, each figure with
 # its target and, where an issue names a peer, the peer's figure measured in
-# the same run. About 10 minutes; not part of CI (which runs the --quick
+# the same run. About 12 minutes; not part of CI (which runs the --quick
 # smoke of each benchmark). Needs .venv (launch-scripts/test.sh makes it).
 #
 #   launch-scripts/bench-all.sh [--quick] [OUT.md]
@@ -26,8 +26,15 @@ j() { python3 -c "import json,sys; d=json.load(open('$1')); v=eval(sys.argv[1], 
 
 echo "bench-all: model benchmarks and replay speed (freeplay bench, with the SciPy peer)" >&2
 $bin bench $quick --json --python "$py" > "$tmp/model.json"
-echo "bench-all: full cubic bifurcation diagram, τ = 3e5, 371 speeds" >&2
+echo "bench-all: full cubic bifurcation diagram, τ = 3e5, 371 speeds (default exp-adams, then dp45 at RelTol 1e-7)" >&2
 start=$(date +%s.%N); $bin sweep --stiffness cubic:0.01,50 --speeds $speeds --duration $sweep_tau --json > "$tmp/sweep.json"; sweep_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.1f}')")
+start=$(date +%s.%N); $bin sweep --method dp45 --stiffness cubic:0.01,50 --speeds $speeds --duration $sweep_tau --json > "$tmp/sweep_dp45.json"; sweep_dp45_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.1f}')")
+# Airspeeds where the two diagrams classify alike, and their flutter onsets.
+agree=$(python3 -c "
+import json
+a = json.load(open('$tmp/sweep.json'))['series'][0]; b = json.load(open('$tmp/sweep_dp45.json'))['series'][0]
+same = sum(p['classification']['class'] == q['classification']['class'] for p, q in zip(a['points'], b['points']))
+print(f\"{same} of {len(a['points'])} airspeeds classified alike; onset {a['nonlinear_flutter_speed']} and {b['nonlinear_flutter_speed']}\")")
 start=$(date +%s.%N); $bin sweep --stiffness cubic:0.01,50 --speeds $speeds --duration $sweep_tau --until steady --json > "$tmp/steady.json"; steady_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.1f}')")
 echo "bench-all: detector against the offline classifier" >&2
 # shellcheck disable=SC2086
@@ -57,7 +64,9 @@ bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
   echo
   echo "| figure | measured | target |"
   echo "|---|---|---|"
-  echo "| full cubic diagram, $(j "$tmp/sweep.json" "len(d['series'][0]['points'])") speeds, τ = $sweep_tau, RelTol 1e-7 | $sweep_s s | ≤ 60 s (371 speeds, τ = 3e5) |"
+  echo "| full cubic diagram, $(j "$tmp/sweep.json" "len(d['series'][0]['points'])") speeds, τ = $sweep_tau, default exp-adams (tolerances 1e-10) | $sweep_s s | ≤ 60 s (371 speeds, τ = 3e5) |"
+  echo "| same, \`--method dp45\`, RelTol 1e-7 (the thesis' ode45 settings) | $sweep_dp45_s s | |"
+  echo "| the two diagrams | $agree | |"
   echo "| same, \`--until steady\` | $steady_s s | seconds |"
   echo "| detector vs offline classifier, $(j "$tmp/eval.json" "len(d['cases'])") cases (τ = $(j "$tmp/eval.json" "f\"{d['duration_tau']:g}\"")) | $(j "$tmp/eval.json" "f\"{100 * d['agreement']:.1f} % agreement, {d['false_alarms']} false alarms on {d['stable_cases']} stable cases\"") | ≥ 95 %, 0 false alarms |"
   echo "| LCO flag latency after the oscillation settles | $(j "$tmp/eval.json" "f\"median {d['latency_cycles_median']:.1f}, worst {d['latency_cycles_max']:.1f} cycles\"") | ≤ 5 cycles |"
