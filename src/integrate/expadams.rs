@@ -153,9 +153,11 @@ impl<const S: usize> LinearPart<S> {
     /// given the accelerations at both ends.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn dense(&self, t0: f64, h: f64, x0: &SVector<f64, S>, acc0: [f64; 2], m0: f64, x1: &SVector<f64, S>, acc1: [f64; 2], m1: f64, full: bool) -> DenseStep<S> {
+    /// Writes into `step`, whose other entries stay zero (zeroing 65 of them a step showed in profiles).
+    fn dense(&self, step: &mut DenseStep<S>, t0: f64, h: f64, x0: &SVector<f64, S>, acc0: [f64; 2], m0: f64, x1: &SVector<f64, S>, acc1: [f64; 2], m1: f64) {
         let inv_h = 1.0 / h;
-        let mut step = DenseStep { t0, h, s_end: 1.0, x0: *x0, q: [SVector::zeros(); 5], full };
+        let full = step.full;
+        (step.t0, step.h, step.x0) = (t0, h, *x0);
         for p in 0..2 {
             let v = p + 2;
             // Quintic Hermite in s on the position p (see the module documentation).
@@ -187,7 +189,6 @@ impl<const S: usize> LinearPart<S> {
                 step.q[2][i] = f0[i] + f1[i] - 2.0 * slope;
             }
         }
-        step
     }
 }
 
@@ -392,6 +393,7 @@ fn run<const S: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
     let span = tau_end - tau0;
     let linear = LinearPart::new(section);
     let full = obs.needs_inflow_states();
+    let mut dense = DenseStep { t0: tau0, h: 1.0, s_end: 1.0, x0: *x, q: [SVector::zeros(); 5], full };
     let mut tables: Vec<Option<Box<Weights<S>>>> = vec![None; (GRID_MAX - GRID_MIN + 1) as usize];
     let k_max = grid_below(options.max_step).min(GRID_MAX);
     // Start where DP45 would (its first-step rule), on the grid.
@@ -424,7 +426,7 @@ fn run<const S: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
         ($h:expr, $x_next:expr, $m_next:expr, $t_next:expr) => {{
             let (x_next, m_next) = ($x_next, $m_next);
             let acc_next = linear.accelerations(&x_next, m_next);
-            let dense = linear.dense(tau, $h, x, acc, m[0], &x_next, acc_next, m_next, full);
+            linear.dense(&mut dense, tau, $h, x, acc, m[0], &x_next, acc_next, m_next);
             history.push(PitchNode { t: $t_next, theta: x_next[1], rate: x_next[3], acc: acc_next[1] });
             m.copy_within(0..K - 1, 1);
             m[0] = m_next;
