@@ -12,6 +12,8 @@
 //!   eigen-analysis and the allocation-free [`model::Section`] right-hand side.
 //! - [`integrate`]: fixed-step RK4 (real time) and adaptive Dormand–Prince 5(4)
 //!   with dense output; both locate the switching points of non-smooth laws.
+//!   For smooth laws, an exponential Adams method with the linear part exact
+//!   (what sweeps run).
 //! - [`detect`]: the online LCO/flutter detector (O(1) per sample).
 //! - [`analysis`]: linear flutter/divergence, equilibria, time histories with
 //!   steady-state fixed points, the offline classifier (the detector's ground

@@ -92,6 +92,15 @@ impl Dopri5Options {
     pub fn new(tolerances: Tolerances) -> Self {
         Self { tolerances, max_step: f64::INFINITY, first_step: None, max_steps: 2_000_000_000, blowup_limit: 1e6 }
     }
+
+    /// Rejects tolerances double precision cannot meet and a step cap that is not positive.
+    pub fn validate(&self) -> Result<()> {
+        self.tolerances.validate()?;
+        if !(self.max_step > 0.0) {
+            return Err(Error::InvalidIntegratorOption { name: "max_step", value: self.max_step, reason: "must be positive" });
+        }
+        Ok(())
+    }
 }
 
 fn rms_norm<const S: usize>(v: &SVector<f64, S>, scale: &SVector<f64, S>) -> f64 {
@@ -133,10 +142,7 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
     options: &Dopri5Options,
     obs: &mut Obs,
 ) -> Result<Integration> {
-    options.tolerances.validate()?;
-    if !(options.max_step > 0.0) {
-        return Err(Error::InvalidIntegratorOption { name: "max_step", value: options.max_step, reason: "must be positive" });
-    }
+    options.validate()?;
     let tol = options.tolerances;
     let smooth = sys.is_smooth();
     let mut stats = IntegrationStats::default();

@@ -43,14 +43,15 @@
 //! by about the predictor's local error; the corrector's is
 //! |C*/(C − C*)| times that (C, C* the error constants of the K-step
 //! Adams–Bashforth and Adams–Moulton formulas, [`MILNE`]), measured in
-//! SciPy's RMS norm against
-//! atol + rtol·max(|x|, |x_new|). Steps are taken on a grid of four per
+//! SciPy's RMS norm against atol + rtol·max(|x|, |x_new|). Steps are taken on a grid of four per
 //! octave (the weights depend on h, so each grid step's are built once per
 //! run, about 0.3 ms); a step over the tolerance is redone one or more grid
 //! steps shorter, and the step grows one grid step after two steps whose
 //! error allows it (measured: fewer steps in all than waiting longer, or
 //! than a finer grid). Changing h re-samples the history at the new spacing
-//! from the dense output of the last steps (sixth order, like the method).
+//! from the dense output of the last steps (sixth order, below the
+//! method's eighth; the accuracy figures in the tests and README are with
+//! it).
 //! At rest the step grows to `max_step`: the linear part is exact, so no
 //! stability limit holds it back. Start-up (and the last, partial step):
 //! RK4 in matrix form with 64 sub-steps (local error far below the
@@ -344,7 +345,8 @@ impl PitchHistory {
 
 /// Integrates the section from (`tau0`, `x`) to `tau_end` with error
 /// control (see the module documentation), handing every step to `obs`. On
-/// return `x` holds the final state. Refuses laws that switch.
+/// return `x` holds the final state. Refuses laws that switch. The options
+/// are DP45's (tolerances, step cap, first step, budget, blow-up limit).
 pub fn integrate_exp_adams<const S: usize, Obs: Observer<S>>(
     section: &Section<S>,
     x: &mut SVector<f64, S>,
@@ -353,10 +355,7 @@ pub fn integrate_exp_adams<const S: usize, Obs: Observer<S>>(
     options: &Dopri5Options,
     obs: &mut Obs,
 ) -> Result<Integration> {
-    options.tolerances.validate()?;
-    if !(options.max_step > 0.0) {
-        return Err(Error::InvalidIntegratorOption { name: "max_step", value: options.max_step, reason: "must be positive" });
-    }
+    options.validate()?;
     if !section.stiffness().is_smooth() {
         return Err(Error::InvalidIntegratorOption {
             name: "method",
