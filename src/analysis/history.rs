@@ -269,13 +269,9 @@ impl DetectorObserver {
 
 impl<const S: usize> Observer<S> for DetectorObserver {
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
-        // About 16 samples a step at 1 kHz: the pitch polynomial is read once.
-        let t_end = step.t_end();
-        let (inv_h, x0, h) = (1.0 / step.h, step.x0[1], step.h);
-        let q = [0, 1, 2, 3, 4].map(|k| step.q[k][1]);
-        while self.next_tau <= t_end {
-            let s = ((self.next_tau - step.t0) * inv_h).clamp(0.0, step.s_end);
-            let mut pitch = x0 + h * s * ((((q[4] * s + q[3]) * s + q[2]) * s + q[1]) * s + q[0]);
+        while self.next_tau <= step.t_end() {
+            let s = ((self.next_tau - step.t0) / step.h).clamp(0.0, step.s_end);
+            let mut pitch = step.component_at(1, s);
             self.range = (self.range.0.min(pitch), self.range.1.max(pitch));
             if let Some((normal, rng)) = &mut self.noise {
                 pitch += normal.sample(rng);
@@ -405,22 +401,22 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
         spec.noise_seed,
         spec.until_steady.then_some(spec.steady_hold_tau),
     );
+    // The adaptive methods' options.
+    let adaptive = |rtol: f64, atol: f64, max_step: f64| Dopri5Options {
+        max_step,
+        blowup_limit: spec.blowup_limit,
+        ..Dopri5Options::new(Tolerances { rtol, atol })
+    };
     let integration: Integration = {
         let mut analysers = (&mut classifier, &mut detector);
         let mut all = ((&mut extrema, &mut *extra), if spec.analyse { Some(&mut analysers) } else { None });
         match spec.method {
             Method::Dp45 { rtol, atol, max_step } => {
-                let mut options = Dopri5Options::new(Tolerances { rtol, atol });
-                options.max_step = max_step;
-                options.blowup_limit = spec.blowup_limit;
-                integrate_dopri5(&mut section, &mut x, 0.0, spec.duration_tau, &options, &mut all)?
+                integrate_dopri5(&mut section, &mut x, 0.0, spec.duration_tau, &adaptive(rtol, atol, max_step), &mut all)?
             }
             Method::Rk4 { step } => integrate_rk4(&mut section, &mut x, 0.0, spec.duration_tau, step, spec.blowup_limit, &mut all)?,
             Method::ExpAdams { rtol, atol, max_step } => {
-                let mut options = Dopri5Options::new(Tolerances { rtol, atol });
-                options.max_step = max_step;
-                options.blowup_limit = spec.blowup_limit;
-                integrate_exp_adams(&section, &mut x, 0.0, spec.duration_tau, &options, &mut all)?
+                integrate_exp_adams(&section, &mut x, 0.0, spec.duration_tau, &adaptive(rtol, atol, max_step), &mut all)?
             }
         }
     };

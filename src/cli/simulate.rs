@@ -12,7 +12,7 @@ use serde_json::json;
 
 use super::{print_json, ModelArgs, UsageError};
 use freeplay::analysis::history::{simulate, Method, SimulationReport, SimulationSpec};
-use freeplay::integrate::{DenseStep, Observer};
+use freeplay::integrate::{expadams, DenseStep, Observer, Tolerances};
 use freeplay::model::{best_fit_cubic, ModalBasis, PetersInflow, STRUCTURAL_STATES};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -138,9 +138,15 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         return Err(UsageError("--csv-interval must be positive".into()).into());
     }
     let method = match args.method {
-        MethodName::Dp45 => Method::Dp45 { rtol: args.rtol.unwrap_or(1e-7), atol: args.atol.unwrap_or(1e-6), max_step: args.max_step },
+        MethodName::Dp45 => {
+            let t = Tolerances::default();
+            Method::Dp45 { rtol: args.rtol.unwrap_or(t.rtol), atol: args.atol.unwrap_or(t.atol), max_step: args.max_step }
+        }
         MethodName::Rk4 => Method::Rk4 { step: args.step },
-        MethodName::ExpAdams => Method::ExpAdams { rtol: args.rtol.unwrap_or(1e-10), atol: args.atol.unwrap_or(1e-10), max_step: args.max_step },
+        MethodName::ExpAdams => {
+            let t = expadams::DEFAULT_TOLERANCES;
+            Method::ExpAdams { rtol: args.rtol.unwrap_or(t.rtol), atol: args.atol.unwrap_or(t.atol), max_step: args.max_step }
+        }
     };
     let spec = SimulationSpec {
         params,

@@ -14,6 +14,7 @@ use super::{print_json, ModelArgs, UsageError};
 use freeplay::analysis::classify::ResponseClass;
 use freeplay::analysis::history::{Method, SimulationSpec};
 use freeplay::analysis::sweep::{nonlinear_flutter_speed, sweep, SweepInit, SweepSeries};
+use freeplay::integrate::{expadams, Tolerances};
 use freeplay::model::StiffnessLaw;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -128,22 +129,18 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     } else {
         ProgressBar::hidden()
     };
-    let smooth = laws.iter().all(|(_, law)| law.compile().map(|s| s.is_smooth()).unwrap_or(false));
-    let chosen = match args.method {
-        SweepMethod::Auto if smooth => SweepMethod::ExpAdams,
-        SweepMethod::Auto => SweepMethod::Dp45,
-        SweepMethod::ExpAdams if !smooth => {
-            let law = laws.iter().map(|(_, law)| law).find(|law| !law.compile().map(|s| s.is_smooth()).unwrap_or(false));
-            return Err(UsageError(format!(
-                "--method exp-adams needs a smooth stiffness law; {} switches (use --method dp45)",
-                law.map(|l| l.to_string()).unwrap_or_default()
-            ))
-            .into());
+    // The first law that switches, if any (the laws compiled above).
+    let switching = laws.iter().map(|(_, law)| law).find(|law| !law.compile().is_ok_and(|s| s.is_smooth()));
+    let chosen = match (args.method, switching) {
+        (SweepMethod::Auto, None) => SweepMethod::ExpAdams,
+        (SweepMethod::Auto, Some(_)) => SweepMethod::Dp45,
+        (SweepMethod::ExpAdams, Some(law)) => {
+            return Err(UsageError(format!("--method exp-adams needs a smooth stiffness law; {law} switches (use --method dp45)")).into());
         }
-        other => other,
+        (other, _) => other,
     };
-    let (rtol_default, atol_default) = if chosen == SweepMethod::ExpAdams { (1e-10, 1e-10) } else { (1e-7, 1e-6) };
-    let (rtol, atol) = (args.rtol.unwrap_or(rtol_default), args.atol.unwrap_or(atol_default));
+    let defaults = if chosen == SweepMethod::ExpAdams { expadams::DEFAULT_TOLERANCES } else { Tolerances::default() };
+    let (rtol, atol) = (args.rtol.unwrap_or(defaults.rtol), args.atol.unwrap_or(defaults.atol));
     let method = |rtol: f64| match chosen {
         SweepMethod::ExpAdams => Method::ExpAdams { rtol, atol, max_step: f64::INFINITY },
         _ => Method::Dp45 { rtol, atol, max_step: f64::INFINITY },

@@ -64,10 +64,16 @@ impl<const S: usize> DenseStep<S> {
         self.x0[i] + self.h * s * poly
     }
 
-    /// A bound on |component `i`| over the step: |x0| + |h| Σₖ|qₖ|.
+    /// A bound on |x_i(s) − x0_i| over the step (s ≤ 1): |h| Σₖ|qₖ|.
+    #[inline]
+    pub fn variation_bound(&self, i: usize) -> f64 {
+        self.h.abs() * self.q.iter().map(|q| q[i].abs()).sum::<f64>()
+    }
+
+    /// A bound on |component `i`| over the step: |x0| + [`Self::variation_bound`].
     #[inline]
     pub fn component_bound(&self, i: usize) -> f64 {
-        self.x0[i].abs() + self.h.abs() * self.q.iter().map(|q| q[i].abs()).sum::<f64>()
+        self.x0[i].abs() + self.variation_bound(i)
     }
 
     /// Derivative d/dτ of component `i` of the interpolant at fraction `s`.
@@ -84,15 +90,14 @@ impl<const S: usize> DenseStep<S> {
     /// with the direction (+1 upward). Sampled on 8 sub-intervals so a double
     /// crossing within one step is still seen, then refined.
     ///
-    /// Most steps cross nothing, so they are excluded first by the bound
-    /// |x(s) − x0| ≤ |h| Σₖ|qₖ| (s ≤ 1): exact, so the result is the same.
+    /// Most steps cross nothing, so they are excluded first by
+    /// [`Self::variation_bound`]: exact, so the result is the same.
     #[inline]
     pub fn crossings(&self, i: usize, level: f64, mut on_root: impl FnMut(f64, f64)) {
         const SAMPLES: usize = 8;
         let mut s_prev = 0.0;
         let mut g_prev = self.component_at(i, 0.0) - level;
-        let reach = self.h.abs() * self.q.iter().map(|q| q[i].abs()).sum::<f64>();
-        if g_prev.abs() > reach * (1.0 + 1e-12) {
+        if g_prev.abs() > self.variation_bound(i) * (1.0 + 1e-12) {
             return;
         }
         for k in 1..=SAMPLES {

@@ -36,8 +36,8 @@
 //! estimate carries the fast modes' rotation, so it took smaller steps than
 //! plain DP45; exponential quadrature of the slow scalar avoids that.)
 //!
-//! K = 7 (order 8; measured against K = 5…8: the fewest steps for an
-//! error below DP45's at RelTol 1e-7, with margin).
+//! K = 7 (order 8). Measured against K = 5…8 at tolerances 1e-10: K = 5 and 6
+//! take more steps; K = 8 takes about 7 % fewer but has 2–3× the error.
 //!
 //! Step size: Milne's device. The predicted and corrected h̄ and θ differ
 //! by about the predictor's local error; the corrector's is
@@ -45,7 +45,7 @@
 //! Adams–Bashforth and Adams–Moulton formulas, [`MILNE`]), measured in
 //! SciPy's RMS norm against atol + rtol·max(|x|, |x_new|). Steps are taken on a grid of four per
 //! octave (the weights depend on h, so each grid step's are built once per
-//! run, about 0.3 ms); a step over the tolerance is redone one or more grid
+//! run); a step over the tolerance is redone one or more grid
 //! steps shorter, and the step grows one grid step after two steps whose
 //! error allows it (measured: fewer steps in all than waiting longer, or
 //! than a finer grid). Changing h re-samples the history at the new spacing
@@ -68,9 +68,15 @@ use nalgebra::{DMatrix, SMatrix, SVector};
 use super::dense::{DenseStep, Observer};
 use super::semilinear::SemiLinearRk4;
 use super::dopri5::Dopri5Options;
-use super::{is_bounded, keep_going, Integration, IntegrationStats, Termination};
+use super::{is_bounded, keep_going, Integration, IntegrationStats, Termination, Tolerances};
 use crate::error::{Error, Result};
 use crate::model::{Section, Stiffness, STRUCTURAL_STATES};
+
+/// Default tolerances. This method's error is what its tolerance asks,
+/// while DP45 at the thesis' RelTol 1e-7 is held by stability to steps far
+/// shorter than that asks; at 1e-10 this method matches or beats it
+/// (module documentation, README).
+pub const DEFAULT_TOLERANCES: Tolerances = Tolerances { rtol: 1e-10, atol: 1e-10 };
 
 /// Steps of history (the predictor's order; the corrector's is K + 1).
 pub const HISTORY: usize = 7;
@@ -121,6 +127,23 @@ fn weight<const S: usize>(a: &SMatrix<f64, S, S>, ell: &SVector<f64, S>, h: f64,
     (SVector::from_fn(|r, _| e[(r, S)]), SMatrix::from_fn(|r, c| e[(r, c)]))
 }
 
+/// The quintic Hermite on one step in s ∈ [0, 1], from a position, its rate
+/// and acceleration at both ends (`h` the step): p(s) = p₀ + d₁s + ½d₂s² +
+/// c₃s³ + c₄s⁴ + c₅s⁵ with d₁ = h·v₀, d₂ = h²·a₀. Returns [d₁, d₂, c₃, c₄, c₅].
+#[inline(always)]
+fn quintic_hermite(h: f64, (p0, v0, a0): (f64, f64, f64), (p1, v1, a1): (f64, f64, f64)) -> [f64; 5] {
+    let (d1, d2) = (h * v0, h * h * a0);
+    let big_p = p1 - p0 - d1 - 0.5 * d2;
+    let big_d = h * v1 - d1 - d2;
+    let big_q = h * h * a1 - d2;
+    [
+        d1,
+        d2,
+        10.0 * big_p - 4.0 * big_d + 0.5 * big_q,
+        -15.0 * big_p + 7.0 * big_d - big_q,
+        6.0 * big_p - 3.0 * big_d + 0.5 * big_q,
+    ]
+}
 
 /// The linear part A₀, ℓ at one flight condition (probed from the section).
 #[derive(Debug, Clone)]
@@ -151,24 +174,17 @@ impl<const S: usize> LinearPart<S> {
     }
 
     /// The dense output of a step of size `h` from (x0, m0) to (x1, m1),
-    /// given the accelerations at both ends.
+    /// given the accelerations at both ends, written into `step`, whose other
+    /// entries stay zero (zeroing 65 of them a step showed in profiles).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    /// Writes into `step`, whose other entries stay zero (zeroing 65 of them a step showed in profiles).
     fn dense(&self, step: &mut DenseStep<S>, t0: f64, h: f64, x0: &SVector<f64, S>, acc0: [f64; 2], m0: f64, x1: &SVector<f64, S>, acc1: [f64; 2], m1: f64) {
         let inv_h = 1.0 / h;
         let full = step.full;
         (step.t0, step.h, step.x0) = (t0, h, *x0);
         for p in 0..2 {
             let v = p + 2;
-            // Quintic Hermite in s on the position p (see the module documentation).
-            let (d1, d2) = (h * x0[v], h * h * acc0[p]);
-            let big_p = x1[p] - x0[p] - d1 - 0.5 * d2;
-            let big_d = h * x1[v] - d1 - d2;
-            let big_q = h * h * acc1[p] - d2;
-            let c3 = (10.0 * big_p - 4.0 * big_d + 0.5 * big_q) * inv_h;
-            let c4 = (-15.0 * big_p + 7.0 * big_d - big_q) * inv_h;
-            let c5 = (6.0 * big_p - 3.0 * big_d + 0.5 * big_q) * inv_h;
+            let [_, _, c3, c4, c5] = quintic_hermite(h, (x0[p], x0[v], acc0[p]), (x1[p], x1[v], acc1[p])).map(|c| c * inv_h);
             step.q[0][p] = x0[v];
             step.q[1][p] = 0.5 * h * acc0[p];
             step.q[2][p] = c3;
@@ -256,6 +272,7 @@ const MILNE: f64 = {
     };
     am / (ab + am)
 };
+const _: () = assert!(K >= 4 && K <= 8, "MILNE has error constants for K = 4…8 only");
 /// The local error estimate scales as h^(K+1).
 const ORDER: i32 = K as i32 + 1;
 /// Grid steps per octave.
@@ -330,13 +347,7 @@ impl PitchHistory {
             let (a, b) = (node(i), node(i - 1));
             let h = b.t - a.t;
             let s = (t - a.t) / h;
-            let (d1, d2) = (h * a.rate, h * h * a.acc);
-            let big_p = b.theta - a.theta - d1 - 0.5 * d2;
-            let big_d = h * b.rate - d1 - d2;
-            let big_q = h * h * b.acc - d2;
-            let c3 = 10.0 * big_p - 4.0 * big_d + 0.5 * big_q;
-            let c4 = -15.0 * big_p + 7.0 * big_d - big_q;
-            let c5 = 6.0 * big_p - 3.0 * big_d + 0.5 * big_q;
+            let [d1, d2, c3, c4, c5] = quintic_hermite(h, (a.theta, a.rate, a.acc), (b.theta, b.rate, b.acc));
             *slot = a.theta + s * (d1 + s * (0.5 * d2 + s * (c3 + s * (c4 + s * c5))));
         }
         Some(out)

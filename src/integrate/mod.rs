@@ -11,8 +11,8 @@
 //!   factor in [0.2, 10]), dense output and event location. Tolerances are
 //!   always explicit ([`Tolerances`]).
 //! - [`expadams`]: exponential Adams–Bashforth–Moulton for smooth laws:
-//!   the linear part exact, the spring moment interpolated; fixed step, not
-//!   held to small steps by the fast inflow modes (what sweeps run).
+//!   the linear part exact, the spring moment interpolated; adaptive, and
+//!   not held to small steps by the fast inflow modes (what sweeps run).
 //! - [`rk4`]: classic fixed-step RK4 with sub-steps and switching, for any
 //!   system; allocation-free.
 //! - [`semilinear`]: the same RK4 step for the section written as one
