@@ -266,10 +266,16 @@ fn until_steady_stops_early_with_the_same_verdict() {
 
 #[test]
 fn fast_detector_evaluation_meets_the_targets() {
-    let cases = labelled_set(&[0.6, 1.0, 1.17, 1.3, 1.7, 2.2, 3.1, 3.6, 4.1]).unwrap();
+    // 1.9: a period-1 LCO that settles fast after the jump; 2.9: period 4.
+    let cases = labelled_set(&[0.6, 1.0, 1.17, 1.3, 1.7, 1.9, 2.2, 2.9, 3.1, 3.6, 4.1]).unwrap();
     let report = evaluate(&cases, 2e4, &|| {}).unwrap();
     assert!(report.agreement >= 0.95, "agreement {:.3}: {:#?}", report.agreement,
         report.cases.iter().filter(|r| !r.agrees).collect::<Vec<_>>());
     assert_eq!(report.false_alarms, 0);
     assert!(report.stable_cases > 5);
+    // The flag within 5 cycles of the LCO settling, the period-4 orbit included.
+    let period_four = report.cases.iter().find(|r| r.case.speed == 2.9 && r.period == 4).expect("V = 2.9 is period 4");
+    assert!(period_four.latency_cycles.is_some_and(|c| c <= 5.0), "{period_four:#?}");
+    let worst = report.latency_cycles_max.expect("LCO cases");
+    assert!(worst <= 5.0, "LCO flagged {worst:.2} cycles after settling");
 }

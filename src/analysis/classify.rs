@@ -100,6 +100,7 @@ impl ClassifierObserver {
 }
 
 impl<const S: usize> Observer<S> for ClassifierObserver {
+    #[inline]
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
         if step.t_end() < self.from_tau {
             return ControlFlow::Continue(());

@@ -268,6 +268,7 @@ impl DetectorObserver {
 }
 
 impl<const S: usize> Observer<S> for DetectorObserver {
+    #[inline]
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
         while self.next_tau <= step.t_end() {
             let s = ((self.next_tau - step.t0) / step.h).clamp(0.0, step.s_end);
@@ -346,6 +347,7 @@ impl ExtremaObserver {
 }
 
 impl<const S: usize> Observer<S> for ExtremaObserver {
+    #[inline]
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
         if step.t_end() < self.from_tau {
             return ControlFlow::Continue(());

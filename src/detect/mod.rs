@@ -18,15 +18,16 @@
 //!    least-squares slope of ln(amplitude) against time over up to 8 cycles.
 //!    The damping ratio is ζ = −σ/√(σ² + ω²).
 //! 3. **Candidate.** Below `noise_floor_rad` the candidate is STABLE. With
-//!    maxima and
-//!    minima that repeat every n cycles (n ≤ `max_period`), and an amplitude
-//!    that has held within `periodicity_tolerance` between cycles of the same
-//!    phase at least 4 cycles apart, it is LCO(n).
+//!    maxima and minima that repeat every n cycles (n ≤ `max_period`) over
+//!    two repetitions, and an amplitude that has drifted by less than 0.25 %
+//!    a cycle between cycles of the same phase at least
+//!    `steady_lever_cycles` apart, it is LCO(n).
 //!    Decaying monotonically over 3 cycles is STABLE; growing monotonically
 //!    over `divergent_cycles` cycles, or any |θ| past `amplitude_limit_rad`,
-//!    is DIVERGENT. Anything else, once 8 cycles are in, is IRREGULAR, unless
-//!    the 8-cycle trend is decaying by over 4× the growth tolerance a cycle
-//!    (an irregular transient dying out): then the verdict stands as it was.
+//!    is DIVERGENT. Anything else, once `irregular_cycles` cycles are in, is
+//!    IRREGULAR, unless the trend over the last (up to 8) cycles is decaying
+//!    by over 4× the growth tolerance a cycle (an irregular transient dying
+//!    out): then the verdict stands as it was.
 //! 4. **Hysteresis.** A new state is taken only after the same candidate has
 //!    held for `confirm_cycles` cycles; an LCO large enough for sharp
 //!    evidence, growing out of STABLE, after `lco_confirm_cycles`; anything
@@ -97,14 +98,26 @@ pub struct DetectorConfig {
     /// The same for an LCO whose amplitude is large enough that the
     /// repetition tolerance is not widened by the hysteresis (amplitude ×
     /// `periodicity_tolerance` ≥ `hysteresis_rad`/2, 1.4° by default). Its
-    /// evidence already spans four cycles or more (maxima and minima
-    /// repeating over two periods, the amplitude held over four cycles), so
+    /// evidence already spans three cycles or more (maxima and minima
+    /// repeating over two periods, the amplitude held over the lever arm), so
     /// one evaluation suffices, when it grows out of STABLE. Smaller orbits
     /// and leaving LCO take `confirm_cycles`; leaving IRREGULAR takes twice
     /// that (chaos passes for periodic, decaying or growing now and then).
     pub lco_confirm_cycles: u32,
     /// Cycles of monotone growth before DIVERGENT (below the amplitude limit).
     pub divergent_cycles: u32,
+    /// Cycles of a bounded oscillation that is neither periodic, decaying
+    /// nor growing before it can be called IRREGULAR. Periods 3 and up take
+    /// longer than this to confirm, so such an LCO is flagged as IRREGULAR
+    /// first and named once its period repeats.
+    pub irregular_cycles: u32,
+    /// Shortest lever arm, in cycles, over which an LCO's amplitude must
+    /// have held (for period n, the first multiple of n at least this
+    /// long). The tolerance scales with it, as `periodicity_tolerance` per 4
+    /// cycles (capped at `periodicity_tolerance`), so the drift rate that
+    /// separates an LCO from a slow decay (0.25 % a cycle by default) does
+    /// not depend on it; a shorter arm decides sooner after the orbit settles.
+    pub steady_lever_cycles: u32,
     /// Periods without an extremum after which the oscillation has stopped.
     pub quiet_periods: f64,
     /// The same as an absolute time (whichever is longer), in the caller's unit.
@@ -127,6 +140,8 @@ impl Default for DetectorConfig {
             confirm_cycles: 2,
             lco_confirm_cycles: 1,
             divergent_cycles: 6,
+            irregular_cycles: 6,
+            steady_lever_cycles: 2,
             quiet_periods: 3.0,
             quiet_time: 0.0,
             quiet_samples: 2000,
@@ -208,6 +223,7 @@ pub struct Detector {
     pending_period: u32,
     pending_cycles: u32,
     status: Status,
+    quiet_limit: f64,
     samples_rejected: u64,
 }
 
@@ -235,6 +251,7 @@ impl Detector {
             pending_period: 0,
             pending_cycles: 0,
             status: Status::default(),
+            quiet_limit: (config.quiet_periods * 0.0).max(config.quiet_time),
             samples_rejected: 0,
         }
     }
@@ -263,6 +280,7 @@ impl Detector {
     }
 
     /// Feeds one pitch sample at time `t`; returns the status after it.
+    #[inline]
     pub fn update(&mut self, t: f64, pitch_rad: f64) -> &Status {
         if !(pitch_rad.is_finite() && t.is_finite()) {
             self.samples_rejected += 1;
@@ -338,8 +356,7 @@ impl Detector {
             self.reset_span(pitch_rad);
         }
         // An oscillation that stops leaves no crossings: time it out.
-        let period = if self.status.frequency > 0.0 { 1.0 / self.status.frequency } else { 0.0 };
-        let quiet_limit = (self.config.quiet_periods * period).max(self.config.quiet_time);
+        let quiet_limit = self.quiet_limit;
         let quiet = (quiet_limit > 0.0 && t - self.cycle_start_t > quiet_limit) || self.samples_in_cycle > self.config.quiet_samples;
         if quiet {
             self.samples_in_cycle = 0;
@@ -355,6 +372,13 @@ impl Detector {
             self.consider(FlutterState::Stable, 0, false);
         }
         &self.status
+    }
+
+    /// Time without a cycle after which the oscillation has stopped, for a
+    /// period (0 while unknown); kept, as the frequency changes only at a
+    /// cycle's close.
+    fn quiet_limit_for(&self, period: f64) -> f64 {
+        (self.config.quiet_periods * period).max(self.config.quiet_time)
     }
 
     fn reset_span(&mut self, pitch_rad: f64) {
@@ -374,6 +398,7 @@ impl Detector {
         let mean_period = (0..n_period).map(|k| self.cycle(k).period).sum::<f64>() / n_period as f64;
         if mean_period > 0.0 {
             self.status.frequency = 1.0 / mean_period;
+            self.quiet_limit = self.quiet_limit_for(1.0 / self.status.frequency);
         }
         // Growth: least squares of ln(amplitude) against time over up to 8 cycles.
         let used = cycles.min(8);
@@ -399,6 +424,7 @@ impl Detector {
             cycles > len && (0..len).all(|k| (self.cycle(k).amplitude() > self.cycle(k + 1).amplitude()) == rising)
         };
 
+        let irregular = self.config.irregular_cycles.max(3) as usize;
         let (candidate, period) = if amplitude < self.config.noise_floor_rad {
             (FlutterState::Stable, 0)
         } else if let Some(n) = self.period_of_cycles(amplitude, cycles).filter(|&n| self.held_over_periods(n as usize, amplitude, cycles)) {
@@ -407,12 +433,14 @@ impl Detector {
             (FlutterState::Stable, 0)
         } else if growth_per_cycle > steady_tolerance && monotone(self.config.divergent_cycles as usize, true) {
             (FlutterState::Divergent, 0)
-        } else if cycles >= 8 && growth_per_cycle < -4.0 * steady_tolerance {
+        } else if cycles >= irregular && growth_per_cycle < -4.0 * steady_tolerance {
             // Decaying on the 8-cycle trend, though not monotonically (a
             // transient with beating modes, a dead band's stick-slip): no
             // new verdict either way until the trend says more.
             (self.status.state, self.status.period)
-        } else if cycles >= 8 {
+        } else if cycles >= irregular && !(monotone(irregular - 1, true) || monotone(irregular - 1, false)) {
+            // An amplitude still moving one way is a transient on its way
+            // somewhere (an LCO settling from above or below): no verdict yet.
             (FlutterState::Irregular, 0)
         } else {
             (self.pending, self.pending_period)
@@ -443,17 +471,22 @@ impl Detector {
         None
     }
 
-    /// Whether the amplitude has held within `periodicity_tolerance` between
-    /// cycles of the same phase of a period-n orbit, over at least 4 cycles:
-    /// a lightly damped decay (0.3 % a cycle) repeats within tolerance from
-    /// one cycle to the next but not over this lever arm.
+    /// Whether the amplitude has held between cycles of the same phase of a
+    /// period-n orbit over a lever arm of at least `steady_lever_cycles`,
+    /// within `periodicity_tolerance` per 4 cycles of it: a lightly damped
+    /// decay (0.3 % a cycle) repeats within tolerance from one cycle to the
+    /// next but not over the arm.
     fn held_over_periods(&self, n: usize, amplitude: f64, cycles: usize) -> bool {
-        let lag = n * 4usize.div_ceil(n);
+        // Chaos passes for periodic over a short arm now and then: out of
+        // IRREGULAR the arm is 4 cycles at least.
+        let lever = if self.status.state == FlutterState::Irregular { self.config.steady_lever_cycles.max(4) } else { self.config.steady_lever_cycles };
+        let lag = n * (lever.max(1) as usize).div_ceil(n);
         if cycles <= lag {
             return false;
         }
         let older = self.cycle(lag).amplitude();
-        let tolerance = self.config.periodicity_tolerance.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
+        let drift = self.config.periodicity_tolerance * (lag.min(4) as f64 / 4.0);
+        let tolerance = drift.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
         (amplitude - older).abs() <= amplitude * tolerance
     }
 

@@ -139,6 +139,7 @@ impl<const S: usize> Observer<S> for NoObserver {
 }
 
 impl<const S: usize, A: Observer<S>, B: Observer<S>> Observer<S> for (A, B) {
+    #[inline]
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
         let first = self.0.observe(step);
         let second = self.1.observe(step);
@@ -154,6 +155,7 @@ impl<const S: usize, A: Observer<S>, B: Observer<S>> Observer<S> for (A, B) {
 }
 
 impl<const S: usize, O: Observer<S>> Observer<S> for Option<O> {
+    #[inline]
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
         match self {
             Some(o) => o.observe(step),
@@ -166,6 +168,7 @@ impl<const S: usize, O: Observer<S>> Observer<S> for Option<O> {
 }
 
 impl<const S: usize, O: Observer<S> + ?Sized> Observer<S> for &mut O {
+    #[inline]
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
         (**self).observe(step)
     }

@@ -209,53 +209,113 @@ impl<const S: usize> LinearPart<S> {
     }
 }
 
-/// The weights of one step size at one flight condition.
-#[derive(Debug, Clone)]
-struct Weights<const S: usize> {
-    /// e^{hA₀}.
-    phi: SMatrix<f64, S, S>,
-    /// Plunge and pitch entries of the predictor weights, for mₙ, mₙ₋₁, ….
-    beta: [[f64; K]; 2],
-    /// Corrector weights for mₙ₊₁, mₙ, …, mₙ₊₁₋K.
-    corrector: [SVector<f64, S>; K + 1],
+/// Lanes of the padded vectors a step works on: the S states, then h̄″ and
+/// θ″ (lanes S and S + 1), rounded up to whole AVX2 registers.
+///
+/// Why padded, by hand: a step is latency-bound (each depends on the last),
+/// and nalgebra's product of a 13 × 13 matrix by a vector is one chain of
+/// 13 unfused multiply–adds per lane, followed by 8 more for the corrector.
+/// Columns of W lanes, fused multiply–adds and two independent chains
+/// (Φxₙ, and the known part of the corrector sum) halve that, and the two
+/// spare lanes give the accelerations the dense output needs for free.
+const fn lanes_for(s: usize) -> usize {
+    if s + 2 <= 16 {
+        16
+    } else {
+        24
+    }
 }
 
-impl<const S: usize> Weights<S> {
+/// `acc` += `column` · `scale`, lane by lane (vectorised by LLVM).
+#[inline(always)]
+fn fma_lanes<const W: usize>(acc: &mut [f64; W], column: &[f64; W], scale: f64) {
+    for (a, c) in acc.iter_mut().zip(column) {
+        *a = c.mul_add(scale, *a);
+    }
+}
+
+/// The weights of one step size at one flight condition.
+#[derive(Debug, Clone)]
+struct Weights<const S: usize, const W: usize> {
+    /// Columns of e^{hA₀}; lanes S, S + 1 hold rows 2, 3 of A₀e^{hA₀}.
+    phi: [[f64; W]; S],
+    /// Plunge and pitch entries of the predictor weights, for mₙ, mₙ₋₁, ….
+    beta: [[f64; K]; 2],
+    /// Corrector weights for mₙ₊₁, mₙ, …, mₙ₊₁₋K; lanes S, S + 1 hold
+    /// rows 2, 3 of A₀ times them.
+    corrector: [[f64; W]; K + 1],
+}
+
+/// One PECE step's results.
+struct Advanced<const S: usize> {
+    x: SVector<f64, S>,
+    /// m(θₙ₊₁).
+    m: f64,
+    /// The predicted h̄, θ.
+    predicted: [f64; 2],
+    /// h̄″, θ″ at the new point.
+    acc: [f64; 2],
+}
+
+impl<const S: usize, const W: usize> Weights<S, W> {
     fn new(linear: &LinearPart<S>, h: f64) -> Box<Self> {
+        assert!(S + 2 <= W, "the padded lanes hold the state and two accelerations");
         // Nodes in units of h from tₙ: predictor 0, −1, …, −(K−1); corrector 1, 0, …, −(K−1).
         let predictor_nodes: Vec<f64> = (0..K).map(|j| -(j as f64)).collect();
         let corrector_nodes: Vec<f64> = (0..=K).map(|j| 1.0 - j as f64).collect();
         let mut beta = [[0.0; K]; 2];
-        let mut phi = SMatrix::zeros();
+        let mut phi = SMatrix::<f64, S, S>::zeros();
         for j in 0..K {
             let (v, e) = weight(&linear.a0, &linear.ell, h, &lagrange(&predictor_nodes, j));
             beta[0][j] = v[0];
             beta[1][j] = v[1];
             phi = e;
         }
-        let mut corrector = [SVector::zeros(); K + 1];
-        for (j, c) in corrector.iter_mut().enumerate() {
-            *c = weight(&linear.a0, &linear.ell, h, &lagrange(&corrector_nodes, j)).0;
-        }
-        Box::new(Self { phi, beta, corrector })
+        // A vector with the accelerations its A₀-image gives in lanes S, S + 1.
+        let padded = |v: &SVector<f64, S>| -> [f64; W] {
+            let mut out = [0.0; W];
+            out[..S].copy_from_slice(v.as_slice());
+            out[S] = linear.a0.row(2).transpose().dot(v);
+            out[S + 1] = linear.a0.row(3).transpose().dot(v);
+            out
+        };
+        let phi_columns = std::array::from_fn(|j| padded(&phi.column(j).into_owned()));
+        let corrector = std::array::from_fn(|j| padded(&weight(&linear.a0, &linear.ell, h, &lagrange(&corrector_nodes, j)).0));
+        Box::new(Self { phi: phi_columns, beta, corrector })
     }
 
-    /// One PECE step from `x` with spring-moment history `m` (mₙ first);
-    /// returns xₙ₊₁, mₙ₊₁ = `moment`(θₙ₊₁) and the predicted (h̄, θ).
+    /// One PECE step from `x` with spring-moment history `m` (mₙ first).
     #[inline(always)]
-    fn advance(&self, x: &SVector<f64, S>, m: &[f64; K], moment: impl Fn(f64) -> f64) -> (SVector<f64, S>, f64, [f64; 2]) {
-        let mut next = self.phi * x;
-        let mut predicted = [next[0], next[1]];
-        for j in 0..K {
-            predicted[0] = self.beta[0][j].mul_add(m[j], predicted[0]);
-            predicted[1] = self.beta[1][j].mul_add(m[j], predicted[1]);
+    fn advance(&self, x: &SVector<f64, S>, m: &[f64; K], ell_acc: [f64; 2], moment: impl Fn(f64) -> f64) -> Advanced<S> {
+        // Φxₙ in two chains, and the corrector's known terms in a third: the
+        // moments are known before xₙ is, so only Φxₙ is on the critical path.
+        let (mut even, mut odd, mut known) = ([0.0; W], [0.0; W], [0.0; W]);
+        for j in (0..S).step_by(2) {
+            fma_lanes(&mut even, &self.phi[j], x[j]);
+            if j + 1 < S {
+                fma_lanes(&mut odd, &self.phi[j + 1], x[j + 1]);
+            }
         }
-        next.axpy(moment(predicted[1]), &self.corrector[0], 1.0);
-        for j in 0..K {
-            next.axpy(m[j], &self.corrector[j + 1], 1.0);
+        for j in (0..K).rev() {
+            fma_lanes(&mut known, &self.corrector[j + 1], m[j]);
         }
+        let mut beta_m = [0.0; 2];
+        for j in (0..K).rev() {
+            beta_m[0] = self.beta[0][j].mul_add(m[j], beta_m[0]);
+            beta_m[1] = self.beta[1][j].mul_add(m[j], beta_m[1]);
+        }
+        let mut next = [0.0; W];
+        for i in 0..W {
+            next[i] = even[i] + odd[i];
+        }
+        let predicted = [next[0] + beta_m[0], next[1] + beta_m[1]];
+        for i in 0..W {
+            next[i] += known[i];
+        }
+        fma_lanes(&mut next, &self.corrector[0], moment(predicted[1]));
         let m_next = moment(next[1]);
-        (next, m_next, predicted)
+        let acc = [ell_acc[0].mul_add(m_next, next[S]), ell_acc[1].mul_add(m_next, next[S + 1])];
+        Advanced { x: SVector::from_fn(|i, _| next[i]), m: m_next, predicted, acc }
     }
 }
 
@@ -307,48 +367,56 @@ fn grid_below(h: f64) -> i32 {
     }
 }
 
-/// θ, θ′ and θ″ at the end of one accepted step.
+/// θ over one accepted step: θ₀ + h·s·(q₀ + q₁s + … + q₄s⁴), the dense
+/// output's quintic Hermite (copied, so re-sampling evaluates it instead of
+/// rebuilding it).
 #[derive(Debug, Clone, Copy, Default)]
-struct PitchNode {
-    t: f64,
-    theta: f64,
-    rate: f64,
-    acc: f64,
+struct PitchSegment {
+    t0: f64,
+    h: f64,
+    theta0: f64,
+    q: [f64; 5],
 }
 
-/// The last [`RING`] step ends, for re-sampling the history: θ between two
-/// of them is their quintic Hermite (the dense output, sixth order).
+impl PitchSegment {
+    #[inline(always)]
+    fn of<const S: usize>(step: &DenseStep<S>) -> Self {
+        Self { t0: step.t0, h: step.h, theta0: step.x0[1], q: step.q.map(|q| q[1]) }
+    }
+}
+
+/// The last [`RING`] steps' pitch, for re-sampling the history (sixth order).
 #[derive(Debug)]
 struct PitchHistory {
-    nodes: [PitchNode; RING],
+    segments: [PitchSegment; RING],
     len: usize,
     next: usize,
 }
 
 impl PitchHistory {
     #[inline(always)]
-    fn push(&mut self, node: PitchNode) {
-        self.nodes[self.next] = node;
+    fn push(&mut self, segment: PitchSegment) {
+        self.segments[self.next] = segment;
         self.next = (self.next + 1) & (RING - 1);
         self.len = (self.len + 1).min(RING);
     }
-    /// θ at each of `times` (decreasing), if kept nodes bracket them all.
+    /// θ at each of `times` (decreasing, none past the newest step's end),
+    /// if the kept steps reach back to them all.
     fn at_each<const N: usize>(&self, times: &[f64; N]) -> Option<[f64; N]> {
-        let node = |i: usize| &self.nodes[(self.next + RING - 1 - i) & (RING - 1)];
+        let segment = |i: usize| &self.segments[(self.next + RING - 1 - i) & (RING - 1)];
         let mut out = [0.0; N];
-        let mut i = 1;
+        let mut i = 0;
         for (slot, &t) in out.iter_mut().zip(times) {
-            while i < self.len && t < node(i).t {
+            while i < self.len && t < segment(i).t0 {
                 i += 1;
             }
             if i >= self.len {
                 return None;
             }
-            let (a, b) = (node(i), node(i - 1));
-            let h = b.t - a.t;
-            let s = (t - a.t) / h;
-            let [d1, d2, c3, c4, c5] = quintic_hermite(h, (a.theta, a.rate, a.acc), (b.theta, b.rate, b.acc));
-            *slot = a.theta + s * (d1 + s * (0.5 * d2 + s * (c3 + s * (c4 + s * c5))));
+            let g = segment(i);
+            let s = (t - g.t0) / g.h;
+            let poly = (((g.q[4] * s + g.q[3]) * s + g.q[2]) * s + g.q[1]) * s + g.q[0];
+            *slot = g.theta0 + g.h * s * poly;
         }
         Some(out)
     }
@@ -377,19 +445,29 @@ pub fn integrate_exp_adams<const S: usize, Obs: Observer<S>>(
     if !(tau_end > tau0) {
         return Ok(Integration { tau: tau0, termination: Termination::Reached, stats: IntegrationStats::default() });
     }
-    // The spring law monomorphised into the loop (it runs twice a step).
+    // The spring law monomorphised into the loop (it runs twice a step),
+    // and the lane count chosen for S.
     let (branch, theta_c) = (section.branch(), section.commanded_rad());
+    macro_rules! run_with {
+        ($moment:expr) => {
+            if lanes_for(S) == 16 {
+                run::<S, 16, Obs, _>(section, x, tau0, tau_end, options, obs, $moment)
+            } else {
+                run::<S, 24, Obs, _>(section, x, tau0, tau_end, options, obs, $moment)
+            }
+        };
+    }
     match *section.stiffness() {
-        Stiffness::Cubic { c1, c3 } => run(section, x, tau0, tau_end, options, obs, move |theta: f64| {
+        Stiffness::Cubic { c1, c3 } => run_with!(move |theta: f64| {
             let u = theta - theta_c;
             (c3 * u).mul_add(u * u, c1 * u)
         }),
-        Stiffness::Linear => run(section, x, tau0, tau_end, options, obs, move |theta: f64| theta - theta_c),
-        law => run(section, x, tau0, tau_end, options, obs, move |theta: f64| law.moment_on(theta - theta_c, branch)),
+        Stiffness::Linear => run_with!(move |theta: f64| theta - theta_c),
+        law => run_with!(move |theta: f64| law.moment_on(theta - theta_c, branch)),
     }
 }
 
-fn run<const S: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
+fn run<const S: usize, const W: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
     section: &Section<S>,
     x: &mut SVector<f64, S>,
     tau0: f64,
@@ -402,9 +480,10 @@ fn run<const S: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
     let mut stats = IntegrationStats::default();
     let span = tau_end - tau0;
     let linear = LinearPart::new(section);
+    let ell_acc = [linear.ell[2], linear.ell[3]];
     let full = obs.needs_inflow_states();
     let mut dense = DenseStep { t0: tau0, h: 1.0, s_end: 1.0, x0: *x, q: [SVector::zeros(); 5], full };
-    let mut tables: Vec<Option<Box<Weights<S>>>> = vec![None; (GRID_MAX - GRID_MIN + 1) as usize];
+    let mut tables: Vec<Option<Box<Weights<S, W>>>> = vec![None; (GRID_MAX - GRID_MIN + 1) as usize];
     let k_max = grid_below(options.max_step).min(GRID_MAX);
     // Start where DP45 would (its first-step rule), on the grid.
     let first = options.first_step.filter(|h| *h > 0.0).unwrap_or_else(|| {
@@ -415,12 +494,11 @@ fn run<const S: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
     let mut k = grid_below(first.min(span / (K as f64 + 1.0))).clamp(GRID_MIN, k_max);
     let mut h = grid_step(k);
     let mut rk_section = section.clone();
-    let mut history = PitchHistory { nodes: [PitchNode::default(); RING], len: 0, next: 0 };
+    let mut history = PitchHistory { segments: [PitchSegment::default(); RING], len: 0, next: 0 };
     // Spring moments at tₙ, tₙ₋₁, … at spacing h (the predictor's history).
     let mut m = [0.0; K];
     m[0] = moment(x[1]);
     let mut acc = linear.accelerations(x, m[0]);
-    history.push(PitchNode { t: tau0, theta: x[1], rate: x[3], acc: acc[1] });
     let mut tau = tau0;
     // Steps at the current h with an error that allowed growth.
     let mut steady_steps = 0usize;
@@ -433,11 +511,10 @@ fn run<const S: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
 
     // One accepted step: observers, history, bookkeeping. Returns whether to go on.
     macro_rules! accept {
-        ($h:expr, $x_next:expr, $m_next:expr, $t_next:expr) => {{
-            let (x_next, m_next) = ($x_next, $m_next);
-            let acc_next = linear.accelerations(&x_next, m_next);
+        ($h:expr, $x_next:expr, $m_next:expr, $acc_next:expr, $t_next:expr) => {{
+            let (x_next, m_next, acc_next) = ($x_next, $m_next, $acc_next);
             linear.dense(&mut dense, tau, $h, x, acc, m[0], &x_next, acc_next, m_next);
-            history.push(PitchNode { t: $t_next, theta: x_next[1], rate: x_next[3], acc: acc_next[1] });
+            history.push(PitchSegment::of(&dense));
             m.copy_within(0..K - 1, 1);
             m[0] = m_next;
             acc = acc_next;
@@ -468,12 +545,13 @@ fn run<const S: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
             stats.derivative_evaluations += 4 * 64;
             let t_next = if step == remaining { tau_end } else { tau + step };
             start_up_left = start_up_left.saturating_sub(1);
-            accept!(step, y, moment(y[1]), t_next);
+            let m_y = moment(y[1]);
+            accept!(step, y, m_y, linear.accelerations(&y, m_y), t_next);
             continue;
         }
         let slot = (k - GRID_MIN) as usize;
         let weights = tables[slot].get_or_insert_with(|| Weights::new(&linear, h));
-        let (x_next, m_next, predicted) = weights.advance(x, &m, moment);
+        let Advanced { x: x_next, m: m_next, predicted, acc: acc_next } = weights.advance(x, &m, ell_acc, moment);
         stats.derivative_evaluations += 2;
         // error² = ½ Σᵢ (MILNE·dᵢ / scaleᵢ)², compared without dividing
         // (the division and square root sat on every step's critical path).
@@ -501,7 +579,7 @@ fn run<const S: usize, Obs: Observer<S>, M: Fn(f64) -> f64 + Copy>(
             steady_steps = 0;
             continue;
         }
-        accept!(h, x_next, m_next, tau + h);
+        accept!(h, x_next, m_next, acc_next, tau + h);
         // Grow one grid step once GROW_AFTER steps in a row allowed it.
         steady_steps = if numerator < grow_below * denominator { steady_steps + 1 } else { 0 };
         if steady_steps >= GROW_AFTER && k < k_max && tau + grid(k + 1) < tau_end {
