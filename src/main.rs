@@ -32,6 +32,8 @@ enum Command {
     Flutter(cli::flutter::FlutterArgs),
     /// One time history; summarises the steady state by its fixed points.
     Simulate(cli::simulate::SimulateArgs),
+    /// The offline classifier on one time history, with its evidence (text, JSON or a plot).
+    Classify(cli::classify::ClassifyArgs),
     /// Bifurcation diagram over airspeed (and free play), with a PNG plot.
     Sweep(cli::sweep::SweepArgs),
     /// Best-fit cubic of a free play (thesis Table 4.3).
@@ -60,6 +62,7 @@ fn main() {
         Command::Monitor(args) => cli::monitor::run(args),
         Command::Flutter(args) => cli::flutter::run(args),
         Command::Simulate(args) => cli::simulate::run(args),
+        Command::Classify(args) => cli::classify::run(args),
         Command::Sweep(args) => cli::sweep::run(args),
         Command::FitCubic(args) => cli::simulate::fit_cubic(args),
         Command::Risk(args) => cli::risk::run(args),

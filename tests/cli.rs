@@ -154,6 +154,41 @@ fn sweep_json_and_plot() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `classify`: the thesis' evidence for one airspeed, in words, JSON and a
+/// plot. V = 2.0 on the cubic is the period-1 LCO of MODEL.md §8
+/// (θ amplitude 0.1335); V = 1.0 is rest; exp-adams on a dead band is
+/// refused with exit code 2.
+#[test]
+fn classify_reports_its_evidence() {
+    let dir = std::env::temp_dir().join(format!("freeplay-classify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("evidence.png");
+    let v = json(&["classify", "--stiffness", "cubic:0.01,50", "--speed", "2.0", "--duration", "2e4", "--plot", png.to_str().unwrap(), "--json"]);
+    let c = &v["classification"];
+    assert_eq!(c["class"], "periodic", "{v}");
+    assert_eq!(c["period"], 1);
+    assert_eq!(c["decided_by"], "fixed points");
+    assert_eq!(c["poincare_points"], 1);
+    assert!(c["lyapunov"].as_f64().unwrap() < 2e-3);
+    assert!(c["autocorrelation_peak"].as_f64().unwrap() > 0.99);
+    let peaks: Vec<f64> = v["fixed_points"].as_array().unwrap().iter().map(|p| p.as_f64().unwrap()).collect();
+    assert_eq!(peaks.len(), 2);
+    assert!((peaks[1] - 0.1335).abs() < 1e-3 && (peaks[0] + peaks[1]).abs() < 1e-6, "{peaks:?}");
+    assert_eq!(v["detector"]["state"], "LCO");
+    assert_eq!(&std::fs::read(&png).unwrap()[..4], b"\x89PNG");
+    let rest = json(&["classify", "--stiffness", "cubic:0.01,50", "--speed", "1.0", "--duration", "2e4", "--json"]);
+    assert_eq!(rest["classification"]["class"], "rest", "{rest}");
+    let text = freeplay(&["classify", "--stiffness", "cubic:0.01,50", "--speed", "2.0", "--duration", "5e3"]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("periodic(1)") && text.contains("Poincaré") && text.contains("Lyapunov"), "{text}");
+    let out = freeplay(&["classify", "--method", "exp-adams", "--stiffness", "freeplay:0.3", "--speed", "1.0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("dp45"));
+    let out = freeplay(&["classify", "--speed", "1.0", "--plot", "evidence.svg"]);
+    assert_eq!(out.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Smooth laws sweep with the exponential Adams method by default (and its
 /// own tolerances); laws with switches with DP45, and asking for exp-adams
 /// on one is refused with exit code 2.

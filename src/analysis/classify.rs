@@ -97,6 +97,47 @@ impl ClassifierObserver {
     pub fn new(from_tau: f64, sample_tau: f64) -> Self {
         Self { from_tau, sample_tau, next_tau: from_tau, samples: Default::default(), poincare: Vec::new() }
     }
+
+    /// The curves the classification is read from, for a plot.
+    pub fn evidence(&self) -> Evidence {
+        let pitch: Vec<f64> = self.samples.iter().copied().collect();
+        let n = pitch.len();
+        let (spectrum, autocorrelation) = if n < 16 {
+            (Vec::new(), Vec::new())
+        } else {
+            let bin_omega = 2.0 * std::f64::consts::PI / (n as f64 * self.sample_tau);
+            (
+                amplitude_spectrum(&pitch).into_iter().enumerate().map(|(k, a)| (k as f64 * bin_omega, a)).collect(),
+                autocorrelation_curve(&pitch).into_iter().enumerate().map(|(k, r)| (k as f64 * self.sample_tau, r)).collect(),
+            )
+        };
+        Evidence {
+            sample_tau: self.sample_tau,
+            first_sample_tau: self.next_tau - n as f64 * self.sample_tau,
+            pitch,
+            spectrum,
+            autocorrelation,
+            poincare: self.poincare.iter().filter(|p| p.0 >= self.from_tau).copied().collect(),
+        }
+    }
+}
+
+/// What the classification is read from, as the thesis plotted it (§4.5):
+/// the pitch over the steady window, its amplitude spectrum, its
+/// autocorrelation and the Poincaré section.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Evidence {
+    /// Interval of the pitch samples, τ.
+    pub sample_tau: f64,
+    /// τ of the first pitch sample (the last 2¹⁶ samples of the window are kept).
+    pub first_sample_tau: f64,
+    pub pitch: Vec<f64>,
+    /// (ω/ω_θ, amplitude) of the Hann-windowed FFT.
+    pub spectrum: Vec<(f64, f64)>,
+    /// (lag τ, normalised autocorrelation).
+    pub autocorrelation: Vec<(f64, f64)>,
+    /// (τ, θ) where h̄′ crosses zero with h̄″ > 0.
+    pub poincare: Vec<(f64, f64)>,
 }
 
 impl<const S: usize> Observer<S> for ClassifierObserver {
@@ -161,11 +202,10 @@ pub fn largest_lyapunov<const S: usize>(section: &Section<S>, x0: &nalgebra::SVe
     sum / intervals as f64
 }
 
-fn spectrum(samples: &[f64], sample_tau: f64) -> (f64, usize) {
+/// The Hann-windowed FFT amplitude of the pitch samples, bins 0 … n/2 − 1
+/// (bin k at ω = 2πk/(n·Δτ)).
+fn amplitude_spectrum(samples: &[f64]) -> Vec<f64> {
     let n = samples.len();
-    if n < 16 {
-        return (f64::NAN, 0);
-    }
     let mean = samples.iter().sum::<f64>() / n as f64;
     let mut buffer: Vec<Complex<f64>> = samples
         .iter()
@@ -176,7 +216,15 @@ fn spectrum(samples: &[f64], sample_tau: f64) -> (f64, usize) {
         })
         .collect();
     FftPlanner::new().plan_fft_forward(n).process(&mut buffer);
-    let amplitude: Vec<f64> = buffer[..n / 2].iter().map(|c| c.norm()).collect();
+    buffer[..n / 2].iter().map(|c| c.norm()).collect()
+}
+
+fn spectrum(samples: &[f64], sample_tau: f64) -> (f64, usize) {
+    let n = samples.len();
+    if n < 16 {
+        return (f64::NAN, 0);
+    }
+    let amplitude = amplitude_spectrum(samples);
     let (peak_bin, peak) = amplitude.iter().enumerate().skip(1).fold((0, 0.0), |best, (i, a)| if *a > best.1 { (i, *a) } else { best });
     let peaks = (2..amplitude.len().saturating_sub(1))
         .filter(|&i| amplitude[i] > 0.01 * peak && amplitude[i] >= amplitude[i - 1] && amplitude[i] > amplitude[i + 1])
@@ -185,11 +233,9 @@ fn spectrum(samples: &[f64], sample_tau: f64) -> (f64, usize) {
     (omega, peaks)
 }
 
-fn autocorrelation(samples: &[f64], sample_tau: f64) -> (f64, f64) {
+/// The normalised autocorrelation r(k), k < n/2 (empty for a constant signal).
+fn autocorrelation_curve(samples: &[f64]) -> Vec<f64> {
     let n = samples.len();
-    if n < 16 {
-        return (f64::NAN, f64::NAN);
-    }
     let mean = samples.iter().sum::<f64>() / n as f64;
     let size = (2 * n).next_power_of_two();
     let mut buffer: Vec<Complex<f64>> = (0..size).map(|i| Complex::new(if i < n { samples[i] - mean } else { 0.0 }, 0.0)).collect();
@@ -201,11 +247,22 @@ fn autocorrelation(samples: &[f64], sample_tau: f64) -> (f64, f64) {
     planner.plan_fft_inverse(size).process(&mut buffer);
     let r0 = buffer[0].re;
     if r0 <= 0.0 {
-        return (f64::NAN, f64::NAN);
+        return Vec::new();
     }
     // Unbiased normalisation so that a periodic signal peaks near 1.
-    let r = |k: usize| buffer[k].re / r0 * n as f64 / (n - k) as f64;
-    let half = n / 2;
+    (0..n / 2).map(|k| buffer[k].re / r0 * n as f64 / (n - k) as f64).collect()
+}
+
+fn autocorrelation(samples: &[f64], sample_tau: f64) -> (f64, f64) {
+    if samples.len() < 16 {
+        return (f64::NAN, f64::NAN);
+    }
+    let curve = autocorrelation_curve(samples);
+    if curve.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let r = |k: usize| curve[k];
+    let half = curve.len();
     let mut k = 1;
     while k < half && r(k) > 0.0 {
         k += 1;

@@ -3,6 +3,7 @@
 //! `main` alone maps the outcome to an exit code.
 
 pub mod bench;
+pub mod classify;
 pub mod eval;
 pub mod flutter;
 pub mod monitor;
