@@ -154,12 +154,9 @@ impl<const S: usize> Observer<S> for ClassifierObserver {
             self.samples.push_back(step.component_at(1, s));
             self.next_tau += self.sample_tau;
         }
-        if step.component_bound(2) < crate::analysis::history::RATE_NOISE_FLOOR {
-            return ControlFlow::Continue(());
-        }
         let from = self.from_tau;
         let poincare = &mut self.poincare;
-        step.crossings(2, 0.0, |s, direction| {
+        step.zero_crossings_above(2, crate::analysis::history::RATE_NOISE_FLOOR, |s, direction| {
             let tau = step.time_at(s);
             if direction > 0.0 && tau >= from {
                 poincare.push((tau, step.component_at(1, s)));

@@ -354,13 +354,10 @@ impl<const S: usize> Observer<S> for ExtremaObserver {
         }
         // At rest θ′ is rounding noise that changes sign every step: those
         // are not extrema (and would cost millions of entries per run).
-        if step.component_bound(3) < RATE_NOISE_FLOOR {
-            return ControlFlow::Continue(());
-        }
         let from = self.from_tau;
         let mut found: [(f64, f64, i8); 8] = [(0.0, 0.0, 0); 8];
         let mut count = 0;
-        step.crossings(3, 0.0, |s, direction| {
+        step.zero_crossings_above(3, RATE_NOISE_FLOOR, |s, direction| {
             if count < found.len() {
                 // θ′ falling through zero is a maximum of θ.
                 found[count] = (step.time_at(s), step.component_at(1, s), if direction < 0.0 { 1 } else { -1 });

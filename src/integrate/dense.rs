@@ -70,12 +70,6 @@ impl<const S: usize> DenseStep<S> {
         self.h.abs() * self.q.iter().map(|q| q[i].abs()).sum::<f64>()
     }
 
-    /// A bound on |component `i`| over the step: |x0| + [`Self::variation_bound`].
-    #[inline]
-    pub fn component_bound(&self, i: usize) -> f64 {
-        self.x0[i].abs() + self.variation_bound(i)
-    }
-
     /// Derivative d/dτ of component `i` of the interpolant at fraction `s`.
     pub fn component_rate_at(&self, i: usize, s: f64) -> f64 {
         (((5.0 * self.q[4][i] * s + 4.0 * self.q[3][i]) * s + 3.0 * self.q[2][i]) * s + 2.0 * self.q[1][i]) * s + self.q[0][i]
@@ -93,13 +87,34 @@ impl<const S: usize> DenseStep<S> {
     /// Most steps cross nothing, so they are excluded first by
     /// [`Self::variation_bound`]: exact, so the result is the same.
     #[inline]
-    pub fn crossings(&self, i: usize, level: f64, mut on_root: impl FnMut(f64, f64)) {
-        const SAMPLES: usize = 8;
-        let mut s_prev = 0.0;
-        let mut g_prev = self.component_at(i, 0.0) - level;
+    pub fn crossings(&self, i: usize, level: f64, on_root: impl FnMut(f64, f64)) {
+        let g_prev = self.component_at(i, 0.0) - level;
         if g_prev.abs() > self.variation_bound(i) * (1.0 + 1e-12) {
             return;
         }
+        self.scan_crossings(i, level, g_prev, on_root);
+    }
+
+    /// [`Self::crossings`] of zero, on steps where component `i` may exceed
+    /// `floor` in magnitude (below it, a rate at rest is rounding noise):
+    /// the two tests share one bound, as every step of a sweep makes them.
+    #[inline]
+    pub fn zero_crossings_above(&self, i: usize, floor: f64, on_root: impl FnMut(f64, f64)) {
+        let bound = self.variation_bound(i);
+        let start = self.x0[i].abs();
+        if start + bound < floor {
+            return;
+        }
+        let g_prev = self.component_at(i, 0.0);
+        if g_prev.abs() > bound * (1.0 + 1e-12) {
+            return;
+        }
+        self.scan_crossings(i, 0.0, g_prev, on_root);
+    }
+
+    fn scan_crossings(&self, i: usize, level: f64, mut g_prev: f64, mut on_root: impl FnMut(f64, f64)) {
+        const SAMPLES: usize = 8;
+        let mut s_prev = 0.0;
         for k in 1..=SAMPLES {
             let s = self.s_end * k as f64 / SAMPLES as f64;
             let g = self.component_at(i, s) - level;
