@@ -270,8 +270,9 @@ impl DetectorObserver {
 impl<const S: usize> Observer<S> for DetectorObserver {
     #[inline]
     fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
-        while self.next_tau <= step.t_end() {
-            let s = ((self.next_tau - step.t0) / step.h).clamp(0.0, step.s_end);
+        let (t_end, inv_h) = (step.t_end(), 1.0 / step.h);
+        while self.next_tau <= t_end {
+            let s = ((self.next_tau - step.t0) * inv_h).clamp(0.0, step.s_end);
             let mut pitch = step.component_at(1, s);
             self.range = (self.range.0.min(pitch), self.range.1.max(pitch));
             if let Some((normal, rng)) = &mut self.noise {

@@ -60,8 +60,11 @@ impl<const S: usize> DenseStep<S> {
     #[inline]
     pub fn component_at(&self, i: usize, s: f64) -> f64 {
         debug_assert!(self.full || i < crate::model::STRUCTURAL_STATES);
-        let poly = (((self.q[4][i] * s + self.q[3][i]) * s + self.q[2][i]) * s + self.q[1][i]) * s + self.q[0][i];
-        self.x0[i] + self.h * s * poly
+        // Fused Horner: the sweeps' observers evaluate this at every
+        // detector sample, and the unfused chain was their critical path.
+        let q = &self.q;
+        let poly = q[4][i].mul_add(s, q[3][i]).mul_add(s, q[2][i]).mul_add(s, q[1][i]).mul_add(s, q[0][i]);
+        (self.h * s).mul_add(poly, self.x0[i])
     }
 
     /// A bound on |x_i(s) − x0_i| over the step (s ≤ 1): |h| Σₖ|qₖ|.
