@@ -289,6 +289,8 @@ impl<const S: usize, const W: usize> Weights<S, W> {
     fn advance(&self, x: &SVector<f64, S>, m: &[f64; K], ell_acc: [f64; 2], moment: impl Fn(f64) -> f64) -> Advanced<S> {
         // Φxₙ in two chains, and the corrector's known terms in a third: the
         // moments are known before xₙ is, so only Φxₙ is on the critical path.
+        // (Four chains measured slower: with W = 16 they take all sixteen
+        // AVX2 registers and spill.)
         let (mut even, mut odd, mut known) = ([0.0; W], [0.0; W], [0.0; W]);
         for j in (0..S).step_by(2) {
             fma_lanes(&mut even, &self.phi[j], x[j]);
