@@ -70,6 +70,8 @@ bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
   echo "| same, \`--until steady\` | $steady_s s | seconds |"
   echo "| detector vs offline classifier, $(j "$tmp/eval.json" "len(d['cases'])") cases (τ = $(j "$tmp/eval.json" "f\"{d['duration_tau']:g}\"")) | $(j "$tmp/eval.json" "f\"{100 * d['agreement']:.1f} % agreement, {d['false_alarms']} false alarms on {d['stable_cases']} stable cases\"") | ≥ 95 %, 0 false alarms |"
   echo "| LCO flag latency after the oscillation settles | $(j "$tmp/eval.json" "f\"median {d['latency_cycles_median']:.1f}, worst {d['latency_cycles_max']:.1f} cycles\"") | ≤ 5 cycles |"
+  echo "| the LCO state itself (its period named) after settling | $(j "$tmp/eval.json" "f\"median {d['lco_state_latency_cycles_median']:.1f}, worst {d['lco_state_latency_cycles_max']:.1f} cycles\"") | |"
+  echo "| flags on stable cases during the transient only; state changes in all | $(j "$tmp/eval.json" "f\"{d['transient_flags']}; {sum(c['state_changes'] for c in d['cases'])}\"") | |"
   echo
   sed 's/^## Node benchmarks.*/## Node (`launch-scripts\/bench-node.sh`)/' "$tmp/node.md"
 } > "$out"
