@@ -117,7 +117,7 @@ impl ClassifierObserver {
             pitch,
             spectrum,
             autocorrelation,
-            poincare: self.poincare.iter().filter(|p| p.0 >= self.from_tau).copied().collect(),
+            poincare: self.poincare.clone(),
         }
     }
 }

@@ -5,26 +5,15 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, ValueEnum};
+use clap::Args;
 use plotters::prelude::*;
 use serde_json::json;
 
-use super::{print_json, ModelArgs, UsageError};
+use super::{print_json, AdaptiveMethod, ModelArgs, UsageError};
 use freeplay::analysis::classify::{
     ClassifierObserver, Classification, Evidence, ResponseClass, LYAPUNOV_CHAOS_THRESHOLD, POINCARE_TOLERANCE,
 };
-use freeplay::analysis::history::{simulate, Method, SimulationReport, SimulationSpec, FIXED_POINT_TOLERANCE};
-use freeplay::integrate::{expadams, Tolerances};
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ClassifyMethod {
-    /// exp-adams for a smooth stiffness law, dp45 for one that switches.
-    Auto,
-    /// Adaptive Dormand–Prince 5(4) (the thesis' ode45).
-    Dp45,
-    /// Exponential Adams (smooth laws only).
-    ExpAdams,
-}
+use freeplay::analysis::history::{simulate, SimulationReport, SimulationSpec, FIXED_POINT_TOLERANCE};
 
 #[derive(Debug, Args)]
 #[command(
@@ -44,8 +33,8 @@ pub struct ClassifyArgs {
     #[arg(long, value_name = "TAU")]
     pub transient: Option<f64>,
     /// Integrator.
-    #[arg(long, value_enum, default_value_t = ClassifyMethod::Auto)]
-    pub method: ClassifyMethod,
+    #[arg(long, value_enum, default_value_t = AdaptiveMethod::Auto)]
+    pub method: AdaptiveMethod,
     /// Relative tolerance (default: the method's, as in `sweep`).
     #[arg(long)]
     pub rtol: Option<f64>,
@@ -78,19 +67,9 @@ fn run_sized<const S: usize>(spec: &SimulationSpec) -> anyhow::Result<(Simulatio
 pub fn run(args: &ClassifyArgs) -> anyhow::Result<()> {
     let params = args.model.params()?;
     let smooth = args.model.stiffness.compile().map_err(|e| UsageError(e.to_string()))?.is_smooth();
-    let method = match (args.method, smooth) {
-        (ClassifyMethod::ExpAdams, false) => {
-            return Err(UsageError(format!("--method exp-adams needs a smooth stiffness law; {} switches (use --method dp45)", args.model.stiffness)).into())
-        }
-        (ClassifyMethod::Auto, true) | (ClassifyMethod::ExpAdams, true) => {
-            let t = expadams::DEFAULT_TOLERANCES;
-            Method::ExpAdams { rtol: args.rtol.unwrap_or(t.rtol), atol: args.atol.unwrap_or(t.atol), max_step: f64::INFINITY }
-        }
-        _ => {
-            let t = Tolerances::default();
-            Method::Dp45 { rtol: args.rtol.unwrap_or(t.rtol), atol: args.atol.unwrap_or(t.atol), max_step: f64::INFINITY }
-        }
-    };
+    let chosen = args.method.resolve((!smooth).then_some(&args.model.stiffness))?;
+    let defaults = chosen.default_tolerances();
+    let method = chosen.method(args.rtol.unwrap_or(defaults.rtol), args.atol.unwrap_or(defaults.atol));
     if let Some(path) = &args.plot {
         if path.extension().and_then(|e| e.to_str()) != Some("png") {
             return Err(UsageError(format!("--plot {}: the plot is a PNG (FILE.png)", path.display())).into());
@@ -105,11 +84,7 @@ pub fn run(args: &ClassifyArgs) -> anyhow::Result<()> {
     };
     let (report, evidence) = freeplay::dispatch_state_size!(params.inflow_states, run_sized(&spec),
         else Err(UsageError(format!("unsupported N = {}", params.inflow_states)).into()))
-    .map_err(|e: anyhow::Error| match e.downcast::<freeplay::Error>() {
-        Ok(lib @ (freeplay::Error::InvalidParameter { .. } | freeplay::Error::InvalidIntegratorOption { .. })) => UsageError(lib.to_string()).into(),
-        Ok(other) => other.into(),
-        Err(e) => e,
-    })?;
+    .map_err(super::flag_errors_as_usage)?;
     let c = report.classification.as_ref().expect("analysis is on");
     if let Some(path) = &args.plot {
         plot(&report, c, &evidence, &args.model.stiffness.to_string(), path)?;

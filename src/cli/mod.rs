@@ -13,13 +13,66 @@ pub mod risk;
 pub mod simulate;
 pub mod sweep;
 
-use clap::Args;
+use clap::{Args, ValueEnum};
+use freeplay::analysis::history::Method;
+use freeplay::integrate::{expadams, Tolerances};
 use freeplay::model::{SectionParams, StiffnessLaw, STIFFNESS_SYNTAX};
 
 /// A usage error found after parsing (a value out of range): exit code 2.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct UsageError(pub String);
+
+/// A library error that a flag caused (a parameter or integrator option out
+/// of range) as a usage error (exit code 2); any other error as it is.
+pub fn flag_errors_as_usage(e: anyhow::Error) -> anyhow::Error {
+    match e.downcast::<freeplay::Error>() {
+        Ok(lib @ (freeplay::Error::InvalidParameter { .. } | freeplay::Error::InvalidIntegratorOption { .. })) => {
+            UsageError(lib.to_string()).into()
+        }
+        Ok(other) => other.into(),
+        Err(e) => e,
+    }
+}
+
+/// The adaptive integrators `sweep` and `classify` choose from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AdaptiveMethod {
+    /// exp-adams for smooth laws, dp45 for laws with switches.
+    Auto,
+    /// Adaptive Dormand–Prince 5(4), the thesis' ode45 (default tolerances RelTol 1e-7, AbsTol 1e-6).
+    Dp45,
+    /// Exponential Adams–Bashforth–Moulton, order 8: the linear part exact, so not held to short steps by the fast inflow modes; smooth laws only (default tolerances 1e-10, 1e-10: see --rtol).
+    ExpAdams,
+}
+
+impl AdaptiveMethod {
+    /// `Auto` made concrete for these laws (`switching`: the first that
+    /// switches, if any); exp-adams asked for on a switching law is refused.
+    pub fn resolve(self, switching: Option<&StiffnessLaw>) -> Result<Self, UsageError> {
+        match (self, switching) {
+            (AdaptiveMethod::Auto, None) => Ok(AdaptiveMethod::ExpAdams),
+            (AdaptiveMethod::Auto, Some(_)) => Ok(AdaptiveMethod::Dp45),
+            (AdaptiveMethod::ExpAdams, Some(law)) => {
+                Err(UsageError(format!("--method exp-adams needs a smooth stiffness law; {law} switches (use --method dp45)")))
+            }
+            (other, _) => Ok(other),
+        }
+    }
+
+    /// The method's own default tolerances (call on a resolved method).
+    pub fn default_tolerances(self) -> Tolerances {
+        if self == AdaptiveMethod::ExpAdams { expadams::DEFAULT_TOLERANCES } else { Tolerances::default() }
+    }
+
+    /// The integrator with these tolerances (call on a resolved method).
+    pub fn method(self, rtol: f64, atol: f64) -> Method {
+        match self {
+            AdaptiveMethod::ExpAdams => Method::ExpAdams { rtol, atol, max_step: f64::INFINITY },
+            _ => Method::Dp45 { rtol, atol, max_step: f64::INFINITY },
+        }
+    }
+}
 
 /// The model flags every analysis command takes; defaults = the thesis case.
 #[derive(Debug, Clone, Args)]

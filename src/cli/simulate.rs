@@ -167,13 +167,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let csv = args.csv.as_ref().map(|p| (p, args.csv_interval));
     let report = freeplay::dispatch_state_size!(params.inflow_states, run_sized(&spec, csv),
         else Err(UsageError(format!("unsupported N = {}", params.inflow_states)).into()))
-    .map_err(|e: anyhow::Error| match e.downcast::<freeplay::Error>() {
-        Ok(lib @ (freeplay::Error::InvalidParameter { .. } | freeplay::Error::InvalidIntegratorOption { .. })) => {
-            UsageError(lib.to_string()).into()
-        }
-        Ok(other) => other.into(),
-        Err(e) => e,
-    })?;
+    .map_err(super::flag_errors_as_usage)?;
     let elapsed_s = started.elapsed().as_secs_f64();
     if args.json {
         return print_json(&json!({

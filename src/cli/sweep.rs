@@ -10,11 +10,10 @@ use plotters::prelude::*;
 use serde_json::json;
 
 use super::eval::parse_range;
-use super::{print_json, ModelArgs, UsageError};
+use super::{print_json, AdaptiveMethod, ModelArgs, UsageError};
 use freeplay::analysis::classify::ResponseClass;
-use freeplay::analysis::history::{Method, SimulationSpec};
+use freeplay::analysis::history::SimulationSpec;
 use freeplay::analysis::sweep::{nonlinear_flutter_speed, sweep, SweepInit, SweepSeries};
-use freeplay::integrate::{expadams, Tolerances};
 use freeplay::model::StiffnessLaw;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -31,16 +30,6 @@ pub enum UntilChoice {
     Steady,
     /// Always integrate to --duration (the thesis).
     Duration,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum SweepMethod {
-    /// exp-adams for smooth laws, dp45 for laws with switches.
-    Auto,
-    /// Adaptive Dormand–Prince 5(4), the thesis' ode45 (default tolerances RelTol 1e-7, AbsTol 1e-6).
-    Dp45,
-    /// Exponential Adams–Bashforth–Moulton, order 8: the linear part exact, so not held to short steps by the fast inflow modes; smooth laws only (default tolerances 1e-10, 1e-10: see --rtol).
-    ExpAdams,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -74,8 +63,8 @@ pub struct SweepArgs {
     #[arg(long, value_enum, default_value_t = UntilChoice::Duration)]
     pub until: UntilChoice,
     /// Integrator.
-    #[arg(long, value_enum, default_value_t = SweepMethod::Auto)]
-    pub method: SweepMethod,
+    #[arg(long, value_enum, default_value_t = AdaptiveMethod::Auto)]
+    pub method: AdaptiveMethod,
     /// Relative tolerance. Default: the thesis' 1e-7 for dp45; 1e-10 for
     /// exp-adams, whose error is what its tolerance asks (dp45 at 1e-7 is held
     /// by stability to steps far shorter than its tolerance asks, so it is
@@ -131,20 +120,10 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     };
     // The first law that switches, if any (the laws compiled above).
     let switching = laws.iter().map(|(_, law)| law).find(|law| !law.compile().is_ok_and(|s| s.is_smooth()));
-    let chosen = match (args.method, switching) {
-        (SweepMethod::Auto, None) => SweepMethod::ExpAdams,
-        (SweepMethod::Auto, Some(_)) => SweepMethod::Dp45,
-        (SweepMethod::ExpAdams, Some(law)) => {
-            return Err(UsageError(format!("--method exp-adams needs a smooth stiffness law; {law} switches (use --method dp45)")).into());
-        }
-        (other, _) => other,
-    };
-    let defaults = if chosen == SweepMethod::ExpAdams { expadams::DEFAULT_TOLERANCES } else { Tolerances::default() };
+    let chosen = args.method.resolve(switching)?;
+    let defaults = chosen.default_tolerances();
     let (rtol, atol) = (args.rtol.unwrap_or(defaults.rtol), args.atol.unwrap_or(defaults.atol));
-    let method = |rtol: f64| match chosen {
-        SweepMethod::ExpAdams => Method::ExpAdams { rtol, atol, max_step: f64::INFINITY },
-        _ => Method::Dp45 { rtol, atol, max_step: f64::INFINITY },
-    };
+    let method = |rtol: f64| chosen.method(rtol, atol);
     let started = std::time::Instant::now();
     let mut series = Vec::new();
     for (delta, law) in &laws {
@@ -181,7 +160,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         "duration": args.duration,
         "init": args.init == InitChoice::Continue,
         "until_steady": args.until == UntilChoice::Steady,
-        "method": if chosen == SweepMethod::ExpAdams { "exp_adams" } else { "dp45" },
+        "method": if chosen == AdaptiveMethod::ExpAdams { "exp_adams" } else { "dp45" },
         "rtol": rtol, "atol": atol, "rtol_above_flutter": args.rtol_above_flutter,
         "elapsed_s": elapsed_s,
         "series": series,

@@ -117,6 +117,8 @@ pub struct DetectorConfig {
     /// cycles (capped at `periodicity_tolerance`), so the drift rate that
     /// separates an LCO from a slow decay (0.25 % a cycle by default) does
     /// not depend on it; a shorter arm decides sooner after the orbit settles.
+    /// Leaving IRREGULAR, the arm is 4 cycles at least (chaos passes for
+    /// periodic over a short arm now and then).
     pub steady_lever_cycles: u32,
     /// Periods without an extremum after which the oscillation has stopped.
     pub quiet_periods: f64,
@@ -197,6 +199,13 @@ impl Cycle {
 /// Cycles kept: a period-8 test over three repetitions needs 24.
 const RING: usize = 32;
 
+/// Time without a cycle after which the oscillation has stopped, for a
+/// period (0 while unknown); the detector keeps it, as the frequency changes
+/// only at a cycle's close.
+fn quiet_limit_for(config: &DetectorConfig, period: f64) -> f64 {
+    (config.quiet_periods * period).max(config.quiet_time)
+}
+
 /// The online detector of one surface.
 #[derive(Debug, Clone)]
 pub struct Detector {
@@ -251,7 +260,7 @@ impl Detector {
             pending_period: 0,
             pending_cycles: 0,
             status: Status::default(),
-            quiet_limit: (config.quiet_periods * 0.0).max(config.quiet_time),
+            quiet_limit: quiet_limit_for(&config, 0.0),
             samples_rejected: 0,
         }
     }
@@ -374,13 +383,6 @@ impl Detector {
         &self.status
     }
 
-    /// Time without a cycle after which the oscillation has stopped, for a
-    /// period (0 while unknown); kept, as the frequency changes only at a
-    /// cycle's close.
-    fn quiet_limit_for(&self, period: f64) -> f64 {
-        (self.config.quiet_periods * period).max(self.config.quiet_time)
-    }
-
     fn reset_span(&mut self, pitch_rad: f64) {
         self.span_max = pitch_rad;
         self.span_min = pitch_rad;
@@ -398,7 +400,7 @@ impl Detector {
         let mean_period = (0..n_period).map(|k| self.cycle(k).period).sum::<f64>() / n_period as f64;
         if mean_period > 0.0 {
             self.status.frequency = 1.0 / mean_period;
-            self.quiet_limit = self.quiet_limit_for(1.0 / self.status.frequency);
+            self.quiet_limit = quiet_limit_for(&self.config, 1.0 / self.status.frequency);
         }
         // Growth: least squares of ln(amplitude) against time over up to 8 cycles.
         let used = cycles.min(8);
