@@ -1,15 +1,19 @@
 //! freeplay: a nonlinear aeroelastic wing section (pitch/plunge, control-surface
 //! free play, Peters finite-state inflow) as a pure, deterministic core, with
-//! the offline analyses of the thesis it comes from (Panchal 2020).
+//! the offline analyses of the thesis it comes from (Panchal 2020), a live
+//! ROS 2 node around it, and MCAP recordings that replay bit for bit.
 //!
 //! # Layout
 //!
-//! Imports point inward; the core never touches I/O, clocks or middleware.
+//! Imports point inward, in three layers; no module imports one above it,
+//! and no two modules import each other (`tests/layout.rs` checks both).
 //!
-//! - [`model`]: the physics of `MODEL.md`: [`model::SectionParams`],
+//! **The core** knows no I/O, clock or middleware:
+//! - [`model`]: the physics (docs/model.md): [`model::SectionParams`],
 //!   [`model::PetersInflow`] and its block-modal realisation, the
 //!   [`model::StiffnessLaw`]s, the dense [`model::LinearModel`] for
-//!   eigen-analysis and the allocation-free [`model::Section`] right-hand side.
+//!   eigen-analysis, the linear flutter speed, and the allocation-free
+//!   [`model::Section`] right-hand side.
 //! - [`integrate`]: fixed-step RK4 (real time) and adaptive Dormand–Prince 5(4)
 //!   with dense output; both locate the switching points of non-smooth laws.
 //!   For smooth laws, an exponential Adams method with the linear part exact
@@ -18,24 +22,33 @@
 //! - [`analysis`]: linear flutter/divergence, equilibria, time histories with
 //!   steady-state fixed points, the offline classifier (the detector's ground
 //!   truth), and the probability of flutter.
-//! - [`surface`]: `Surface` and `Fleet`, what the node and replay step: model,
-//!   RK4, detector and validated inputs, one fixed step at a time.
-//! - [`node`]: the ROS 2 adapter (ros2-client): real-time thread, inputs,
-//!   publishers, diagnostics. The only module that touches DDS.
-//! - [`output`]: which messages each sample makes (state, flutter status,
-//!   LCO flag): one code path for the node and for replay.
-//! - [`record`]: the MCAP recorder (its own thread, bounded queue) and
-//!   [`record::replay`], which re-simulates a recording and compares every
-//!   output bit for bit.
-//! - [`local`]: the iceoryx2 zero-copy path (`freeplay/<surface>/sample`):
-//!   the plain-data sample, the node's publishers, the monitor's discovery.
+//! - [`surface`]: `Surface` and `Fleet`: model, RK4, detector and validated
+//!   inputs, one fixed step at a time.
+//! - [`stats`]: allocation-free histogram percentiles.
+//!
+//! **Between core and adapters**, plain data and pure logic:
 //! - [`msgs`]: Rust mirrors of the ROS 2 messages, with their `.msg` text.
-//! - [`error`]: the one error type of the library.
+//! - [`config`]: the configuration file's types and their one validation.
+//! - [`topics`]: the topic/QoS table, once.
+//! - [`step`]: the step driver: inputs at step boundaries, `Fleet::step`,
+//!   the output stage, and the routing of each output to a sink. The node,
+//!   synthesis and replay all drive the fleet through it.
+//!
+//! **The adapters** do I/O:
+//! - [`node`]: the ROS 2 node (ros2-client): real-time thread, I/O thread,
+//!   DDS endpoints, OS scheduling, diagnostics.
+//! - [`record`]: the MCAP recorder (its own thread, bounded queue),
+//!   synthesis, and [`record::replay`], which re-simulates a recording and
+//!   compares every output bit for bit.
+//! - [`playback`]: `replay --publish`, a recording back onto DDS.
+//! - [`local`]: the iceoryx2 zero-copy path (`freeplay/<surface>/sample`).
+//! - [`error`]: the core's error type.
 //!
 //! The binary (`src/main.rs`, `src/cli/`) is the command line; it alone maps
 //! errors to exit codes.
 
 pub mod analysis;
+pub mod config;
 pub mod detect;
 pub mod error;
 pub mod integrate;
@@ -43,8 +56,11 @@ pub mod local;
 pub mod model;
 pub mod msgs;
 pub mod node;
-pub mod output;
+pub mod playback;
 pub mod record;
+pub mod stats;
+pub mod step;
 pub mod surface;
+pub mod topics;
 
 pub use error::{Error, Result};

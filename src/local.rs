@@ -205,9 +205,9 @@ impl LocalPublisher {
                 .publisher_builder()
                 .backpressure_strategy(BackpressureStrategy::DiscardData)
                 .create()
-                .map_err(|e| match format!("{e:?}") {
-                    s if s.contains("ExceedsMaxSupportedPublishers") => LocalError::AlreadyPublished(surface.clone()),
-                    s => LocalError::Iceoryx(s),
+                .map_err(|e| match e {
+                    iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => LocalError::AlreadyPublished(surface.clone()),
+                    other => iox(other),
                 })?;
             publishers.push(publisher);
             services.push(service);

@@ -1,5 +1,6 @@
 //! Rust mirrors of the ROS 2 messages the node speaks (`msgs/msg/*.msg` and
-//! the standard ones it uses), with the `.msg` text embedded.
+//! the standard ones it uses), with the `.msg` text embedded. Plain data:
+//! the middleware's trait impls live in the adapter (`node::dds`).
 //!
 //! The text is also what a recording's `ros2msg` schema carries, and
 //! `tests/msgs.rs` decodes CDR produced from these structs with a reader
@@ -127,11 +128,6 @@ pub struct DiagnosticArray {
     pub header: Header,
     pub status: Vec<DiagnosticStatus>,
 }
-
-macro_rules! ros_message {
-    ($($t:ty),*) => { $(impl ros2_client::Message for $t {})* };
-}
-ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, DiagnosticArray);
 
 /// The `.msg` text of every type, by full name (`pkg/msg/Type`).
 pub const DEFINITIONS: &[(&str, &str)] = &[

@@ -18,7 +18,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::analysis::linear::{flutter_speed, FlutterSearch};
+use crate::model::{flutter_speed, FlutterSearch};
 use crate::detect::{Detector, DetectorConfig, FlutterState, Status};
 use crate::error::{Error, Result};
 use crate::integrate::SemiLinearRk4;
@@ -412,7 +412,18 @@ impl Validator {
     }
 }
 
+impl FleetSpec {
+    /// The surface names in fleet order (topic namespaces, channel order).
+    pub fn surface_names(&self) -> Vec<String> {
+        self.surfaces.iter().map(|s| s.name.clone()).collect()
+    }
+}
+
 impl Fleet {
+    /// The surface names in fleet order.
+    pub fn names(&self) -> Vec<String> {
+        self.spec.surface_names()
+    }
 
     /// Applies validated air data to every surface (takes effect at the next step).
     pub fn apply_air_data(&mut self, airspeed_m_s: f64, density_kg_m3: f64) {

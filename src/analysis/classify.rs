@@ -20,7 +20,7 @@ use std::ops::ControlFlow;
 use rustfft::{num_complex::Complex, FftPlanner};
 use serde::Serialize;
 
-use crate::analysis::history::ExtremaObserver;
+use crate::analysis::observe::{ExtremaObserver, FIXED_POINT_TOLERANCE, RATE_NOISE_FLOOR};
 use crate::integrate::{DenseStep, Observer, SemiLinearRk4};
 use crate::model::Section;
 
@@ -156,7 +156,7 @@ impl<const S: usize> Observer<S> for ClassifierObserver {
         }
         let from = self.from_tau;
         let poincare = &mut self.poincare;
-        step.zero_crossings_above(2, crate::analysis::history::RATE_NOISE_FLOOR, |s, direction| {
+        step.zero_crossings_above(2, RATE_NOISE_FLOOR, |s, direction| {
             let tau = step.time_at(s);
             if direction > 0.0 && tau >= from {
                 poincare.push((tau, step.component_at(1, s)));
@@ -288,7 +288,7 @@ pub fn classify(
     let samples: Vec<f64> = classifier.samples.iter().copied().collect();
     let (dominant_frequency, spectral_peaks) = spectrum(&samples, classifier.sample_tau);
     let (autocorrelation_peak, autocorrelation_lag_tau) = autocorrelation(&samples, classifier.sample_tau);
-    let fixed = ExtremaObserver::distinct(extrema.iter().copied(), crate::analysis::history::FIXED_POINT_TOLERANCE);
+    let fixed = ExtremaObserver::distinct(extrema.iter().copied(), FIXED_POINT_TOLERANCE);
     let poincare = ExtremaObserver::distinct(classifier.poincare.iter().map(|p| p.1), POINCARE_TOLERANCE);
     let mut c = Classification {
         class: ResponseClass::QuasiPeriodic,

@@ -6,7 +6,8 @@
 use serde::Serialize;
 
 use crate::analysis::classify::ResponseClass;
-use crate::analysis::history::{simulate, ExtremaObserver, SimulationSpec, FIXED_POINT_TOLERANCE};
+use crate::analysis::history::{simulate, SimulationSpec};
+use crate::analysis::observe::{ExtremaObserver, FIXED_POINT_TOLERANCE};
 use crate::detect::FlutterState;
 use crate::error::{Error, Result};
 use crate::model::{best_fit_cubic, SectionParams, StiffnessLaw};

@@ -235,7 +235,7 @@ fn replay_bench(quick: bool) -> anyhow::Result<Value> {
     use freeplay::record::replay::{check, Recording};
     let flight_s: f64 = if quick { 120.0 } else { 3600.0 };
     let dir = std::env::temp_dir().join(format!("freeplay-bench-replay-{}", std::process::id()));
-    let mut config = freeplay::node::Config::default();
+    let mut config = freeplay::config::Config::default();
     config.record.dir = dir.clone();
     let steps = (flight_s * config.fleet.step_rate_hz) as u64;
     // 30 → 80 → 30 m/s, a sawtooth of 10 minutes, sent at 50 Hz.

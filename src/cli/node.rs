@@ -3,37 +3,26 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use clap::Args;
 
 use super::UsageError;
+use freeplay::config::{Config, NodeSettings};
 use freeplay::msgs::{Airspeed, Header, SurfaceCommand, Time};
-use freeplay::node::{best_effort_qos, context, Config, NodeSettings};
+use freeplay::node::dds;
+use freeplay::topics::{Role, TopicTable};
 
-static SIGNALLED: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    SIGNALLED.store(true, Ordering::SeqCst);
-}
-
-/// SIGINT/SIGTERM set a flag the node polls (async-signal-safe).
+/// SIGINT/SIGTERM set the returned flag (signal-hook's async-signal-safe
+/// handler stores to it directly); the node and the tools poll it.
 pub fn stop_flag() -> Arc<AtomicBool> {
-    // SAFETY: the handler only stores to an atomic.
-    unsafe {
-        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
-    }
     let stop = Arc::new(AtomicBool::new(false));
-    let watcher = stop.clone();
-    std::thread::spawn(move || loop {
-        if SIGNALLED.load(Ordering::SeqCst) {
-            watcher.store(true, Ordering::SeqCst);
-            return;
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(signal, stop.clone()) {
+            eprintln!("freeplay: warning: cannot handle signal {signal} ({e}); stop with SIGKILL");
         }
-        std::thread::sleep(Duration::from_millis(5));
-    });
+    }
     stop
 }
 
@@ -81,11 +70,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         config.record.dir = dir.clone();
     }
     let stop = stop_flag();
-    let surfaces: Vec<String> = config.fleet.surfaces.iter().map(|s| s.name.clone()).collect();
+    let surfaces = config.fleet.surface_names();
     let listed = if surfaces.len() > 5 { format!("{}, … ({} more)", surfaces[..5].join(", "), surfaces.len() - 5) } else { surfaces.join(", ") };
     eprintln!("freeplay: node `{}` stepping {} surface(s) at {} Hz: {listed}", config.node.name, surfaces.len(), config.fleet.step_rate_hz);
     let summary = freeplay::node::run(config, args.duration, stop, !args.no_record).map_err(|e| match e {
-        freeplay::node::NodeError::Config(msg) => anyhow::Error::from(UsageError(msg)),
+        freeplay::node::NodeError::Config(e) => anyhow::Error::from(UsageError(e.to_string())),
         other => anyhow::Error::from(other),
     })?;
     eprintln!(
@@ -222,18 +211,13 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
         return Err(UsageError("--rate must be in (0, 10000]".into()).into());
     }
     let settings = NodeSettings { name: "freeplay_drive".into(), discovery_range: args.discovery_range.clone(), ..NodeSettings::default() };
-    let ctx = context(&settings)?;
-    let mut node = ctx
-        .new_node(ros2_client::NodeName::new("/", "freeplay_drive")?, ros2_client::NodeOptions::new())
-        .map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
-    let air_topic = node
-        .create_topic(&ros2_client::Name::new("/air_data", "airspeed")?, ros2_client::MessageTypeName::new("freeplay_msgs", "Airspeed"), &best_effort_qos())
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let air = node.create_publisher::<Airspeed>(&air_topic, None).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let command_topic = node
-        .create_topic(&ros2_client::Name::new(&format!("/{}", args.surface), "command")?, ros2_client::MessageTypeName::new("freeplay_msgs", "SurfaceCommand"), &best_effort_qos())
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let command = node.create_publisher::<SurfaceCommand>(&command_topic, None).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    settings.validate().map_err(|e| UsageError(format!("--discovery-range: {e}")))?;
+    let ctx = dds::context(&settings)?;
+    let mut node = dds::node(&ctx, "freeplay_drive", false)?;
+    // The node's own topic table, for the one surface driven.
+    let table = TopicTable::new(std::slice::from_ref(&args.surface), &settings.airspeed_topic);
+    let air = dds::publisher::<Airspeed>(&mut node, table.spec(Role::AirData))?;
+    let command = dds::publisher::<SurfaceCommand>(&mut node, table.spec(Role::Command(0)))?;
     let total: f64 = profile.iter().map(|s| s.seconds()).sum();
     let stop = stop_flag();
     eprintln!("freeplay drive: {} s profile at {} Hz{}", total, args.rate, if excitations.is_empty() { String::new() } else { format!(", {} excitation(s) on {}", excitations.len(), args.surface) });
@@ -255,15 +239,15 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
             offset += s.seconds();
             airspeed = s.at(s.seconds());
         }
-        let now_ns = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0);
+        let now_ns = freeplay::node::io::unix_now_ns();
         let header = Header { stamp: Time::from_nanos(now_ns), frame_id: "air_data".into() };
         if let Err(e) = air.publish(Airspeed { header: header.clone(), true_airspeed_m_s: airspeed, air_density_kg_m3: args.density }) {
-            eprintln!("freeplay drive: warning: {e:?}");
+            eprintln!("freeplay drive: warning: {e}");
         }
         if !excitations.is_empty() {
             let deflection: f64 = excitations.iter().map(|e| e.deflection_rad(t)).sum();
             if let Err(e) = command.publish(SurfaceCommand { header, deflection_rad: deflection }) {
-                eprintln!("freeplay drive: warning: {e:?}");
+                eprintln!("freeplay drive: warning: {e}");
             }
         }
         if t - last_print >= 5.0 {

@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args;
 
 use super::{print_json, UsageError};
-use freeplay::node::NodeSettings;
+use freeplay::config::NodeSettings;
 use freeplay::record::replay::{check, summarize, Recording};
 
 #[derive(Debug, Args)]
@@ -55,7 +55,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         let stop = super::node::stop_flag();
         let settings = NodeSettings::default();
         eprintln!("freeplay replay: publishing {} at {}× over DDS (loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise)", groups[0][0].display(), args.rate);
-        let report = freeplay::node::playback::play(&recording, &settings, args.rate, args.with_inputs, stop)?;
+        let report = freeplay::playback::play(&recording, &settings, args.rate, args.with_inputs, stop)?;
         if args.json {
             print_json(&serde_json::to_value(&report)?)?;
         } else {
@@ -140,7 +140,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
 /// upgrade, said beside it so nobody hunts for a bug that is a re-record.
 fn build_differences(recording: &freeplay::record::replay::Recording) -> Vec<String> {
     let Ok(fleet) = freeplay::surface::Fleet::new(recording.config.fleet.clone()) else { return Vec::new() };
-    let Ok(now) = freeplay::node::run_metadata(&recording.config, &fleet) else { return Vec::new() };
+    let Ok(now) = recording.config.run_metadata(&fleet) else { return Vec::new() };
     let mut notes: Vec<String> = ["integrator", "model", "software_version"]
         .iter()
         .filter_map(|key| {

@@ -70,6 +70,10 @@ impl FlutterState {
             FlutterState::Divergent => "DIVERGENT",
         }
     }
+    /// The state of a wire value (`FlutterStatus.state`).
+    pub fn from_u8(value: u8) -> Option<Self> {
+        [FlutterState::Stable, FlutterState::Lco, FlutterState::Irregular, FlutterState::Divergent].get(value as usize).copied()
+    }
     /// The flag: raised for LCO, IRREGULAR and DIVERGENT.
     pub fn flag(self) -> bool {
         self != FlutterState::Stable

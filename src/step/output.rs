@@ -1,9 +1,9 @@
 //! What the node makes of each sample: the messages it publishes and the line
-//! it prints. One code path for the live node and for `replay --check`, so a
-//! replay compares against exactly what the node would have sent.
+//! it prints. One code path for the live node, synthesis and `replay --check`,
+//! so a replay compares against exactly what the node would have sent.
 //!
-//! Pure: messages are plain structs; no DDS, no clock (the stamp is the run's
-//! start time, fixed once, plus `sim_time_s`).
+//! Pure: messages are plain structs; no middleware, no clock (the stamp is
+//! the run's start time, fixed once, plus `sim_time_s`).
 
 use crate::detect::FlutterState;
 use crate::msgs::{AeroelasticState, Bool, FlutterStatus, Header, Time};

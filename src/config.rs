@@ -1,0 +1,253 @@
+//! The configuration file (`freeplay.toml`): its types and their one
+//! validation, shared by the node, the recorder, synthesis and replay (which
+//! rebuilds a run from the configuration a recording carries).
+//!
+//! Three tables: `[node]` ([`NodeSettings`]), `[fleet]`
+//! ([`crate::surface::FleetSpec`]) and `[record]` ([`RecordSettings`]).
+//! Unknown keys are errors, so a typo never silently falls back to a default.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::surface::{Fleet, FleetSpec};
+
+/// Why a configuration is refused (exit code 2 at the command line).
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("{0}")]
+    Parse(#[from] toml::de::Error),
+    #[error("serialising the configuration")]
+    Serialize(#[from] toml::ser::Error),
+    #[error("{0}")]
+    Invalid(String),
+    #[error("the fleet")]
+    Fleet(#[from] crate::error::Error),
+}
+
+fn invalid(reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid(reason.into())
+}
+
+/// Node settings (the `[node]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NodeSettings {
+    pub name: String,
+    /// ROS domain; `None` = `ROS_DOMAIN_ID` or 0.
+    pub domain_id: Option<u16>,
+    /// "localhost" (default) or "subnet".
+    pub discovery_range: String,
+    pub airspeed_topic: String,
+    /// Publish state every n-th step.
+    pub state_decimation: u32,
+    /// Flutter status and LCO flag: on change and at this rate.
+    pub status_rate_hz: f64,
+    pub diagnostics_rate_hz: f64,
+    /// Capacity of the queue out of the real-time thread, samples.
+    pub queue_capacity: usize,
+    /// Publish every sample on the local iceoryx2 path (`freeplay/<surface>/sample`)
+    /// for `freeplay monitor`.
+    pub local_samples: bool,
+    /// How the real-time thread waits for its next deadline: "sleep"
+    /// (default) or "spin". See [`WaitMode`].
+    pub wait: WaitMode,
+    /// CPU the real-time thread runs on (and every other thread of the node
+    /// keeps off). `None`: no pinning with "sleep", the last CPU with "spin".
+    pub rt_cpu: Option<usize>,
+}
+
+/// How the real-time thread waits for its deadlines.
+///
+/// - `Sleep`: SCHED_FIFO when permitted, no timer slack, sleep to 150 µs
+///   before the deadline and spin the rest. Costs almost no CPU. On a
+///   virtual machine whose idle vCPU halts into the hypervisor the wake-up
+///   can be late by milliseconds (see BENCHMARKS.md).
+/// - `Spin`: never sleep; poll the clock to the deadline on a pinned CPU
+///   that the node's other threads keep off. Costs one whole CPU. It stays
+///   SCHED_OTHER on purpose: a SCHED_FIFO thread that never sleeps is
+///   stopped by the kernel's RT bandwidth limit (`sched_rt_runtime_us`,
+///   950 ms in every second by default), which measured as a 50 ms stall
+///   each second. For deployments that can dedicate a core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitMode {
+    #[default]
+    Sleep,
+    Spin,
+}
+
+impl Default for NodeSettings {
+    fn default() -> Self {
+        Self {
+            name: "freeplay".into(),
+            domain_id: None,
+            discovery_range: "localhost".into(),
+            airspeed_topic: "/air_data/airspeed".into(),
+            state_decimation: 1,
+            status_rate_hz: 10.0,
+            diagnostics_rate_hz: 1.0,
+            queue_capacity: 1 << 16,
+            local_samples: true,
+            wait: WaitMode::Sleep,
+            rt_cpu: None,
+        }
+    }
+}
+
+impl NodeSettings {
+    /// Steps between periodic flutter-status messages at step length `step_s`.
+    /// The one formula: the node, synthesis and replay all call it.
+    pub fn status_every(&self, step_s: f64) -> u64 {
+        ((1.0 / self.status_rate_hz) / step_s).max(1.0).round() as u64
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.state_decimation == 0 || !(self.status_rate_hz > 0.0) || !(self.diagnostics_rate_hz > 0.0) || self.queue_capacity == 0 {
+            return Err(invalid("state_decimation, status_rate_hz, diagnostics_rate_hz and queue_capacity must be positive"));
+        }
+        if !matches!(self.discovery_range.as_str(), "localhost" | "subnet") {
+            return Err(invalid(format!("discovery_range `{}`: use \"localhost\" or \"subnet\"", self.discovery_range)));
+        }
+        if !self.airspeed_topic.starts_with('/') || self.airspeed_topic.ends_with('/') {
+            return Err(invalid(format!("airspeed_topic `{}`: a topic name is absolute (`/air_data/airspeed`)", self.airspeed_topic)));
+        }
+        Ok(())
+    }
+}
+
+/// Recording settings (the `[record]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordSettings {
+    /// Directory of the recordings (created if missing).
+    pub dir: PathBuf,
+    /// Start a new part when a file reaches this size, MiB.
+    pub max_file_mib: f64,
+    /// Start a new part after this long, seconds of wall time.
+    pub max_file_s: f64,
+    /// Close the open chunk at least this often, seconds (what a crash can lose).
+    pub flush_interval_s: f64,
+    /// Capacity of the queue into the recorder thread, messages.
+    pub queue_capacity: usize,
+    /// zstd level (1 fast … 19 small).
+    pub zstd_level: u32,
+}
+
+impl Default for RecordSettings {
+    fn default() -> Self {
+        Self { dir: PathBuf::from("recordings"), max_file_mib: 512.0, max_file_s: 3600.0, flush_interval_s: 0.5, queue_capacity: 1 << 17, zstd_level: 3 }
+    }
+}
+
+impl RecordSettings {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !ok(self.max_file_mib) || !ok(self.max_file_s) || !ok(self.flush_interval_s) || self.flush_interval_s > 1.0 || self.queue_capacity == 0 {
+            return Err(invalid("max_file_mib, max_file_s and queue_capacity must be positive, flush_interval_s in (0, 1]"));
+        }
+        if !(1..=19).contains(&self.zstd_level) {
+            return Err(invalid(format!("zstd_level {} is outside 1..=19", self.zstd_level)));
+        }
+        Ok(())
+    }
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub node: NodeSettings,
+    pub fleet: FleetSpec,
+    pub record: RecordSettings,
+}
+
+impl Config {
+    /// Parses TOML; unknown keys are errors. Values are checked by
+    /// [`Config::validate`], not here, so that a recording's configuration
+    /// can be read back and reported even if a later version would refuse it.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        Ok(toml::from_str(text)?)
+    }
+
+    pub fn to_toml(&self) -> Result<String, ConfigError> {
+        Ok(toml::to_string(self)?)
+    }
+
+    /// The one validation of everything a run needs: node and record
+    /// settings here, the fleet by building it (what [`Fleet::new`] refuses).
+    pub fn validate(&self) -> Result<Fleet, ConfigError> {
+        self.node.validate()?;
+        self.record.validate()?;
+        Ok(Fleet::new(self.fleet.clone())?)
+    }
+
+    /// The step length, seconds.
+    pub fn step_s(&self) -> f64 {
+        1.0 / self.fleet.step_rate_hz
+    }
+
+    /// The metadata record of a recording: everything replay needs, and
+    /// what a reviewer wants to know (the configuration, the model constants
+    /// and each surface's linear flutter airspeed, the integrator, the
+    /// software version).
+    pub fn run_metadata(&self, fleet: &Fleet) -> Result<BTreeMap<String, String>, ConfigError> {
+        let spec = &self.fleet;
+        let model = serde_json::json!({
+            "section": spec.section,
+            "scaling": spec.scaling,
+            "surfaces": spec.surfaces.iter().zip(fleet.surfaces()).map(|(s, f)| serde_json::json!({
+                "name": s.name,
+                "stiffness": s.stiffness.to_string(),
+                "linear_flutter_airspeed_m_s": f.linear_flutter_airspeed_m_s(spec.scaling.reference_density_kg_m3),
+            })).collect::<Vec<_>>(),
+        });
+        Ok(BTreeMap::from([
+            ("config".to_string(), self.to_toml()?),
+            ("model".to_string(), model.to_string()),
+            ("integrator".to_string(), format!("rk4 fixed step in matrix form (integrate::semilinear): step_s = {:e}, substeps = {}", self.step_s(), spec.substeps)),
+            ("software_version".to_string(), format!("freeplay {}", env!("CARGO_PKG_VERSION"))),
+            ("node_name".to_string(), self.node.name.clone()),
+        ]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_configuration_is_valid_and_round_trips() {
+        let config = Config::default();
+        assert!(config.validate().is_ok());
+        let back = Config::from_toml(&config.to_toml().unwrap()).unwrap();
+        assert_eq!(back, config);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_refused_with_the_reason() {
+        let e = Config::from_toml("[node]\nstatus_rate = 3\n").unwrap_err();
+        assert!(e.to_string().contains("status_rate"), "{e}");
+        let mut config = Config::default();
+        config.node.status_rate_hz = 0.0;
+        assert!(config.validate().unwrap_err().to_string().contains("status_rate_hz"));
+        let mut config = Config::default();
+        config.record.zstd_level = 22;
+        assert!(config.validate().unwrap_err().to_string().contains("zstd_level 22"));
+        let mut config = Config::default();
+        config.node.discovery_range = "everywhere".into();
+        assert!(config.validate().unwrap_err().to_string().contains("everywhere"));
+    }
+
+    #[test]
+    fn status_every_rounds_to_whole_steps_and_is_never_zero() {
+        let mut settings = NodeSettings::default();
+        assert_eq!(settings.status_every(1e-3), 100);
+        settings.status_rate_hz = 3.0;
+        assert_eq!(settings.status_every(1e-3), 333);
+        settings.status_rate_hz = 1e6;
+        assert_eq!(settings.status_every(1e-3), 1);
+    }
+}

@@ -1,0 +1,110 @@
+//! DDS through ros2-client: the participant (confined to loopback unless
+//! configured otherwise), the QoS profiles of the topic table, endpoint
+//! creation with typed errors, and the `ros2_client::Message` impls of the
+//! plain message structs (kept here so that `msgs` stays middleware-free).
+//!
+//! DDS stays on loopback unless configured otherwise: `discovery_range =
+//! "localhost"` by default, and `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` or
+//! `ROS_LOCALHOST_ONLY=1` force it. `ROS_DOMAIN_ID` picks the domain.
+
+use std::net::Ipv4Addr;
+
+use ros2_client::{
+    names::NameError,
+    qos::{Durability, History, WhenFull},
+    Context, MessageTypeName, Name, Node, NodeCreateError, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
+};
+use ros2_client::CreateError;
+use rustdds::dds::CreateError as DdsCreateError;
+use thiserror::Error;
+
+use crate::config::NodeSettings;
+use crate::msgs::{AeroelasticState, Airspeed, Bool, DiagnosticArray, FlutterStatus, InputEvent, SurfaceCommand};
+use crate::topics::{Qos, TopicSpec};
+
+macro_rules! ros_message {
+    ($($t:ty),*) => { $(impl ros2_client::Message for $t {})* };
+}
+ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, DiagnosticArray);
+
+/// What DDS refused, with ros2-client's or RustDDS's own error as the source.
+#[derive(Debug, Error)]
+pub enum DdsError {
+    #[error("creating the DDS participant")]
+    Participant(#[source] DdsCreateError),
+    #[error("creating the ROS 2 context")]
+    Context(#[source] CreateError),
+    #[error("node name `{name}`")]
+    NodeName { name: String, source: NameError },
+    #[error("creating the node")]
+    Node(#[source] NodeCreateError),
+    #[error("topic name `{topic}`")]
+    TopicName { topic: String, source: NameError },
+    #[error("topic {topic}")]
+    Topic { topic: String, source: CreateError },
+    #[error("subscribing to {topic}")]
+    Subscribe { topic: String, source: CreateError },
+    #[error("publishing on {topic}")]
+    Advertise { topic: String, source: CreateError },
+}
+
+/// Whether DDS must stay on loopback (the environment can force it, never
+/// lift it).
+pub fn localhost_only(settings: &NodeSettings) -> bool {
+    let env_range = std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").unwrap_or_default();
+    let env_legacy = std::env::var("ROS_LOCALHOST_ONLY").unwrap_or_default();
+    env_range.eq_ignore_ascii_case("LOCALHOST") || env_legacy == "1" || settings.discovery_range != "subnet"
+}
+
+/// The ROS domain: the configured one, else `ROS_DOMAIN_ID`, else 0.
+pub fn domain_id(settings: &NodeSettings) -> u16 {
+    settings.domain_id.unwrap_or_else(|| std::env::var("ROS_DOMAIN_ID").ok().and_then(|v| v.parse().ok()).unwrap_or(0))
+}
+
+/// A DDS context confined as configured.
+pub fn context(settings: &NodeSettings) -> Result<Context, DdsError> {
+    let mut builder = rustdds::DomainParticipantBuilder::new(domain_id(settings));
+    if localhost_only(settings) {
+        builder = builder.with_only_networks([Ipv4Addr::LOCALHOST]);
+    }
+    let participant = builder.build().map_err(DdsError::Participant)?;
+    Context::from_domain_participant(participant).map_err(DdsError::Context)
+}
+
+/// A node of `name` in the root namespace.
+pub fn node(ctx: &Context, name: &str, rosout: bool) -> Result<Node, DdsError> {
+    let node_name = NodeName::new("/", name).map_err(|source| DdsError::NodeName { name: name.to_string(), source })?;
+    ctx.new_node(node_name, NodeOptions::new().enable_rosout(rosout)).map_err(DdsError::Node)
+}
+
+/// The QoS profile of a table entry (DESIGN.md).
+pub fn profile(qos: Qos) -> QosProfile {
+    match qos {
+        Qos::BestEffort => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(History::KeepLast { depth: 10 }),
+        Qos::Latched => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 }),
+        Qos::Reliable => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::Volatile).history(History::KeepLast { depth: 10 }),
+    }
+}
+
+/// The DDS topic of a table entry (`rt/<name>`, ROS 2 type naming).
+pub fn topic(node: &mut Node, spec: &TopicSpec) -> Result<rustdds::Topic, DdsError> {
+    let name = spec.topic.as_str();
+    let (ns, base) = match name.rsplit_once('/') {
+        Some(("", base)) => ("/", base),
+        Some((ns, base)) => (ns, base),
+        None => ("/", name),
+    };
+    let ros_name = Name::new(ns, base).map_err(|source| DdsError::TopicName { topic: name.to_string(), source })?;
+    let (package, type_name) = spec.package_and_type();
+    node.create_topic(&ros_name, MessageTypeName::new(package, type_name), &profile(spec.qos)).map_err(|source| DdsError::Topic { topic: name.to_string(), source })
+}
+
+pub fn publisher<M: serde::Serialize>(node: &mut Node, spec: &TopicSpec) -> Result<Publisher<M>, DdsError> {
+    let t = topic(node, spec)?;
+    node.create_publisher(&t, None).map_err(|source| DdsError::Advertise { topic: spec.topic.clone(), source })
+}
+
+pub fn subscription<M: 'static>(node: &mut Node, spec: &TopicSpec) -> Result<Subscription<M>, DdsError> {
+    let t = topic(node, spec)?;
+    node.create_subscription(&t, None).map_err(|source| DdsError::Subscribe { topic: spec.topic.clone(), source })
+}

@@ -1,0 +1,440 @@
+//! The node's I/O thread: takes inputs from the transport, validates them
+//! (bad input is refused, counted, logged at most once a second per cause,
+//! and never reaches the core), hands the good ones to the real-time thread
+//! through its slots, routes the real-time thread's [`StepEvent`]s through
+//! the [`OutputRouter`] to the transport and the recorder, and publishes
+//! `/diagnostics`.
+//!
+//! Generic over its [`Transport`] (DDS in the node) and its [`Clock`], so
+//! that it runs in tests with neither DDS nor real time.
+
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use crate::msgs::{Airspeed, DiagnosticArray, SurfaceCommand, Time};
+use crate::node::diagnostics::{diagnostic_array, InputCounters};
+use crate::node::rt::Shared;
+use crate::record::{Entry, Payload, Recorder};
+use crate::step::{Output, OutputRouter, Sink, StepEvent};
+use crate::surface::{InputError, Sample, Validator};
+
+/// The I/O thread's time: a monotonic clock for its own timers and the
+/// host's Unix time for recording log times.
+pub trait Clock {
+    fn monotonic(&self) -> Duration;
+    fn unix_ns(&self) -> i64;
+}
+
+/// The real clocks.
+#[derive(Debug, Clone, Copy)]
+pub struct SystemClock {
+    start: Instant,
+}
+
+impl Default for SystemClock {
+    fn default() -> Self {
+        Self { start: Instant::now() }
+    }
+}
+
+/// Nanoseconds since the Unix epoch now.
+pub fn unix_now_ns() -> i64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
+}
+
+impl Clock for SystemClock {
+    fn monotonic(&self) -> Duration {
+        self.start.elapsed()
+    }
+    fn unix_ns(&self) -> i64 {
+        unix_now_ns()
+    }
+}
+
+/// What the I/O thread speaks through: inputs in, outputs out.
+pub trait Transport {
+    fn take_air(&mut self) -> Option<Airspeed>;
+    fn take_command(&mut self, surface: usize) -> Option<SurfaceCommand>;
+    /// Publishes one output (input events are recorded only, never sent).
+    fn publish(&mut self, output: Output) -> Result<(), String>;
+    fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String>;
+}
+
+/// What the I/O loop reports at its end.
+#[derive(Debug, Clone)]
+pub struct IoReport {
+    pub inputs: InputCounters,
+    pub final_states: Vec<(String, &'static str)>,
+}
+
+/// The I/O thread's state.
+pub struct IoLoop<C: Clock, T: Transport> {
+    clock: C,
+    transport: T,
+    shared: Arc<Shared>,
+    events: Receiver<StepEvent>,
+    router: OutputRouter,
+    recorder: Option<Recorder>,
+    validator: Validator,
+    node_name: String,
+    inputs: InputCounters,
+    last_states: Vec<&'static str>,
+    latest: Vec<Option<Sample>>,
+    next_diagnostics: Duration,
+    diagnostics_period: Duration,
+    /// Print a line on each detector state change (the node's console).
+    print_changes: bool,
+}
+
+/// Most events taken in one pass before inputs and diagnostics get a turn.
+const EVENTS_PER_PASS: usize = 4096;
+
+/// The router's sink in the node: transport, recorder, console.
+struct NodeSink<'a, C: Clock, T: Transport> {
+    clock: &'a C,
+    transport: &'a mut T,
+    recorder: Option<&'a Recorder>,
+    last_states: &'a mut [&'static str],
+    latest: &'a mut [Option<Sample>],
+    print_changes: bool,
+}
+
+fn ns(t: Time) -> u64 {
+    t.to_nanos().max(0) as u64
+}
+
+impl<C: Clock, T: Transport> Sink for NodeSink<'_, C, T> {
+    fn emit(&mut self, output: Output) {
+        if let Some(r) = self.recorder {
+            r.record(Entry { log_time_ns: self.clock.unix_ns() as u64, publish_time_ns: ns(output.stamp()), payload: Payload::Output(output.clone()) });
+        }
+        let what = match &output {
+            Output::InputEvent(_) => return,
+            Output::State(..) => "state",
+            Output::Status(i, m) => {
+                self.last_states[*i] = crate::detect::FlutterState::from_u8(m.state).map_or("?", |s| s.name());
+                "flutter status"
+            }
+            Output::Flag(..) => "the LCO flag",
+        };
+        if let Err(e) = self.transport.publish(output) {
+            eprintln!("freeplay: warning: publishing {what}: {e}");
+        }
+    }
+
+    fn sample(&mut self, sample: &Sample, changed: Option<String>) {
+        if let (Some(line), true) = (changed, self.print_changes) {
+            println!("{line}");
+        }
+        self.latest[sample.surface] = Some(*sample);
+    }
+}
+
+impl<C: Clock, T: Transport> IoLoop<C, T> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        clock: C,
+        transport: T,
+        shared: Arc<Shared>,
+        events: Receiver<StepEvent>,
+        router: OutputRouter,
+        recorder: Option<Recorder>,
+        validator: Validator,
+        node_name: String,
+        diagnostics_rate_hz: f64,
+    ) -> Self {
+        let n = router.names().len();
+        let next_diagnostics = clock.monotonic();
+        Self {
+            clock,
+            transport,
+            shared,
+            events,
+            router: router.with_status_lines(),
+            recorder,
+            validator,
+            node_name,
+            inputs: InputCounters::default(),
+            last_states: vec!["STABLE"; n],
+            latest: vec![None; n],
+            next_diagnostics,
+            diagnostics_period: Duration::from_secs_f64(1.0 / diagnostics_rate_hz),
+            print_changes: true,
+        }
+    }
+
+    /// No status lines on stdout (tests, benchmarks).
+    pub fn quiet(mut self) -> Self {
+        self.print_changes = false;
+        self
+    }
+
+    pub fn inputs(&self) -> &InputCounters {
+        &self.inputs
+    }
+
+    pub fn transport(&self) -> &T {
+        &self.transport
+    }
+
+    fn record(&self, payload: Payload, publish_time: Time) {
+        if let Some(r) = &self.recorder {
+            r.record(Entry { log_time_ns: self.clock.unix_ns() as u64, publish_time_ns: ns(publish_time), payload });
+        }
+    }
+
+    fn refused(&mut self, error: InputError) {
+        if self.inputs.refuse(error, self.clock.monotonic()) {
+            let cause = error.cause();
+            eprintln!("freeplay: warning: input refused ({}; {} so far): {error}", InputError::CAUSES[cause], self.inputs.rejected[cause]);
+        }
+    }
+
+    /// Inputs: validate, then hand to the real-time thread. Every input is
+    /// recorded as received, accepted or not.
+    fn take_inputs(&mut self) {
+        while let Some(msg) = self.transport.take_air() {
+            if self.recorder.is_some() {
+                self.record(Payload::Airspeed(msg.clone()), msg.header.stamp);
+            }
+            match self.validator.validate_air_data(msg.true_airspeed_m_s, msg.air_density_kg_m3) {
+                Ok((airspeed, density)) => {
+                    self.shared.air.put(airspeed, density);
+                    self.inputs.accepted += 1;
+                }
+                Err(e) => self.refused(e),
+            }
+        }
+        for i in 0..self.shared.commands.len() {
+            while let Some(msg) = self.transport.take_command(i) {
+                if self.recorder.is_some() {
+                    self.record(Payload::Command(i, msg.clone()), msg.header.stamp);
+                }
+                match self.validator.validate_command(msg.deflection_rad) {
+                    Ok(deflection) => {
+                        self.shared.commands[i].put(deflection, 0.0);
+                        self.inputs.accepted += 1;
+                    }
+                    Err(e) => self.refused(e),
+                }
+            }
+        }
+    }
+
+    /// Routes up to [`EVENTS_PER_PASS`] events; returns how many.
+    fn route_events(&mut self) -> usize {
+        let mut sink = NodeSink {
+            clock: &self.clock,
+            transport: &mut self.transport,
+            recorder: self.recorder.as_ref(),
+            last_states: &mut self.last_states,
+            latest: &mut self.latest,
+            print_changes: self.print_changes,
+        };
+        let mut received = 0;
+        // Polled, never blocked on: a blocked receiver turns every try_send
+        // of the real-time thread into a futex wake-up (a system call on the
+        // real-time path). The loop sleeps 200 µs when idle.
+        while received < EVENTS_PER_PASS {
+            match self.events.try_recv() {
+                Ok(event) => {
+                    if matches!(event, StepEvent::Sample(_)) {
+                        received += 1;
+                    }
+                    self.router.route(&event, &mut sink);
+                }
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
+            }
+        }
+        received
+    }
+
+    /// Publishes `/diagnostics` when due.
+    fn diagnostics(&mut self) {
+        let now = self.clock.monotonic();
+        if now < self.next_diagnostics {
+            return;
+        }
+        self.next_diagnostics += self.diagnostics_period;
+        let record_drops = self.recorder.as_ref().map_or(0, |r| r.drops());
+        let array = diagnostic_array(
+            &self.node_name,
+            self.router.names(),
+            &self.shared,
+            &self.inputs,
+            record_drops,
+            &self.latest,
+            &self.last_states,
+            Time::from_nanos(self.clock.unix_ns()),
+        );
+        if self.recorder.is_some() {
+            self.record(Payload::Diagnostics(array.clone()), array.header.stamp);
+        }
+        if let Err(e) = self.transport.publish_diagnostics(array) {
+            eprintln!("freeplay: warning: publishing diagnostics: {e}");
+        }
+    }
+
+    /// One pass: inputs, outputs, diagnostics. Returns the samples routed.
+    pub fn poll(&mut self) -> usize {
+        self.take_inputs();
+        let received = self.route_events();
+        self.diagnostics();
+        received
+    }
+
+    /// Polls until the real-time thread is done and its queue is empty.
+    /// Returns the recorder (to be finished by the caller) and the report.
+    pub fn run(mut self) -> (Option<Recorder>, IoReport) {
+        loop {
+            let received = self.poll();
+            if self.shared.done.load(Ordering::Acquire) && received == 0 {
+                break;
+            }
+            if received == 0 {
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        }
+        let names = self.router.names().to_vec();
+        let report = IoReport { inputs: self.inputs, final_states: names.into_iter().zip(self.last_states).collect() };
+        (self.recorder, report)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msgs::Header;
+    use crate::step::{Input, StepDriver};
+    use crate::surface::{Fleet, FleetSpec};
+    use std::cell::Cell;
+    use std::collections::VecDeque;
+    use std::rc::Rc;
+    use std::sync::mpsc::sync_channel;
+
+    /// Time moves only when the test says.
+    #[derive(Clone, Default)]
+    struct ManualClock(Rc<Cell<Duration>>);
+
+    impl Clock for ManualClock {
+        fn monotonic(&self) -> Duration {
+            self.0.get()
+        }
+        fn unix_ns(&self) -> i64 {
+            1_000_000_000_000 + self.0.get().as_nanos() as i64
+        }
+    }
+
+    #[derive(Default)]
+    struct FakeTransport {
+        air: VecDeque<Airspeed>,
+        commands: VecDeque<SurfaceCommand>,
+        published: Vec<Output>,
+        diagnostics: Vec<DiagnosticArray>,
+    }
+
+    impl Transport for FakeTransport {
+        fn take_air(&mut self) -> Option<Airspeed> {
+            self.air.pop_front()
+        }
+        fn take_command(&mut self, _surface: usize) -> Option<SurfaceCommand> {
+            self.commands.pop_front()
+        }
+        fn publish(&mut self, output: Output) -> Result<(), String> {
+            self.published.push(output);
+            Ok(())
+        }
+        fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String> {
+            self.diagnostics.push(array);
+            Ok(())
+        }
+    }
+
+    fn air(v: f64) -> Airspeed {
+        Airspeed { header: Header::default(), true_airspeed_m_s: v, air_density_kg_m3: 0.0 }
+    }
+
+    fn value<'a>(array: &'a DiagnosticArray, key: &str) -> &'a str {
+        array.status[0].values.iter().find(|kv| kv.key == key).map(|kv| kv.value.as_str()).unwrap_or_else(|| panic!("no {key}"))
+    }
+
+    #[test]
+    fn bad_inputs_are_counted_and_never_reach_the_slots() {
+        let fleet = Fleet::new(FleetSpec::default()).unwrap();
+        let clock = ManualClock::default();
+        let shared = Arc::new(Shared::new(1));
+        let (_tx, rx) = sync_channel(16);
+        let router = OutputRouter::new(fleet.names(), 0, 1e-3, 1, 100);
+        let mut transport = FakeTransport::default();
+        transport.air.extend([air(f64::NAN), air(-3.0), air(1e9), air(41.0)]);
+        transport.commands.push_back(SurfaceCommand { header: Header::default(), deflection_rad: 2.0 });
+        let mut io = IoLoop::new(clock.clone(), transport, shared.clone(), rx, router, None, fleet.validator(), "freeplay".into(), 1.0).quiet();
+        io.poll();
+        assert_eq!(io.inputs().accepted, 1);
+        assert_eq!(io.inputs().rejected.iter().sum::<u64>(), 4);
+        assert_eq!(io.inputs().rejected[InputError::AirspeedNotFinite(0.0).cause()], 1);
+        let (version, airspeed, density) = shared.air.get().unwrap();
+        assert_eq!((version, airspeed), (1, 41.0), "only the good airspeed is in the slot");
+        assert_eq!(density, FleetSpec::default().scaling.reference_density_kg_m3);
+        assert_eq!(shared.commands[0].get().unwrap().0, 0, "the out-of-range command never reached its slot");
+        // Diagnostics went out at once, with the counts, and come again a
+        // second later by this clock, not before.
+        let d = &io.transport().diagnostics;
+        assert_eq!(d.len(), 1);
+        assert_eq!(value(&d[0], "inputs_rejected"), "4");
+        assert_eq!(value(&d[0], "rejected_deflection_out_of_range"), "1");
+        assert_eq!(d[0].status[0].level, 1, "refused inputs raise the level to WARN");
+        clock.0.set(Duration::from_millis(999));
+        io.poll();
+        assert_eq!(io.transport().diagnostics.len(), 1);
+        clock.0.set(Duration::from_millis(1000));
+        io.poll();
+        assert_eq!(io.transport().diagnostics.len(), 2);
+    }
+
+    #[test]
+    fn warnings_are_logged_at_most_once_a_second_per_cause() {
+        let fleet = Fleet::new(FleetSpec::default()).unwrap();
+        let clock = ManualClock::default();
+        let shared = Arc::new(Shared::new(1));
+        let (_tx, rx) = sync_channel(16);
+        let router = OutputRouter::new(fleet.names(), 0, 1e-3, 1, 100);
+        let mut io = IoLoop::new(clock.clone(), FakeTransport::default(), shared, rx, router, None, fleet.validator(), "freeplay".into(), 1.0).quiet();
+        for ms in 0..3000u64 {
+            clock.0.set(Duration::from_millis(ms));
+            io.transport.air.push_back(air(-1.0));
+            io.poll();
+        }
+        assert_eq!(io.inputs().rejected[InputError::AirspeedNegative(0.0).cause()], 3000);
+        assert_eq!(io.inputs().warnings_logged, 3, "one warning per second of refusals");
+    }
+
+    #[test]
+    fn step_events_become_published_messages_and_final_states() {
+        let fleet = Fleet::new(FleetSpec::default()).unwrap();
+        let names = fleet.names();
+        let validator = fleet.validator();
+        let mut driver = StepDriver::new(fleet);
+        let shared = Arc::new(Shared::new(1));
+        let (tx, rx) = sync_channel(1 << 12);
+        driver.apply(Input::AirData { airspeed_m_s: 30.0, density_kg_m3: 1.225 }, |e| tx.try_send(e).unwrap());
+        for _ in 0..250 {
+            driver.step(|e| tx.try_send(e).unwrap());
+        }
+        shared.done.store(true, Ordering::Release);
+        let router = OutputRouter::new(names, 0, 1e-3, 1, 100);
+        let io = IoLoop::new(SystemClock::default(), FakeTransport::default(), shared, rx, router, None, validator, "freeplay".into(), 1.0).quiet();
+        let states = |t: &FakeTransport| t.published.iter().filter(|o| matches!(o, Output::State(..))).count();
+        let (_, report) = {
+            let mut io = io;
+            io.poll();
+            assert_eq!(states(io.transport()), 250);
+            assert!(!io.transport().published.iter().any(|o| matches!(o, Output::InputEvent(_))), "input events are recorded, not published");
+            assert_eq!(io.transport().published.iter().filter(|o| matches!(o, Output::Status(..))).count(), 3, "steps 0, 100, 200");
+            io.run()
+        };
+        assert_eq!(report.final_states, vec![("stabilator".to_string(), "STABLE")]);
+    }
+}

@@ -1,0 +1,141 @@
+//! The operating system's side of real time: scheduling class, CPU
+//! affinity, timer slack, the open-file limit and CPU time, through `nix`.
+//! Only `sched_setscheduler`, which `nix` does not wrap, is raw libc.
+//! Failures are reported to the caller, never fatal: the loop still keeps
+//! time without them, only with more jitter.
+
+use std::time::Duration;
+
+/// Asks for real-time scheduling (SCHED_FIFO) for the calling thread. Not
+/// having it (no CAP_SYS_NICE) is reported, not fatal.
+pub fn request_realtime_priority(priority: i32) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: priority };
+        // SAFETY: plain syscall on the current thread with a valid parameter.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error().to_string())
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = priority;
+        Err("not supported on this platform".into())
+    }
+}
+
+/// No timer slack for the calling thread (the default 50 µs is added to
+/// every sleep).
+pub fn minimal_timer_slack() -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        nix::sys::prctl::set_timerslack(1).map_err(|e| e.to_string())
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        Err("not supported on this platform".into())
+    }
+}
+
+/// Raises the soft open-file limit to the hard one: every surface holds
+/// about ten descriptors (RustDDS sockets for its endpoints, iceoryx2
+/// services), and the common soft limit of 1024 would cap a node near 100
+/// surfaces.
+pub fn raise_open_file_limit() {
+    use nix::sys::resource::{getrlimit, setrlimit, Resource};
+    if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE) {
+        if soft < hard {
+            let _ = setrlimit(Resource::RLIMIT_NOFILE, hard, hard);
+        }
+    }
+}
+
+/// CPU time used by this process so far (user + system), seconds.
+pub fn process_cpu_s() -> f64 {
+    use nix::sys::resource::{getrusage, UsageWho};
+    match getrusage(UsageWho::RUSAGE_SELF) {
+        Ok(usage) => {
+            let t = |tv: nix::sys::time::TimeVal| Duration::new(tv.tv_sec() as u64, tv.tv_usec() as u32 * 1000).as_secs_f64();
+            t(usage.user_time()) + t(usage.system_time())
+        }
+        Err(_) => f64::NAN,
+    }
+}
+
+/// Number of CPUs this process may run on.
+pub fn cpu_count() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// The CPU a spinning step loop takes when `rt_cpu` is not set: the last.
+pub fn default_rt_cpu() -> usize {
+    cpu_count() - 1
+}
+
+/// The calling thread's id (0 off Linux).
+pub fn current_tid() -> i32 {
+    #[cfg(target_os = "linux")]
+    {
+        nix::unistd::gettid().as_raw()
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        0
+    }
+}
+
+/// Pins the calling thread to `cpu` (what the step loop does with
+/// `rt_cpu`; `freeplay bench --stall-probe` uses it to measure that CPU).
+pub fn pin_current_thread(cpu: usize) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        set_affinity(0, std::iter::once(cpu))
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = cpu;
+        Err("not supported on this platform".into())
+    }
+}
+
+/// Pins thread `tid` (0 = the caller) to the CPUs of `cpus`.
+#[cfg(target_os = "linux")]
+fn set_affinity(tid: i32, cpus: impl Iterator<Item = usize>) -> Result<(), String> {
+    use nix::sched::{sched_setaffinity, CpuSet};
+    let mut set = CpuSet::new();
+    for cpu in cpus.filter(|c| *c < CpuSet::count()) {
+        set.set(cpu).map_err(|e| e.to_string())?;
+    }
+    sched_setaffinity(nix::unistd::Pid::from_raw(tid), &set).map_err(|e| e.to_string())
+}
+
+/// Keeps every thread of this process but `rt_tid` off `rt_cpu` (threads
+/// made later inherit the mask of the thread that makes them).
+pub fn keep_off_cpu(rt_cpu: usize, rt_tid: i32) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        let n = cpu_count();
+        if n < 2 {
+            return Err("only one CPU".into());
+        }
+        let others = || (0..n).filter(move |c| *c != rt_cpu);
+        let tasks = std::fs::read_dir("/proc/self/task").map_err(|e| e.to_string())?;
+        for task in tasks.flatten() {
+            if let Some(tid) = task.file_name().to_str().and_then(|t| t.parse::<i32>().ok()) {
+                if tid != rt_tid {
+                    // A thread that ended meanwhile is not an error.
+                    let _ = set_affinity(tid, others());
+                }
+            }
+        }
+        Ok(())
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = (rt_cpu, rt_tid);
+        Err("not supported on this platform".into())
+    }
+}

@@ -1,0 +1,125 @@
+//! `freeplay replay --publish`: plays a recording's topics back over DDS with
+//! their original spacing (or faster/slower with `rate`), like `ros2 bag
+//! play`, for monitoring tools. Inputs (air data, commands) are left out
+//! unless asked for, so that a playback next to a live node cannot fly it.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use ros2_client::Publisher;
+use thiserror::Error;
+
+use crate::config::NodeSettings;
+use crate::msgs::{AeroelasticState, Airspeed, Bool, DiagnosticArray, FlutterStatus, InputEvent, SurfaceCommand};
+use crate::node::dds::{self, DdsError};
+use crate::record::format::decode;
+use crate::record::replay::{Recording, ReplayError};
+use crate::topics::{Role, TopicTable};
+
+/// Why a playback stopped.
+#[derive(Debug, Error)]
+pub enum PlaybackError {
+    #[error("rate {0}: must be positive")]
+    Rate(f64),
+    #[error("DDS")]
+    Dds(#[from] DdsError),
+    #[error("reading the recording")]
+    Read(#[from] ReplayError),
+    #[error("publishing on {topic}: {reason}")]
+    Publish { topic: String, reason: String },
+}
+
+enum AnyPublisher {
+    Airspeed(Publisher<Airspeed>),
+    Command(Publisher<SurfaceCommand>),
+    Input(Publisher<InputEvent>),
+    State(Publisher<AeroelasticState>),
+    Status(Publisher<FlutterStatus>),
+    Flag(Publisher<Bool>),
+    Diagnostics(Publisher<DiagnosticArray>),
+}
+
+impl AnyPublisher {
+    fn publish(&self, data: &[u8]) -> Result<(), String> {
+        let bad = || "a message does not decode".to_string();
+        let e = |e: &dyn std::fmt::Display| e.to_string();
+        match self {
+            AnyPublisher::Airspeed(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
+            AnyPublisher::Command(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
+            AnyPublisher::Input(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
+            AnyPublisher::State(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
+            AnyPublisher::Status(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
+            AnyPublisher::Flag(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
+            AnyPublisher::Diagnostics(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
+        }
+    }
+}
+
+/// What a playback did.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct PlaybackReport {
+    pub published: u64,
+    pub skipped_inputs: u64,
+    pub wall_s: f64,
+}
+
+/// Plays `recording` back until its end or `stop`.
+pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inputs: bool, stop: Arc<AtomicBool>) -> Result<PlaybackReport, PlaybackError> {
+    if !(rate.is_finite() && rate > 0.0) {
+        return Err(PlaybackError::Rate(rate));
+    }
+    let names = recording.config.fleet.surface_names();
+    let ctx = dds::context(settings)?;
+    let mut node = dds::node(&ctx, "freeplay_replay", false)?;
+    let mut publishers: HashMap<String, AnyPublisher> = HashMap::new();
+    for spec in TopicTable::new(&names, &recording.config.node.airspeed_topic).specs() {
+        if spec.role.is_input() && !with_inputs {
+            continue;
+        }
+        let p = match spec.role {
+            Role::AirData => AnyPublisher::Airspeed(dds::publisher(&mut node, spec)?),
+            Role::Command(_) => AnyPublisher::Command(dds::publisher(&mut node, spec)?),
+            Role::InputEvents => AnyPublisher::Input(dds::publisher(&mut node, spec)?),
+            Role::State(_) => AnyPublisher::State(dds::publisher(&mut node, spec)?),
+            Role::Status(_) => AnyPublisher::Status(dds::publisher(&mut node, spec)?),
+            Role::Flag(_) => AnyPublisher::Flag(dds::publisher(&mut node, spec)?),
+            Role::Diagnostics => AnyPublisher::Diagnostics(dds::publisher(&mut node, spec)?),
+        };
+        publishers.insert(spec.topic.clone(), p);
+    }
+    // Give discovery a moment, as `ros2 bag play` does with its delay.
+    std::thread::sleep(Duration::from_millis(500));
+    let mut report = PlaybackReport::default();
+    let start = Instant::now();
+    let mut first_log: Option<u64> = None;
+    let mut failure = None;
+    recording.for_each_message(|m| {
+        if stop.load(Ordering::Relaxed) {
+            return false;
+        }
+        let Some(p) = publishers.get(&*m.topic) else {
+            report.skipped_inputs += 1;
+            return true;
+        };
+        let t0 = *first_log.get_or_insert(m.log_time_ns);
+        let due = start + Duration::from_secs_f64(m.log_time_ns.saturating_sub(t0) as f64 * 1e-9 / rate);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        match p.publish(&m.data) {
+            Ok(()) => report.published += 1,
+            Err(reason) => {
+                failure = Some(PlaybackError::Publish { topic: m.topic.to_string(), reason });
+                return false;
+            }
+        }
+        true
+    })?;
+    if let Some(f) = failure {
+        return Err(f);
+    }
+    report.wall_s = start.elapsed().as_secs_f64();
+    Ok(report)
+}

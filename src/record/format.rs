@@ -1,0 +1,65 @@
+//! What makes a file a freeplay recording (the metadata record's name and
+//! format tag), the CDR encoding of its payloads, and the recorder's errors.
+
+use std::path::PathBuf;
+
+use byteorder::LittleEndian;
+use serde::Serialize;
+use thiserror::Error;
+
+/// Name of the metadata record that makes a file a freeplay recording.
+pub const METADATA_NAME: &str = "freeplay";
+/// Format of the recording, bumped on an incompatible change of layout.
+pub const FORMAT: &str = "freeplay-recording/1";
+
+/// Errors of the recorder.
+#[derive(Debug, Error)]
+pub enum RecordError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: MCAP: {source}")]
+    Mcap { path: PathBuf, source: mcap::McapError },
+    #[error("encoding a message")]
+    Encode(#[from] cdr_encoding::Error),
+    #[error("no message definition of {0}")]
+    NoDefinition(&'static str),
+    #[error("recording configuration")]
+    Config(#[from] crate::config::ConfigError),
+    #[error("the recorder thread panicked")]
+    Panicked,
+}
+
+/// CDR with the 4-byte encapsulation header (little endian), as on the wire.
+pub fn encode<T: Serialize>(message: &T, out: &mut Vec<u8>) -> Result<(), RecordError> {
+    out.clear();
+    out.extend_from_slice(&[0, 1, 0, 0]);
+    Ok(cdr_encoding::to_writer::<_, LittleEndian, _>(&mut *out, message)?)
+}
+
+/// The inverse of [`encode`]: a little-endian CDR payload with its
+/// encapsulation header, or None if it is not one or does not decode.
+pub fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Option<T> {
+    if data.len() < 4 || data[..2] != [0, 1] {
+        return None;
+    }
+    cdr_encoding::from_bytes::<T, LittleEndian>(&data[4..]).ok().map(|(m, _)| m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msgs::{Airspeed, Header, Time};
+
+    #[test]
+    fn encode_and_decode_are_inverse_and_refuse_what_is_not_cdr_le() {
+        let m = Airspeed { header: Header { stamp: Time { sec: 3, nanosec: 7 }, frame_id: "air".into() }, true_airspeed_m_s: 41.5, air_density_kg_m3: 1.2 };
+        let mut bytes = Vec::new();
+        encode(&m, &mut bytes).unwrap();
+        assert_eq!(&bytes[..4], &[0, 1, 0, 0]);
+        assert_eq!(decode::<Airspeed>(&bytes), Some(m));
+        assert_eq!(decode::<Airspeed>(&bytes[..10]), None);
+        let mut big_endian = bytes.clone();
+        big_endian[1] = 0;
+        assert_eq!(decode::<Airspeed>(&big_endian), None);
+    }
+}

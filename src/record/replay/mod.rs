@@ -1,0 +1,13 @@
+//! Reading recordings back: [`reader`] (files, metadata, messages in
+//! order), [`summary`] (`replay --summary`), [`check`] (`replay --check`,
+//! sans-I/O, on the same step driver as the node) and [`fields`] (naming
+//! the first differing field).
+
+pub mod check;
+pub mod fields;
+pub mod reader;
+pub mod summary;
+
+pub use check::{check, check_messages, CheckReport, Checker, InvalidRecording, Mismatch};
+pub use reader::{read_part, Messages, PartFile, Read, RecordedMessage, Recording, ReplayError};
+pub use summary::{summarize, ChannelSummary, RecordingSummary};
