@@ -47,6 +47,10 @@
 //! The binary (`src/main.rs`, `src/cli/`) is the command line; it alone maps
 //! errors to exit codes.
 
+// `!(x > 0.0)` is how a NaN fails a validation: `x <= 0.0` would let it
+// through. Clippy's suggested partial_cmp form hides that; keep the negation.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod analysis;
 pub mod config;
 pub mod detect;

@@ -2,6 +2,9 @@
 //! into a process exit code: 0 success, 1 failure, 2 usage error (a malformed
 //! or out-of-range flag).
 
+// `!(x > 0.0)` is how a NaN flag value fails validation (see the library root).
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 mod cli;
 
 use clap::{Parser, Subcommand};

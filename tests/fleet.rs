@@ -2,7 +2,7 @@
 //! the divergence policy, configuration parsing.
 
 use freeplay::detect::FlutterState;
-use freeplay::node::Config;
+use freeplay::config::Config;
 use freeplay::surface::{Fleet, FleetSpec, InputError, Sample, SurfaceSpec};
 
 fn steps(fleet: &mut Fleet, range: std::ops::Range<u64>) -> Vec<Sample> {

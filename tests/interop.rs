@@ -14,6 +14,7 @@
 //!   recording that the Python `mcap` + `mcap-ros2-support` readers decode
 //!   message by message, equal to what Cyclone received, and that replays
 //!   bit for bit.
+//!
 //! Bounded in time; every process is ended by PID.
 
 use std::path::PathBuf;

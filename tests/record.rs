@@ -335,7 +335,7 @@ fn replay_publish_plays_the_recorded_states_over_dds() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // 15 s at 5× cannot take less than 3 s if the recorded spacing is kept
     // (the upper bound only catches a hang; this is not a timing benchmark).
-    assert!(wall >= 2.9 && wall < 30.0, "15 s at 5× took {wall:.1} s");
+    assert!((2.9..30.0).contains(&wall), "15 s at 5× took {wall:.1} s");
     let played = json(&out);
     assert!(played["published"].as_u64().unwrap() > 15_000);
     let deadline = Instant::now() + Duration::from_secs(30);

@@ -127,7 +127,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         let mut dy = y;
         for _ in 0..rhs_evals {
             section.derivative(black_box(&y), &mut dy);
-            y[1] = black_box(dy[4]) * 1e-300 + y[1];
+            y[1] += black_box(dy[4]) * 1e-300;
         }
         y
     });

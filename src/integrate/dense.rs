@@ -49,6 +49,7 @@ impl<const S: usize> DenseStep<S> {
         debug_assert!(self.full, "state_at on a step with structural dense output only");
         let mut x = self.x0;
         let c = [s, s * s, s * s * s, s * s * s * s, s * s * s * s * s];
+        #[allow(clippy::needless_range_loop)] // the index runs over several arrays of one length
         for k in 0..5 {
             x.axpy(self.h * c[k], &self.q[k], 1.0);
         }

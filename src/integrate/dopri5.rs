@@ -241,6 +241,7 @@ pub fn integrate_dopri5<const S: usize, Sys: OdeSystem<S>, Obs: Observer<S>>(
         let full = !smooth || obs.needs_inflow_states();
         let mut step = DenseStep { t0: t, h, s_end: 1.0, x0: *x, q: [SVector::zeros(); 5], full };
         let components = if full { S } else { STRUCTURAL_STATES };
+        #[allow(clippy::needless_range_loop)] // the index runs over several arrays of one length
         for j in 0..4 {
             let qj = &mut step.q[j];
             for s in 0..7 {

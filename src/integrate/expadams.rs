@@ -265,6 +265,7 @@ impl<const S: usize, const W: usize> Weights<S, W> {
         let corrector_nodes: Vec<f64> = (0..=K).map(|j| 1.0 - j as f64).collect();
         let mut beta = [[0.0; K]; 2];
         let mut phi = SMatrix::<f64, S, S>::zeros();
+        #[allow(clippy::needless_range_loop)] // the index runs over several arrays of one length
         for j in 0..K {
             let (v, e) = weight(&linear.a0, &linear.ell, h, &lagrange(&predictor_nodes, j));
             beta[0][j] = v[0];
@@ -712,6 +713,7 @@ mod tests {
             fn observe(&mut self, step: &DenseStep<13>) -> std::ops::ControlFlow<()> {
                 if let Some((t, end)) = self.last {
                     assert!((t - step.t0).abs() < 1e-9);
+                    #[allow(clippy::needless_range_loop)] // the index runs over several arrays of one length
                     for i in 0..4 {
                         self.worst_jump = self.worst_jump.max((end[i] - step.component_at(i, 0.0)).abs());
                     }

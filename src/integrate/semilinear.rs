@@ -93,6 +93,7 @@ impl<const S: usize> SemiLinearRk4<S> {
             e[j] = 1.0;
             let (stages, next) = affine_rk4(section, &e, [0.0; 4], h);
             self.r.set_column(j, &next);
+            #[allow(clippy::needless_range_loop)] // the index runs over several arrays of one length
             for i in 0..3 {
                 self.a[i][j] = stages[i][1];
             }
@@ -103,6 +104,7 @@ impl<const S: usize> SemiLinearRk4<S> {
             let (stages, next) = affine_rk4(section, &SVector::zeros(), m, h);
             self.c[k] = next;
             if k < 3 {
+                #[allow(clippy::needless_range_loop)] // the index runs over several arrays of one length
                 for i in 0..3 {
                     self.d[i][k] = stages[i][1];
                 }

@@ -38,7 +38,7 @@ fn factorial(n: usize) -> f64 {
 impl PetersInflow {
     /// Builds the matrices for N states, 1 ≤ N ≤ 16.
     pub fn new(states: usize) -> Result<Self> {
-        if states < 1 || states > MAX_INFLOW_STATES {
+        if !(1..=MAX_INFLOW_STATES).contains(&states) {
             return Err(Error::UnsupportedInflowStates { requested: states, max: MAX_INFLOW_STATES });
         }
         let n_total = states;

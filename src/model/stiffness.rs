@@ -23,9 +23,10 @@ use crate::error::{Error, Result};
 pub const GUARD_COUNT: usize = 3;
 
 /// A stiffness law as the user specifies it (angles in degrees).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum StiffnessLaw {
     /// M(x) = x.
+    #[default]
     Linear,
     /// M(x) = C₁x + C₃x³, x in radians (thesis eq. 3.55).
     Cubic { c1: f64, c3_per_rad2: f64 },
@@ -41,12 +42,6 @@ pub enum StiffnessLaw {
     Hysteresis { delta_deg: f64, offset_deg: f64, preload_deg: f64 },
     /// Least-squares cubic of the dead band δ over ±`range_deg` (thesis §4.7.2).
     BestFit { delta_deg: f64, range_deg: f64 },
-}
-
-impl Default for StiffnessLaw {
-    fn default() -> Self {
-        StiffnessLaw::Linear
-    }
 }
 
 /// The compiled law, in radians.

@@ -314,8 +314,11 @@ mod tests {
         for e in &events {
             router.route(e, &mut b);
         }
-        assert_eq!(a.outputs, b.outputs);
-        assert_eq!(a.samples, b.samples);
-        assert!(a.samples.iter().any(|s| s.airspeed_m_s == 45.0));
+        // Bit for bit (Debug prints every digit; `==` would fail on the NaN
+        // a frequency reads before any cycle).
+        let text = |c: &Collect| (format!("{:?}", c.outputs), format!("{:?}", c.samples));
+        assert!(text(&a) == text(&b), "the split halves differ from the pipeline");
+        assert_eq!(a.outputs.len(), b.outputs.len());
+        assert!(a.samples.iter().any(|s| (s.airspeed_m_s - 45.0).abs() < 1e-9), "the air data took effect");
     }
 }
