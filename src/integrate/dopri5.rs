@@ -21,7 +21,7 @@
 use nalgebra::SVector;
 
 use super::dense::{first_guard_crossing, DenseStep, Observer};
-use super::{is_bounded, keep_going, Integration, IntegrationStats, OdeSystem, Termination, Tolerances};
+use super::common::{is_bounded, keep_going, Integration, IntegrationStats, OdeSystem, Termination, Tolerances};
 use crate::error::{Error, Result};
 use crate::model::STRUCTURAL_STATES;
 

@@ -68,7 +68,7 @@ use nalgebra::{DMatrix, SMatrix, SVector};
 use super::dense::{DenseStep, Observer};
 use super::semilinear::SemiLinearRk4;
 use super::dopri5::Dopri5Options;
-use super::{is_bounded, keep_going, Integration, IntegrationStats, Termination, Tolerances};
+use super::common::{is_bounded, keep_going, Integration, IntegrationStats, Termination, Tolerances};
 use crate::error::{Error, Result};
 use crate::model::{Section, Stiffness, STRUCTURAL_STATES};
 

@@ -15,7 +15,7 @@
 use nalgebra::SVector;
 
 use super::dense::{first_guard_crossing, DenseStep, NoObserver, Observer};
-use super::{is_bounded, keep_going, Integration, IntegrationStats, OdeSystem, Termination};
+use super::common::{is_bounded, keep_going, Integration, IntegrationStats, OdeSystem, Termination};
 use crate::error::{Error, Result};
 
 /// Most switches handled inside one sub-step before the rest is taken as is.

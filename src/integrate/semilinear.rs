@@ -36,7 +36,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use super::rk4::substep_generic;
-use super::IntegrationStats;
+use super::common::IntegrationStats;
 use crate::model::Section;
 
 /// RK4 with `substeps` sub-steps of size h per call, for one section's
