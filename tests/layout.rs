@@ -6,7 +6,7 @@
 //!   or file-format crate.
 //! - The middle layer (`msgs`, `config`, `topics`, `step`) imports no
 //!   adapter and names no middleware.
-//! - Files stay small enough to read: `node/mod.rs` and
+//! - Files stay small enough to read: `node/*.rs` and
 //!   `record/replay/*.rs` at most 400 lines.
 //!
 //! An import is any `crate::…` or `super::…` path in code (comments and
@@ -252,7 +252,7 @@ fn the_cycle_finder_finds_cycles() {
 
 #[test]
 fn the_split_files_stay_small() {
-    let mut files = vec![src().join("node/mod.rs")];
+    let mut files: Vec<PathBuf> = std::fs::read_dir(src().join("node")).unwrap().flatten().map(|e| e.path()).collect();
     files.extend(std::fs::read_dir(src().join("record/replay")).unwrap().flatten().map(|e| e.path()));
     for f in files {
         let lines = std::fs::read_to_string(&f).unwrap().lines().count();

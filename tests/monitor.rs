@@ -70,8 +70,18 @@ fn snapshot_has_every_surface_with_its_state() {
     let cfg = config("snap", &["mon_snap_left", "mon_snap_right"]);
     let _node = Guard(node(&cfg, 30));
     let s = wait_for(&["mon_snap_left", "mon_snap_right"]);
-    std::thread::sleep(Duration::from_millis(500));
-    let later = wait_for(&["mon_snap_left", "mon_snap_right"]);
+    // Live: the steps move on. Counted, not timed: wait (bounded) until
+    // both surfaces are 300 steps further.
+    let step_of = |v: &serde_json::Value, name: &str| v["surfaces"].as_array().unwrap().iter().find(|x| x["name"] == name).and_then(|x| x["step"].as_u64()).unwrap_or(0);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let later = loop {
+        let later = wait_for(&["mon_snap_left", "mon_snap_right"]);
+        if ["mon_snap_left", "mon_snap_right"].iter().all(|n| step_of(&later, n) > step_of(&s, n) + 300) {
+            break later;
+        }
+        assert!(Instant::now() < deadline, "the steps did not move on: {s} then {later}");
+        std::thread::sleep(Duration::from_millis(200));
+    };
     for name in ["mon_snap_left", "mon_snap_right"] {
         let pick = |v: &serde_json::Value| v["surfaces"].as_array().unwrap().iter().find(|x| x["name"] == name).unwrap().clone();
         let (a, b) = (pick(&s), pick(&later));
@@ -104,17 +114,24 @@ fn a_second_node_with_the_same_surfaces_is_refused() {
 fn a_killed_node_leaves_nothing_in_the_way_of_the_next() {
     let cfg = config("kill", &["mon_kill"]);
     let mut first = Guard(node(&cfg, 30));
-    let before = wait_for(&["mon_kill"]);
+    wait_for(&["mon_kill"]);
     first.0.kill().unwrap(); // SIGKILL: no cleanup of its own
     first.0.wait().unwrap();
     let second = Guard(node(&cfg, 30));
-    let deadline = Instant::now() + Duration::from_secs(20);
+    // The first node is dead, so a step count that moves between two
+    // snapshots can only be the second node's: it started and publishes.
+    let step = |s: &serde_json::Value| s["surfaces"].as_array().unwrap().iter().find(|x| x["name"] == "mon_kill").and_then(|x| x["step"].as_u64());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut last = None;
     loop {
         let s = snapshot();
-        let fresh = s["surfaces"].as_array().unwrap().iter().any(|x| x["name"] == "mon_kill" && x["step"].as_u64().unwrap() < before["surfaces"][0]["step"].as_u64().unwrap_or(u64::MAX) + 100_000);
-        if fresh && names_in(&s).contains(&"mon_kill".to_string()) {
-            break;
+        let now = step(&s);
+        if let (Some(a), Some(b)) = (last, now) {
+            if b > a {
+                break;
+            }
         }
+        last = now.or(last);
         assert!(Instant::now() < deadline, "the restarted node did not publish: {s}");
         std::thread::sleep(Duration::from_millis(200));
     }

@@ -267,7 +267,21 @@ fn sigkill_loses_at_most_about_the_last_second() {
         .spawn()
         .unwrap();
     let mut node = Guard(node);
-    std::thread::sleep(Duration::from_secs(4));
+    // Count steps, not seconds: wait until the file, read as a crash would
+    // leave it, holds 3000 steps (a loaded machine may take longer).
+    let seen_steps = {
+        let deadline = Instant::now() + Duration::from_secs(120);
+        loop {
+            assert!(Instant::now() < deadline, "the node did not record 3000 steps in 120 s");
+            std::thread::sleep(Duration::from_millis(250));
+            let Some(file) = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|e| e == "mcap")) else { continue };
+            let out = freeplay(&["replay", "--summary", "--json", file.to_str().unwrap()]);
+            let steps = serde_json::from_slice::<serde_json::Value>(&out.stdout).ok().and_then(|s| s["steps"].as_u64()).unwrap_or(0);
+            if steps >= 3000 {
+                break steps;
+            }
+        }
+    };
     let killed_ns = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_nanos() as u64;
     node.0.kill().unwrap(); // SIGKILL
     node.0.wait().unwrap();
@@ -285,7 +299,7 @@ fn sigkill_loses_at_most_about_the_last_second() {
     assert!(status.success() && started.elapsed() < Duration::from_secs(60));
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
     let states = report["states"].as_array().unwrap();
-    assert!(states.len() > 2000, "recovered {} states", states.len());
+    assert!(states.len() as u64 >= seen_steps, "recovered {} states, {seen_steps} were readable before the kill", states.len());
     let last = states.iter().map(|s| s["publish_time"].as_u64().unwrap()).max().unwrap();
     let lost_s = (killed_ns - last) as f64 * 1e-9;
     assert!(lost_s < 1.5, "the last recovered state is {lost_s:.3} s before the kill");
@@ -315,7 +329,7 @@ fn replay_publish_plays_the_recorded_states_over_dds() {
     let report = dir.join("peer.json");
     let peer = Command::new(&py)
         .arg(root().join("tests/interop/cyclone_peer.py"))
-        .args(["--domain", &domain, "--listen", "9", "--out", report.to_str().unwrap()])
+        .args(["--domain", &domain, "--listen", "120", "--until-quiet", "3", "--out", report.to_str().unwrap()])
         .env("CYCLONEDDS_URI", loopback)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -338,7 +352,7 @@ fn replay_publish_plays_the_recorded_states_over_dds() {
     assert!((2.9..30.0).contains(&wall), "15 s at 5× took {wall:.1} s");
     let played = json(&out);
     assert!(played["published"].as_u64().unwrap() > 15_000);
-    let deadline = Instant::now() + Duration::from_secs(30);
+    let deadline = Instant::now() + Duration::from_secs(150);
     while peer.0.try_wait().unwrap().is_none() {
         assert!(Instant::now() < deadline, "the peer did not finish");
         std::thread::sleep(Duration::from_millis(50));

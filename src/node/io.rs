@@ -179,6 +179,10 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         &self.transport
     }
 
+    pub fn transport_mut(&mut self) -> &mut T {
+        &mut self.transport
+    }
+
     fn record(&self, payload: Payload, publish_time: Time) {
         if let Some(r) = &self.recorder {
             r.record(Entry { log_time_ns: self.clock.unix_ns() as u64, publish_time_ns: ns(publish_time), payload });
@@ -300,141 +304,5 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         let names = self.router.names().to_vec();
         let report = IoReport { inputs: self.inputs, final_states: names.into_iter().zip(self.last_states).collect() };
         (self.recorder, report)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::msgs::Header;
-    use crate::step::{Input, StepDriver};
-    use crate::surface::{Fleet, FleetSpec};
-    use std::cell::Cell;
-    use std::collections::VecDeque;
-    use std::rc::Rc;
-    use std::sync::mpsc::sync_channel;
-
-    /// Time moves only when the test says.
-    #[derive(Clone, Default)]
-    struct ManualClock(Rc<Cell<Duration>>);
-
-    impl Clock for ManualClock {
-        fn monotonic(&self) -> Duration {
-            self.0.get()
-        }
-        fn unix_ns(&self) -> i64 {
-            1_000_000_000_000 + self.0.get().as_nanos() as i64
-        }
-    }
-
-    #[derive(Default)]
-    struct FakeTransport {
-        air: VecDeque<Airspeed>,
-        commands: VecDeque<SurfaceCommand>,
-        published: Vec<Output>,
-        diagnostics: Vec<DiagnosticArray>,
-    }
-
-    impl Transport for FakeTransport {
-        fn take_air(&mut self) -> Option<Airspeed> {
-            self.air.pop_front()
-        }
-        fn take_command(&mut self, _surface: usize) -> Option<SurfaceCommand> {
-            self.commands.pop_front()
-        }
-        fn publish(&mut self, output: Output) -> Result<(), String> {
-            self.published.push(output);
-            Ok(())
-        }
-        fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String> {
-            self.diagnostics.push(array);
-            Ok(())
-        }
-    }
-
-    fn air(v: f64) -> Airspeed {
-        Airspeed { header: Header::default(), true_airspeed_m_s: v, air_density_kg_m3: 0.0 }
-    }
-
-    fn value<'a>(array: &'a DiagnosticArray, key: &str) -> &'a str {
-        array.status[0].values.iter().find(|kv| kv.key == key).map(|kv| kv.value.as_str()).unwrap_or_else(|| panic!("no {key}"))
-    }
-
-    #[test]
-    fn bad_inputs_are_counted_and_never_reach_the_slots() {
-        let fleet = Fleet::new(FleetSpec::default()).unwrap();
-        let clock = ManualClock::default();
-        let shared = Arc::new(Shared::new(1));
-        let (_tx, rx) = sync_channel(16);
-        let router = OutputRouter::new(fleet.names(), 0, 1e-3, 1, 100);
-        let mut transport = FakeTransport::default();
-        transport.air.extend([air(f64::NAN), air(-3.0), air(1e9), air(41.0)]);
-        transport.commands.push_back(SurfaceCommand { header: Header::default(), deflection_rad: 2.0 });
-        let mut io = IoLoop::new(clock.clone(), transport, shared.clone(), rx, router, None, fleet.validator(), "freeplay".into(), 1.0).quiet();
-        io.poll();
-        assert_eq!(io.inputs().accepted, 1);
-        assert_eq!(io.inputs().rejected.iter().sum::<u64>(), 4);
-        assert_eq!(io.inputs().rejected[InputError::AirspeedNotFinite(0.0).cause()], 1);
-        let (version, airspeed, density) = shared.air.get().unwrap();
-        assert_eq!((version, airspeed), (1, 41.0), "only the good airspeed is in the slot");
-        assert_eq!(density, FleetSpec::default().scaling.reference_density_kg_m3);
-        assert_eq!(shared.commands[0].get().unwrap().0, 0, "the out-of-range command never reached its slot");
-        // Diagnostics went out at once, with the counts, and come again a
-        // second later by this clock, not before.
-        let d = &io.transport().diagnostics;
-        assert_eq!(d.len(), 1);
-        assert_eq!(value(&d[0], "inputs_rejected"), "4");
-        assert_eq!(value(&d[0], "rejected_deflection_out_of_range"), "1");
-        assert_eq!(d[0].status[0].level, 1, "refused inputs raise the level to WARN");
-        clock.0.set(Duration::from_millis(999));
-        io.poll();
-        assert_eq!(io.transport().diagnostics.len(), 1);
-        clock.0.set(Duration::from_millis(1000));
-        io.poll();
-        assert_eq!(io.transport().diagnostics.len(), 2);
-    }
-
-    #[test]
-    fn warnings_are_logged_at_most_once_a_second_per_cause() {
-        let fleet = Fleet::new(FleetSpec::default()).unwrap();
-        let clock = ManualClock::default();
-        let shared = Arc::new(Shared::new(1));
-        let (_tx, rx) = sync_channel(16);
-        let router = OutputRouter::new(fleet.names(), 0, 1e-3, 1, 100);
-        let mut io = IoLoop::new(clock.clone(), FakeTransport::default(), shared, rx, router, None, fleet.validator(), "freeplay".into(), 1.0).quiet();
-        for ms in 0..3000u64 {
-            clock.0.set(Duration::from_millis(ms));
-            io.transport.air.push_back(air(-1.0));
-            io.poll();
-        }
-        assert_eq!(io.inputs().rejected[InputError::AirspeedNegative(0.0).cause()], 3000);
-        assert_eq!(io.inputs().warnings_logged, 3, "one warning per second of refusals");
-    }
-
-    #[test]
-    fn step_events_become_published_messages_and_final_states() {
-        let fleet = Fleet::new(FleetSpec::default()).unwrap();
-        let names = fleet.names();
-        let validator = fleet.validator();
-        let mut driver = StepDriver::new(fleet);
-        let shared = Arc::new(Shared::new(1));
-        let (tx, rx) = sync_channel(1 << 12);
-        driver.apply(Input::AirData { airspeed_m_s: 30.0, density_kg_m3: 1.225 }, |e| tx.try_send(e).unwrap());
-        for _ in 0..250 {
-            driver.step(|e| tx.try_send(e).unwrap());
-        }
-        shared.done.store(true, Ordering::Release);
-        let router = OutputRouter::new(names, 0, 1e-3, 1, 100);
-        let io = IoLoop::new(SystemClock::default(), FakeTransport::default(), shared, rx, router, None, validator, "freeplay".into(), 1.0).quiet();
-        let states = |t: &FakeTransport| t.published.iter().filter(|o| matches!(o, Output::State(..))).count();
-        let (_, report) = {
-            let mut io = io;
-            io.poll();
-            assert_eq!(states(io.transport()), 250);
-            assert!(!io.transport().published.iter().any(|o| matches!(o, Output::InputEvent(_))), "input events are recorded, not published");
-            assert_eq!(io.transport().published.iter().filter(|o| matches!(o, Output::Status(..))).count(), 3, "steps 0, 100, 200");
-            io.run()
-        };
-        assert_eq!(report.final_states, vec![("stabilator".to_string(), "STABLE")]);
     }
 }

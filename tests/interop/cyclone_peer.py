@@ -127,7 +127,9 @@ def main():
     p.add_argument("--surface", default="stabilator")
     p.add_argument("--settle", type=float, default=1.0, help="seconds to wait after the first state arrives")
     p.add_argument("--out", required=True, help="write the JSON report here")
-    p.add_argument("--listen", type=float, default=0.0, help="only listen for this many seconds (no inputs sent)")
+    p.add_argument("--listen", type=float, default=0.0, help="only listen, for at most this many seconds (no inputs sent)")
+    p.add_argument("--until-quiet", type=float, default=0.0,
+                   help="with --listen: stop once states have arrived and none came for this many seconds")
     args = p.parse_args()
 
     dp = DomainParticipant(args.domain)
@@ -192,7 +194,15 @@ def main():
 
     if args.listen:
         # Listen only (for `freeplay replay --publish`): no inputs sent.
-        wait(args.listen)
+        # With --until-quiet the end is decided by the stream, not a clock.
+        end = time.monotonic() + args.listen
+        last_count, last_change = 0, time.monotonic()
+        while time.monotonic() < end:
+            wait(0.1)
+            if len(states) != last_count:
+                last_count, last_change = len(states), time.monotonic()
+            elif args.until_quiet and states and time.monotonic() - last_change >= args.until_quiet:
+                break
         with open(args.out, "w") as f:
             json.dump({"states": states, "statuses": statuses, "flags": flags, "diagnostics": diagnostics, "sent": sent}, f)
         return
