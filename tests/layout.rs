@@ -184,10 +184,11 @@ fn find_cycle<N: Ord + Clone + std::fmt::Debug>(graph: &BTreeMap<N, BTreeSet<N>>
     None
 }
 
-fn graphs() -> (BTreeMap<String, BTreeSet<String>>, BTreeMap<String, BTreeSet<String>>, BTreeMap<String, BTreeSet<String>>) {
-    let mut files: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    let mut top: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    let mut crates: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+type Graph = BTreeMap<String, BTreeSet<String>>;
+
+/// (file graph, top-level module graph, crates named per top-level module).
+fn graphs() -> (Graph, Graph, Graph) {
+    let (mut files, mut top, mut crates) = (Graph::new(), Graph::new(), Graph::new());
     for file in library_files() {
         let here = module_of(&file);
         let (refs, names) = references(&file);
