@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """SciPy peer for `freeplay bench`: the thesis-length run of the cubic section
-in scipy.integrate.solve_ivp (RK45), written independently from MODEL.md in
+in scipy.integrate.solve_ivp (RK45), written independently from docs/model.md in
 the thesis' own λ coordinates (dense [A]^-1, no modal transform).
 
 Prints one JSON object: elapsed_s, steps, nfev, amplitude_rad.

@@ -3,7 +3,7 @@
 //! service `freeplay/<surface>/sample`, for `freeplay monitor` and other
 //! tools on the machine that runs the node (no DDS, no ROS needed).
 //!
-//! The real-time thread publishes here itself (a departure from DESIGN.md's
+//! The real-time thread publishes here itself (a departure from docs/design.md's
 //! "from the same bounded hand-off", recorded here and in the node): an
 //! iceoryx2 publish *is* a bounded, lock-free, non-blocking hand-off. The
 //! sample is written into a fixed shared-memory pool and a subscriber whose

@@ -12,7 +12,7 @@ pub const INPUT_EVENTS_TOPIC: &str = "/freeplay/input_events";
 /// The ROS 2 diagnostics topic.
 pub const DIAGNOSTICS_TOPIC: &str = "/diagnostics";
 
-/// The QoS a topic is offered with (DESIGN.md, ROS 2 interface).
+/// The QoS a topic is offered with (docs/design.md, ROS 2 interface).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Qos {
     /// Best effort, volatile, keep last 10 (inputs and state).

@@ -155,7 +155,7 @@ fn sweep_json_and_plot() {
 }
 
 /// `classify`: the thesis' evidence for one airspeed, in words, JSON and a
-/// plot. V = 2.0 on the cubic is the period-1 LCO of MODEL.md §8
+/// plot. V = 2.0 on the cubic is the period-1 LCO of docs/model.md §8
 /// (θ amplitude 0.1335); V = 1.0 is rest; exp-adams on a dead band is
 /// refused with exit code 2.
 #[test]

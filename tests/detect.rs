@@ -195,7 +195,7 @@ fn classified(law: &str, v: f64, duration: f64) -> freeplay::analysis::classify:
 
 #[test]
 fn classifier_reproduces_the_thesis_sequence_near_onset() {
-    // MODEL.md §8: period-1 LCO at 1.17, quasi-periodic at 1.18, period-2 at 1.19.
+    // docs/model.md §8: period-1 LCO at 1.17, quasi-periodic at 1.18, period-2 at 1.19.
     let c = classified("cubic:0.01,50", 1.17, 1e5);
     assert_eq!((c.class, c.period), (ResponseClass::Periodic, 1));
     let c = classified("cubic:0.01,50", 1.18, 1e5);

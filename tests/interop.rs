@@ -185,7 +185,7 @@ fn node_interoperates_with_cyclone_dds() {
     assert!(!report["statuses"].as_array().unwrap().is_empty(), "flutter status arrives");
     assert!(!report["flags"].as_array().unwrap().is_empty(), "the LCO flag arrives");
     let vf = report["statuses"][0]["vf"].as_f64().unwrap();
-    assert!((vf - 87.4).abs() < 1.0, "linear flutter airspeed {vf} m/s (MODEL.md §6: about 87)");
+    assert!((vf - 87.4).abs() < 1.0, "linear flutter airspeed {vf} m/s (docs/model.md §6: about 87)");
 
     // The recording, read by the independent Python reader (PyPI `mcap` +
     // `mcap-ros2-support`): SIGINT left a complete file with summary and

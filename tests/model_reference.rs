@@ -1,4 +1,4 @@
-//! The reference results of MODEL.md §8 and shared/reference/thesis.json
+//! The reference results of docs/model.md §8 and the thesis reference numbers
 //! (copied to tests/data/thesis.json), plus analytic and independent checks
 //! of the inflow model, the realisation and the integrators.
 
@@ -118,7 +118,7 @@ fn modal_basis_diagonalises_the_inflow_and_is_well_conditioned() {
 }
 
 /// The modal right-hand side is a similarity transform of the thesis one:
-/// same eigenvalues at every speed (MODEL.md §2's condition for using it).
+/// same eigenvalues at every speed (docs/model.md §2's condition for using it).
 #[test]
 fn modal_realisation_has_the_thesis_eigenvalues() {
     let params = SectionParams::default();
@@ -278,7 +278,7 @@ fn dead_band_switches_are_located_on_the_gap_edges() {
 
 #[test]
 fn dead_band_reference_behaviour() {
-    // MODEL.md §8, δ = 0.3°: rest at V = 1, period-1 LCO at 1.9, about ±20° at 2.75.
+    // docs/model.md §8, δ = 0.3°: rest at V = 1, period-1 LCO at 1.9, about ±20° at 2.75.
     let rest = simulate_dyn(&SimulationSpec::thesis(law("freeplay:0.3"), 1.0, 2e4)).unwrap();
     assert_eq!(rest.steady.pitch_peaks.len(), 1);
     assert!(rest.steady.amplitude < 1e-9);
@@ -356,7 +356,7 @@ fn invalid_parameters_are_refused_with_the_name() {
 #[test]
 fn flutter_speed_for_other_inflow_sizes_matches_extended_precision() {
     // V_f for N inflow states computed with mpmath at 60 digits, in thesis
-    // coordinates, from MODEL.md's equations (bisection on the largest real
+    // coordinates, from docs/model.md's equations (bisection on the largest real
     // part of the eigenvalues). Peters' model is not monotone in N; at N = 16
     // it is unstable below V = 2.5 even in exact arithmetic.
     let exact = [(9, 2.782969874329865, 1e-6), (10, 2.7961069461889565, 1e-6), (12, 2.817797350231558, 1e-5), (14, 2.646661655046046, 2e-4)];

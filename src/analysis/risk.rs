@@ -1,5 +1,5 @@
 //! Probability of flutter as free play grows between maintenance checks
-//! (thesis §4.9, MODEL.md §7).
+//! (thesis §4.9, docs/model.md §7).
 //!
 //! Cruise speed X is triangular on [0.7, 0.85]·V_D with mode 0.8·V_D, where
 //! V_D = V_f / 1.15. Free play after t flight hours is Y(t) = A·g(t) degrees,

@@ -1,4 +1,4 @@
-//! Peters finite-state induced flow (thesis eq. 3.31–3.35, MODEL.md §2), and a
+//! Peters finite-state induced flow (thesis eq. 3.31–3.35, docs/model.md §2), and a
 //! block-modal realisation of it that the fast right-hand side uses.
 //!
 //! Why a second realisation: in the λ states of the thesis, λ₀ = ½ Σ bₙ λₙ is a
@@ -7,7 +7,7 @@
 //! eigenvector basis of `[A]⁻¹` (real 2×2 blocks for its complex pairs, each
 //! mode scaled to unit input gain) the inflow dynamics are block diagonal and
 //! λ₀ is a short sum of terms of order one. It is the similarity transform
-//! MODEL.md §2 allows; `tests` check that it has the same eigenvalues.
+//! docs/model.md §2 allows; `tests` check that it has the same eigenvalues.
 
 use nalgebra::{Complex, DMatrix, DVector};
 

@@ -1,4 +1,4 @@
-//! The physics (MODEL.md): section constants, Peters inflow, stiffness laws
+//! The physics (docs/model.md): section constants, Peters inflow, stiffness laws
 //! and the assembled state space. Pure: no I/O, no clock, no allocation in
 //! the per-step path ([`Section::derivative`]).
 

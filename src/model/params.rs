@@ -1,6 +1,6 @@
 //! Section constants (non-dimensional, thesis Table 3.1) and the physical
 //! scaling that turns airspeed and density into reduced velocity and mass ratio
-//! (MODEL.md §5–6).
+//! (docs/model.md §5–6).
 
 use serde::{Deserialize, Serialize};
 
@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 pub const MAX_INFLOW_STATES: usize = 16;
 
 /// Non-dimensional constants of the typical section. The default is the
-/// thesis case (MODEL.md §5): a = −1/3, e = −1/10, σ = 2/5, r = 2/5, μ = 50, N = 9.
+/// thesis case (docs/model.md §5): a = −1/3, e = −1/10, σ = 2/5, r = 2/5, μ = 50, N = 9.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SectionParams {
@@ -120,7 +120,7 @@ impl SectionParams {
     }
 }
 
-/// Physical size of the section, for the live node (MODEL.md §6). The default
+/// Physical size of the section, for the live node (docs/model.md §6). The default
 /// is a sensible stabilator: b = 0.5 m, f_θ = 10 Hz, μ = 50 at sea-level density.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

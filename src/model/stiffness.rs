@@ -1,4 +1,4 @@
-//! Pitch stiffness laws M(x), x = θ − θ_c (MODEL.md §4, thesis §2.2.1).
+//! Pitch stiffness laws M(x), x = θ − θ_c (docs/model.md §4, thesis §2.2.1).
 //!
 //! Two types: [`StiffnessLaw`] is what a user writes (`freeplay:0.3`, angles
 //! in degrees, kept exactly as given so a recorded configuration rebuilds the
@@ -159,7 +159,7 @@ impl Stiffness {
     /// Slope used for the linear (eigenvalue) analysis: the slope at zero
     /// deflection for smooth laws, the slope outside the gap (1) for the
     /// free-play family, whose linear flutter speed is that of the linear
-    /// spring (MODEL.md §8: "above V_f the dead band system is linear
+    /// spring (docs/model.md §8: "above V_f the dead band system is linear
     /// outside the gap").
     pub fn linearisation_slope(&self) -> f64 {
         match *self {

@@ -1,4 +1,4 @@
-//! Assembly of x′ = A₀(V) x + ℓ(V) M(θ − θ_c) (MODEL.md §3).
+//! Assembly of x′ = A₀(V) x + ℓ(V) M(θ − θ_c) (docs/model.md §3).
 //!
 //! [`StructuralRows`] is the 2×2 algebra both realisations share: the
 //! structural equations solved for [h̄″, θ″]. [`LinearModel`] assembles the
@@ -239,7 +239,7 @@ impl<const S: usize> Section<S> {
         section
     }
 
-    /// Sets V and μ (μ follows density: MODEL.md §6). Allocation-free.
+    /// Sets V and μ (μ follows density: docs/model.md §6). Allocation-free.
     pub fn set_flight_condition(&mut self, reduced_velocity: f64, mu: f64) {
         self.reduced_velocity = reduced_velocity;
         self.params.mu = mu;

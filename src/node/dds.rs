@@ -77,7 +77,7 @@ pub fn node(ctx: &Context, name: &str, rosout: bool) -> Result<Node, DdsError> {
     ctx.new_node(node_name, NodeOptions::new().enable_rosout(rosout)).map_err(DdsError::Node)
 }
 
-/// The QoS profile of a table entry (DESIGN.md).
+/// The QoS profile of a table entry (docs/design.md).
 pub fn profile(qos: Qos) -> QosProfile {
     match qos {
         Qos::BestEffort => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(History::KeepLast { depth: 10 }),
