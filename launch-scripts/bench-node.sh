@@ -66,12 +66,12 @@ for i in range(n):
 PY
   rm -f "$tmp/cap.json"
   if ! $bin run --no-record --config "$tmp/cap.toml" --duration "$capacity_s" --summary-json "$tmp/cap.json" > /dev/null 2> "$tmp/cap.err"; then
-    rows="$rows| $n surfaces | did not start: $(tail -1 "$tmp/cap.err") (open-file limit $(ulimit -n)) |\n"
+    rows="$rows| $n | did not start: $(tail -1 "$tmp/cap.err") (open-file limit $(ulimit -n)) |\n"
     continue
   fi
   over=$(field "$tmp/cap.json" overruns); p99=$(field "$tmp/cap.json" period_p99_us); drops=$(field "$tmp/cap.json" queue_drops)
   busy=$(field "$tmp/cap.json" busy_p99_us); busy_max=$(field "$tmp/cap.json" busy_max_us)
-  rows="$rows| $n surfaces | work per step p99 $busy µs (max $busy_max µs); $over overruns, period p99 $p99 µs, $drops queue drops |\n"
+  rows="$rows| $n | work per step p99 $busy µs (max $busy_max µs); $over overruns, period p99 $p99 µs, $drops queue drops |\n"
   # Capacity: the work fits the step (p99 under half of it, leaving room for
   # the host); overruns are listed beside it, since this VM's stalls
   # (item 0) cause them whatever the load.
@@ -137,4 +137,8 @@ echo "| recorder overhead, 1 surface, ${record_s} s, median of 3 pairs: node CPU
 echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"
 echo "| local iceoryx2 path, $(field "$tmp/local.json" surfaces) surfaces at 1 kHz, 3 × ${local_s} s: real-time thread → monitor, one way | p50 $(field "$tmp/local.json" latency_p50_us) µs, p99 $(field "$tmp/local.json" latency_p99_us) µs (the median of three runs: $(field "$tmp/local.json" p99_runs) µs), max $(field "$tmp/local.json" latency_max_us) µs; $(python3 -c "import json; d=json.load(open('$tmp/local.json')); print(f\"{d['rate_per_surface_hz']:.0f} samples/s per surface, {d['lost_samples']} lost\")") | p99 ≤ 50 µs at 1 kHz × 100 surfaces |"
 echo
-printf "%b" "$rows" | sed 's/^/  /'
+echo "Capacity, each point:"
+echo
+echo "| surfaces | work per step, overruns, period, drops |"
+echo "|---|---|"
+printf "%b" "$rows"

@@ -24,11 +24,31 @@ tmux -V
 log "build"
 cargo build --release --all-targets
 
+log "clippy (warnings are errors)"
+cargo clippy --release --all-targets -- -D warnings
+
 log "cargo test"
+# The tests that start nodes (DDS, iceoryx2, real-time threads) run one at
+# a time: on a 2-core machine they would compete for the CPUs they measure.
+# Every other test runs in parallel.
+node_tests="interop record cli monitor"
+parallel=()
+for f in tests/*.rs; do
+  name=$(basename "$f" .rs)
+  case " $node_tests " in *" $name "*) ;; *) parallel+=(--test "$name") ;; esac
+done
+serial=()
+for name in $node_tests; do serial+=(--test "$name"); done
 out=$(mktemp)
 trap 'rm -f "$out"' EXIT
 set +e
-timeout 1800 cargo test --release --tests 2>&1 | tee "$out"
+{
+  timeout 1800 cargo test --release --lib --bins "${parallel[@]}" 2>&1
+  first=$?
+  timeout 1800 cargo test --release "${serial[@]}" -- --test-threads=1 2>&1
+  second=$?
+  exit $(( first != 0 ? first : second ))
+} | tee "$out"
 status=${PIPESTATUS[0]}
 set -e
 count() { awk -v what="$1" '/^test result:/ { for (i = 1; i < NF; i++) if ($(i + 1) ~ "^" what) n += $i } END { print n + 0 }' "$out"; }
