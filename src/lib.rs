@@ -25,6 +25,8 @@
 //! - [`surface`]: `Surface` and `Fleet`: model, RK4, detector and validated
 //!   inputs, one fixed step at a time.
 //! - [`stats`]: allocation-free histogram percentiles.
+//! - [`excitation`]: command excitations (steps, stick raps, chirps) as
+//!   functions of time, for the driver and the offline runs alike.
 //!
 //! **Between core and adapters**, plain data and pure logic:
 //! - [`msgs`]: Rust mirrors of the ROS 2 messages, with their `.msg` text.
@@ -55,6 +57,7 @@ pub mod analysis;
 pub mod config;
 pub mod detect;
 pub mod error;
+pub mod excitation;
 pub mod integrate;
 pub mod local;
 pub mod model;

@@ -276,3 +276,27 @@ fn spin_wait_runs_and_a_missing_rt_cpu_is_refused() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("rt_cpu = 4096"), "{}", String::from_utf8_lossy(&out.stderr));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn simulate_flies_command_excitations() {
+    // A rap on the dead band at rest (V = 0.95, below its LCO): the rap
+    // moves the section, the response dies out, and the run is rest.
+    let base = ["simulate", "--stiffness", "freeplay:0.3", "--speed", "0.95", "--theta0-deg", "0", "--duration", "2000", "--json"];
+    let quiet = json(&base);
+    assert_eq!(quiet["steady"]["amplitude"].as_f64().unwrap(), 0.0, "no excitation, no motion: {quiet}");
+    let rap = ["--command", "pulse:1:0.05:1"];
+    let rapped = json(&[&base[..], &rap].concat());
+    assert_eq!(rapped["classification"]["class"], "rest", "{rapped}");
+    // Over the whole run the rap shows: the pitch swung.
+    let whole = json(&[&base[..], &rap, &["--transient", "0", "--no-analysis"]].concat());
+    let swing = whole["steady"]["pitch_max"].as_f64().unwrap() - whole["steady"]["pitch_min"].as_f64().unwrap();
+    assert!(swing > 0.1f64.to_radians(), "the rap moved the section: {whole}");
+    // The rap reached the dynamics: the pitch left zero at τ ≈ 62.8.
+    let stepped = json(&["simulate", "--stiffness", "linear", "--speed", "1", "--theta0-deg", "0", "--duration", "3000", "--command", "step:1:1", "--json"]);
+    let theta = stepped["final_state"][1].as_f64().unwrap();
+    assert!(theta > 0.5f64.to_radians(), "a 1° command step moves the rest pitch: θ = {theta}");
+    // A malformed excitation is a usage error that names the syntax.
+    let out = freeplay(&["simulate", "--speed", "1", "--duration", "10", "--command", "pulse:1:0:1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("pulse:T_S:WIDTH_S:DEG"), "{}", String::from_utf8_lossy(&out.stderr));
+}

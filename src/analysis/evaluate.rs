@@ -9,6 +9,7 @@ use crate::analysis::classify::ResponseClass;
 use crate::analysis::history::{simulate, SimulationSpec};
 use crate::analysis::observe::{ExtremaObserver, FIXED_POINT_TOLERANCE};
 use crate::detect::FlutterState;
+use crate::excitation::{CommandSchedule, Excitation};
 use crate::error::{Error, Result};
 use crate::model::{best_fit_cubic, SectionParams, StiffnessLaw};
 use rayon::prelude::*;
@@ -19,6 +20,18 @@ pub struct Case {
     pub law: StiffnessLaw,
     pub speed: f64,
     pub sensor_noise_rad: f64,
+    /// Release pitch, degrees (the thesis' −3°; 0 for the rap cases, which
+    /// start at rest).
+    pub theta0_deg: f64,
+    /// Command excitations (seconds at the default physical scale).
+    pub commands: Vec<Excitation>,
+}
+
+/// The excitations of the rap cases: two stick raps (1° for 50 ms, as the
+/// demo's flight-test profile), and a 1° command step.
+pub fn rap_excitations() -> Vec<Vec<Excitation>> {
+    let parse = |list: &[&str]| list.iter().map(|e| e.parse().expect("valid")).collect::<Vec<Excitation>>();
+    vec![parse(&["pulse:1:0.05:1", "pulse:6:0.05:-1"]), parse(&["step:1:1"])]
 }
 
 /// The labelled set: the cubic C₁ = 0.01, C₃ = 50 over `cubic_speeds`,
@@ -41,10 +54,26 @@ pub fn labelled_set(cubic_speeds: &[f64]) -> Result<Vec<Case>> {
     for v in [1.0, 1.5, 1.9, 2.3, 2.75] {
         laws_speeds.push((dead_band, v));
     }
-    Ok([0.0, 1e-4]
-        .iter()
-        .flat_map(|&noise| laws_speeds.iter().map(move |&(law, speed)| Case { law, speed, sensor_noise_rad: noise }))
-        .collect())
+    // Raps at stable airspeeds, for each law: the cubic below its onset
+    // (1.13), best-fit cubics a quarter below theirs, dead bands below
+    // the LCO (which begins at V ≈ 1.26 whatever δ: the law is
+    // homogeneous), and the linear law below V_f.
+    let mut rap_laws: Vec<(StiffnessLaw, f64)> = vec![(cubic, 0.8), (cubic, 1.05), (StiffnessLaw::Linear, 2.0), (StiffnessLaw::Linear, 2.6)];
+    for delta in [0.1, 0.3, 1.0] {
+        rap_laws.push((StiffnessLaw::FreePlay { delta_deg: delta }, 0.95));
+        rap_laws.push((StiffnessLaw::FreePlay { delta_deg: delta }, 1.15));
+    }
+    for (law, speed) in laws_speeds.iter().filter(|(l, _)| matches!(l, StiffnessLaw::BestFit { delta_deg, .. } if [0.1, 0.5].contains(delta))).step_by(2) {
+        rap_laws.push((*law, *speed));
+    }
+    let mut cases = Vec::new();
+    for noise in [0.0, 1e-4] {
+        cases.extend(laws_speeds.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg: -3.0, commands: Vec::new() }));
+        for commands in rap_excitations() {
+            cases.extend(rap_laws.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg: 0.0, commands: commands.clone() }));
+        }
+    }
+    Ok(cases)
 }
 
 fn params_linear_flutter() -> f64 {
@@ -60,11 +89,15 @@ pub struct CaseResult {
     pub detector_state: FlutterState,
     pub detector_period: u32,
     pub agrees: bool,
-    /// On a case the classifier calls rest: the flag raised after the
-    /// transient (the run's first half) or still up at the end.
+    /// On a case the classifier calls rest: the flag rose at any time,
+    /// the transient after a release, a rap or a step included. From a
+    /// flight-test crew's side every such rise is a false alarm.
     pub false_alarm: bool,
-    /// On a case the classifier calls rest: the flag raised during the
-    /// transient only (the response was then oscillating; reported, not an error).
+    /// The former, narrower figure, for comparison: the flag raised after
+    /// the run's first half or still up at the end.
+    pub false_alarm_after_first_half: bool,
+    /// A false alarm that rose in the first half only (what the old figure
+    /// left out).
     pub transient_flag: bool,
     /// τ after which every extremum stays within 1 % of the amplitude (the
     /// detector's own steadiness tolerance) of a
@@ -86,8 +119,15 @@ pub struct EvalReport {
     /// chaotic, divergent; states STABLE, LCO, IRREGULAR, DIVERGENT.
     pub confusion: [[usize; 4]; 5],
     pub agreement: f64,
+    /// Rest cases whose flag rose at any time.
     pub false_alarms: usize,
+    /// The former figure: rest cases whose flag rose in the second half or
+    /// stayed up.
+    pub false_alarms_after_first_half: usize,
     pub transient_flags: usize,
+    /// Cases with command excitations (raps, steps), and their false alarms.
+    pub rap_cases: usize,
+    pub rap_false_alarms: usize,
     pub stable_cases: usize,
     pub latency_cycles_max: Option<f64>,
     pub latency_cycles_median: Option<f64>,
@@ -112,6 +152,8 @@ pub fn evaluate(cases: &[Case], duration_tau: f64, progress: &(dyn Fn() + Sync))
         .map(|case| {
             let mut spec = SimulationSpec::thesis(case.law, case.speed, duration_tau);
             spec.sensor_noise_rad = case.sensor_noise_rad;
+            spec.theta0_rad = case.theta0_deg.to_radians();
+            spec.commands = CommandSchedule::new(case.commands.clone());
             spec.noise_seed = 7;
             let mut all = ExtremaObserver::new(0.0);
             let report = simulate::<13, _>(&spec, &mut all)?;
@@ -122,8 +164,9 @@ pub fn evaluate(cases: &[Case], duration_tau: f64, progress: &(dyn Fn() + Sync))
                 && (class.class != ResponseClass::Periodic || detector.period as usize == class.period || detector.period == 1 && class.period == 0);
             let rest = class.class == ResponseClass::Rest;
             let raised_late = detector.flag || detector.flag_last_raised_tau.is_some_and(|t| t >= 0.5 * duration_tau);
-            let false_alarm = rest && raised_late;
-            let transient_flag = rest && !raised_late && detector.flag_first_raised_tau.is_some();
+            let false_alarm = rest && detector.flag_first_raised_tau.is_some();
+            let false_alarm_after_first_half = rest && raised_late;
+            let transient_flag = false_alarm && !raised_late;
             let (settled_tau, latency_cycles, lco_state_latency_cycles) = if class.class == ResponseClass::Periodic {
                 let steady = ExtremaObserver::distinct(
                     all.extrema.iter().filter(|e| e.0 >= report.steady.window_tau[0]).map(|e| e.1),
@@ -153,6 +196,7 @@ pub fn evaluate(cases: &[Case], duration_tau: f64, progress: &(dyn Fn() + Sync))
                 detector_period: detector.period,
                 agrees,
                 false_alarm,
+                false_alarm_after_first_half,
                 transient_flag,
                 settled_tau,
                 latency_cycles,
@@ -173,7 +217,10 @@ pub fn evaluate(cases: &[Case], duration_tau: f64, progress: &(dyn Fn() + Sync))
     Ok(EvalReport {
         duration_tau,
         false_alarms: results.iter().filter(|r| r.false_alarm).count(),
+        false_alarms_after_first_half: results.iter().filter(|r| r.false_alarm_after_first_half).count(),
         transient_flags: results.iter().filter(|r| r.transient_flag).count(),
+        rap_cases: results.iter().filter(|r| !r.case.commands.is_empty()).count(),
+        rap_false_alarms: results.iter().filter(|r| r.false_alarm && !r.case.commands.is_empty()).count(),
         stable_cases: results.iter().filter(|r| r.class == ResponseClass::Rest).count(),
         latency_cycles_max: latencies.last().copied(),
         latency_cycles_median: latencies.get(latencies.len() / 2).copied(),

@@ -10,6 +10,7 @@ use crate::analysis::classify::{classify, largest_lyapunov, Classification, Clas
 // needs nothing of this file); re-exported for the callers of history.
 pub use crate::analysis::observe::{DetectorObserver, DetectorSummary, ExtremaObserver, FIXED_POINT_TOLERANCE, RATE_NOISE_FLOOR};
 use crate::detect::DetectorConfig;
+use crate::excitation::CommandSchedule;
 use crate::error::{Error, Result};
 use crate::integrate::{
     integrate_dopri5, integrate_exp_adams, integrate_rk4, Dopri5Options, Integration, IntegrationStats, NoObserver, Observer,
@@ -72,6 +73,10 @@ pub struct SimulationSpec {
     /// run's second half after the last change.
     pub until_steady: bool,
     pub steady_hold_tau: f64,
+    /// Command excitations (steps, raps, chirps), in seconds at the scale
+    /// `tau_per_s` (ω_θ of the physical section: τ = ω_θ t).
+    pub commands: CommandSchedule,
+    pub tau_per_s: f64,
 }
 
 /// Detector sampling interval: 1 ms at the default section (ω_θ = 20π rad/s).
@@ -97,6 +102,8 @@ impl SimulationSpec {
             noise_seed: 1,
             until_steady: false,
             steady_hold_tau: 4000.0,
+            commands: CommandSchedule::default(),
+            tau_per_s: crate::model::PhysicalScaling::default().omega_theta_rad_s(),
         }
     }
 
@@ -121,6 +128,9 @@ impl SimulationSpec {
         }
         if !(self.detector_step_tau.is_finite() && self.detector_step_tau > 0.0) {
             return Err(Error::InvalidParameter { name: "detector_step_tau", value: self.detector_step_tau, reason: "must be positive" });
+        }
+        if !(self.tau_per_s.is_finite() && self.tau_per_s > 0.0) {
+            return Err(Error::InvalidParameter { name: "tau_per_s", value: self.tau_per_s, reason: "must be positive" });
         }
         let from = self.steady_from_tau();
         if !(from >= 0.0 && from < self.duration_tau) {
@@ -196,19 +206,44 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
         blowup_limit: spec.blowup_limit,
         ..Dopri5Options::new(Tolerances { rtol, atol })
     };
-    let integration: Integration = {
+    // The run in segments between command changes (a rap's edges, a
+    // chirp's samples): each starts with the command in force over it, and
+    // the observers see one continuous run.
+    let mut bounds = vec![0.0];
+    if !spec.commands.is_empty() {
+        let sample_s = spec.detector_step_tau / spec.tau_per_s;
+        bounds.extend(spec.commands.change_times_s(spec.duration_tau / spec.tau_per_s, sample_s).into_iter().map(|t| t * spec.tau_per_s));
+    }
+    bounds.push(spec.duration_tau);
+    let mut integration = Integration { tau: 0.0, termination: Termination::Reached, stats: Default::default() };
+    for w in bounds.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        if b <= a {
+            continue;
+        }
+        if !spec.commands.is_empty() {
+            // The middle of the segment: no rounding at an edge picks the
+            // neighbour's value.
+            section.set_command(spec.commands.deflection_rad(0.5 * (a + b) / spec.tau_per_s), &x);
+        }
         let mut analysers = (&mut classifier, &mut detector);
         let mut all = ((&mut extrema, &mut *extra), if spec.analyse { Some(&mut analysers) } else { None });
-        match spec.method {
-            Method::Dp45 { rtol, atol, max_step } => {
-                integrate_dopri5(&mut section, &mut x, 0.0, spec.duration_tau, &adaptive(rtol, atol, max_step), &mut all)?
-            }
-            Method::Rk4 { step } => integrate_rk4(&mut section, &mut x, 0.0, spec.duration_tau, step, spec.blowup_limit, &mut all)?,
-            Method::ExpAdams { rtol, atol, max_step } => {
-                integrate_exp_adams(&section, &mut x, 0.0, spec.duration_tau, &adaptive(rtol, atol, max_step), &mut all)?
-            }
+        let part = match spec.method {
+            Method::Dp45 { rtol, atol, max_step } => integrate_dopri5(&mut section, &mut x, a, b, &adaptive(rtol, atol, max_step), &mut all)?,
+            Method::Rk4 { step } => integrate_rk4(&mut section, &mut x, a, b, step, spec.blowup_limit, &mut all)?,
+            Method::ExpAdams { rtol, atol, max_step } => integrate_exp_adams(&section, &mut x, a, b, &adaptive(rtol, atol, max_step), &mut all)?,
+        };
+        let st = &mut integration.stats;
+        st.accepted_steps += part.stats.accepted_steps;
+        st.rejected_steps += part.stats.rejected_steps;
+        st.derivative_evaluations += part.stats.derivative_evaluations;
+        st.switches += part.stats.switches;
+        integration.tau = part.tau;
+        integration.termination = part.termination;
+        if part.termination != Termination::Reached {
+            break;
         }
-    };
+    }
     let tau_end = integration.tau;
     let from = if spec.until_steady { detector.last_change_tau.max(0.5 * tau_end) } else { spec.steady_from_tau() };
     let window: Vec<f64> = extrema.extrema.iter().filter(|e| e.0 >= from).map(|e| e.1).collect();

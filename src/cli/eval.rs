@@ -54,8 +54,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         return print_json(&serde_json::to_value(&report)?);
     }
     println!("Online detector vs offline classifier: {} cases (τ = {} each; half with 1e-4 rad sensor noise)", report.cases.len(), report.duration_tau);
-    println!("  agreement {:.1} %   false alarms on stable cases {} of {} (flags during the transient only: {})",
-        100.0 * report.agreement, report.false_alarms, report.stable_cases, report.transient_flags);
+    println!("  agreement {:.1} %   false alarms (any rise of the flag on a case that comes to rest) {} of {} stable cases",
+        100.0 * report.agreement, report.false_alarms, report.stable_cases);
+    println!("    of which on rap and step cases {} of {}; by the former figure (raised after the first half) {}",
+        report.rap_false_alarms, report.rap_cases, report.false_alarms_after_first_half);
     match (report.latency_cycles_median, report.latency_cycles_max) {
         (Some(m), Some(x)) => println!("  LCO flagged after settling: median {m:.1} cycles, worst {x:.1} (LCO state itself: median {:.1}, worst {:.1})",
             report.lco_state_latency_cycles_median.unwrap_or(f64::NAN), report.lco_state_latency_cycles_max.unwrap_or(f64::NAN)),
@@ -69,9 +71,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if !listed.is_empty() {
         println!("\n  {}:", if args.all { "cases" } else { "disagreements" });
         for r in listed {
-            println!("    {:<22} V = {:<6} noise {:<7} class {:?}({}) detector {}({}) changes {}{}",
-                r.case.law.to_string(), r.case.speed, r.case.sensor_noise_rad, r.class, r.period,
-                r.detector_state.name(), r.detector_period, r.state_changes, if r.false_alarm { "  FALSE ALARM" } else if r.transient_flag { "  (flag during transient)" } else { "" });
+            let commands: Vec<String> = r.case.commands.iter().map(|c| c.to_string()).collect();
+            println!("    {:<22} V = {:<6} noise {:<7} {:<28} class {:?}({}) detector {}({}) changes {}{}",
+                r.case.law.to_string(), r.case.speed, r.case.sensor_noise_rad, if commands.is_empty() { "release".to_string() } else { commands.join(",") },
+                r.class, r.period, r.detector_state.name(), r.detector_period, r.state_changes,
+                if r.false_alarm { "  FALSE ALARM" } else { "" });
         }
     }
     Ok(())

@@ -10,6 +10,7 @@ use clap::Args;
 
 use super::UsageError;
 use freeplay::config::{Config, NodeSettings};
+use freeplay::excitation::Excitation;
 use freeplay::msgs::{Airspeed, Header, SurfaceCommand, Time};
 use freeplay::node::dds;
 use freeplay::topics::{Role, TopicTable};
@@ -146,48 +147,14 @@ fn parse_profile(text: &str) -> Result<Vec<Segment>, UsageError> {
         .collect()
 }
 
-/// A command excitation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Excitation {
-    Step { at_s: f64, deflection_deg: f64 },
-    Pulse { at_s: f64, width_s: f64, deflection_deg: f64 },
-    Chirp { from_s: f64, to_s: f64, f0_hz: f64, f1_hz: f64, amplitude_deg: f64 },
-}
-
-impl Excitation {
-    fn parse(text: &str) -> Result<Self, UsageError> {
-        let fields: Vec<&str> = text.split(':').collect();
-        let n: Vec<f64> = fields[1..].iter().map(|f| f.parse::<f64>()).collect::<Result<_, _>>()
-            .map_err(|_| UsageError(format!("`{text}`: expected numbers")))?;
-        match (fields[0], n.as_slice()) {
-            ("step", [t, d]) => Ok(Excitation::Step { at_s: *t, deflection_deg: *d }),
-            ("pulse", [t, w, d]) => Ok(Excitation::Pulse { at_s: *t, width_s: *w, deflection_deg: *d }),
-            ("chirp", [t0, t1, f0, f1, a]) if t1 > t0 => Ok(Excitation::Chirp { from_s: *t0, to_s: *t1, f0_hz: *f0, f1_hz: *f1, amplitude_deg: *a }),
-            _ => Err(UsageError(format!("`{text}`: use step:T:DEG, pulse:T:WIDTH_S:DEG or chirp:T0:T1:F0_HZ:F1_HZ:AMP_DEG"))),
-        }
-    }
-    fn deflection_rad(&self, t: f64) -> f64 {
-        match *self {
-            Excitation::Step { at_s, deflection_deg } => if t >= at_s { deflection_deg.to_radians() } else { 0.0 },
-            Excitation::Pulse { at_s, width_s, deflection_deg } => if t >= at_s && t < at_s + width_s { deflection_deg.to_radians() } else { 0.0 },
-            Excitation::Chirp { from_s, to_s, f0_hz, f1_hz, amplitude_deg } => {
-                if t < from_s || t > to_s {
-                    return 0.0;
-                }
-                let u = t - from_s;
-                let k = (f1_hz - f0_hz) / (to_s - from_s);
-                amplitude_deg.to_radians() * (2.0 * std::f64::consts::PI * (f0_hz * u + 0.5 * k * u * u)).sin()
-            }
-        }
-    }
-}
-
 #[derive(Debug, Args)]
 pub struct DriveArgs {
     /// Airspeed profile: segments hold:U:SECONDS and ramp:FROM:TO:RATE (m/s, m/s²), comma separated.
     #[arg(long, default_value = "hold:30:5,ramp:30:100:1,hold:100:10")]
     pub profile: String,
-    /// Command excitations on --surface: step:T:DEG, pulse:T:WIDTH_S:DEG, chirp:T0:T1:F0:F1:AMP_DEG (repeatable).
+    /// Command excitations on --surface (repeatable, summed): step:T_S:DEG,
+    /// pulse:T_S:WIDTH_S:DEG (a stick rap) or chirp:T0_S:T1_S:F0_HZ:F1_HZ:AMP_DEG;
+    /// seconds from the start of the profile, degrees.
     #[arg(long = "command")]
     pub commands: Vec<String>,
     /// Surface the commands go to.
@@ -206,7 +173,7 @@ pub struct DriveArgs {
 
 pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     let profile = parse_profile(&args.profile)?;
-    let excitations: Vec<Excitation> = args.commands.iter().map(|c| Excitation::parse(c)).collect::<Result<_, _>>()?;
+    let excitations: Vec<Excitation> = args.commands.iter().map(|c| c.parse::<Excitation>()).collect::<Result<_, _>>().map_err(|e| UsageError(format!("--command {e}")))?;
     if !(args.rate > 0.0 && args.rate <= 10_000.0) {
         return Err(UsageError("--rate must be in (0, 10000]".into()).into());
     }

@@ -12,6 +12,7 @@ use serde_json::json;
 
 use super::{print_json, ModelArgs, UsageError};
 use freeplay::analysis::history::{simulate, Method, SimulationReport, SimulationSpec};
+use freeplay::excitation::{CommandSchedule, Excitation};
 use freeplay::integrate::{expadams, DenseStep, Observer, Tolerances};
 use freeplay::model::{best_fit_cubic, ModalBasis, PetersInflow, STRUCTURAL_STATES};
 
@@ -73,6 +74,14 @@ pub struct SimulateArgs {
     /// How long the verdict must hold for --until-steady, τ.
     #[arg(long, default_value_t = 4000.0)]
     pub steady_hold: f64,
+    /// Command excitations, as `freeplay drive` takes them (repeatable):
+    /// step:T_S:DEG, pulse:T_S:WIDTH_S:DEG (a stick rap) or
+    /// chirp:T0_S:T1_S:F0_HZ:F1_HZ:AMP_DEG. Times are seconds at the default
+    /// physical scale (ω_θ = 20π rad/s, so 1 s = 62.83 τ); angles degrees.
+    /// The run integrates piecewise between the command's changes (a chirp
+    /// is re-applied at the detector's 1 ms samples).
+    #[arg(long = "command", value_name = "EXCITATION")]
+    pub commands: Vec<String>,
     /// Skip the classifier and the detector.
     #[arg(long)]
     pub no_analysis: bool,
@@ -148,7 +157,14 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
             Method::ExpAdams { rtol: args.rtol.unwrap_or(t.rtol), atol: args.atol.unwrap_or(t.atol), max_step: args.max_step }
         }
     };
+    let commands = args
+        .commands
+        .iter()
+        .map(|c| c.parse::<Excitation>())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| UsageError(format!("--command {e}")))?;
     let spec = SimulationSpec {
+        commands: CommandSchedule::new(commands),
         params,
         law: args.model.stiffness,
         speed: args.speed,
