@@ -129,7 +129,7 @@ impl Excitation {
 }
 
 /// Several excitations, summed.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct CommandSchedule {
     pub excitations: Vec<Excitation>,
 }

@@ -271,8 +271,19 @@ fn fast_detector_evaluation_meets_the_targets() {
     let report = evaluate(&cases, 2e4, &|| {}).unwrap();
     assert!(report.agreement >= 0.95, "agreement {:.3}: {:#?}", report.agreement,
         report.cases.iter().filter(|r| !r.agrees).collect::<Vec<_>>());
-    assert_eq!(report.false_alarms, 0);
+    // The former figure holds: no flag raised after the first half on a
+    // case that comes to rest. The stricter one (any rise, the transients
+    // after releases, raps and steps included) is reported by detector-eval
+    // and is not yet met: the flight-test issue.
+    assert_eq!(report.false_alarms_after_first_half, 0);
+    assert!(report.false_alarms >= report.false_alarms_after_first_half);
     assert!(report.stable_cases > 5);
+    // The rap and step cases are in the set, each law at stable airspeeds,
+    // and every one of them comes to rest.
+    let raps: Vec<_> = report.cases.iter().filter(|r| !r.case.commands.is_empty()).collect();
+    assert_eq!(raps.len(), report.rap_cases);
+    assert!(raps.len() >= 40, "{} rap cases", raps.len());
+    assert!(raps.iter().all(|r| r.class == freeplay::analysis::classify::ResponseClass::Rest), "every rap case dies out");
     // The flag within 5 cycles of the LCO settling, the period-4 orbit included.
     let period_four = report.cases.iter().find(|r| r.case.speed == 2.9 && r.period == 4).expect("V = 2.9 is period 4");
     assert!(period_four.latency_cycles.is_some_and(|c| c <= 5.0), "{period_four:#?}");

@@ -63,7 +63,7 @@ pub fn labelled_set(cubic_speeds: &[f64]) -> Result<Vec<Case>> {
         rap_laws.push((StiffnessLaw::FreePlay { delta_deg: delta }, 0.95));
         rap_laws.push((StiffnessLaw::FreePlay { delta_deg: delta }, 1.15));
     }
-    for (law, speed) in laws_speeds.iter().filter(|(l, _)| matches!(l, StiffnessLaw::BestFit { delta_deg, .. } if [0.1, 0.5].contains(delta))).step_by(2) {
+    for (law, speed) in laws_speeds.iter().filter(|(l, _)| matches!(l, StiffnessLaw::BestFit { delta_deg, .. } if [0.1, 0.5].contains(delta_deg))).step_by(2) {
         rap_laws.push((*law, *speed));
     }
     let mut cases = Vec::new();

@@ -17,19 +17,12 @@
 //!    frequency comes from the mean of the last periods. Growth rate σ is the
 //!    least-squares slope of ln(amplitude) against time over up to 8 cycles.
 //!    The damping ratio is ζ = −σ/√(σ² + ω²).
-//! 3. **Candidate.** Below `noise_floor_rad` the candidate is STABLE. While
-//!    the flag is down, a measurable decay is STABLE too: the least-squares
-//!    slope of ln(amplitude) over the last `decay_window_cycles` cycles
-//!    below −`decay_min_per_cycle` and `decay_sigmas` standard errors below
-//!    zero (the response to a rap, a step or a release dying out, however
-//!    irregular or nearly periodic its cycles look meanwhile). With
+//! 3. **Candidate.** Below `noise_floor_rad` the candidate is STABLE. With
 //!    maxima and minima that repeat every n cycles (n ≤ `max_period`) over
 //!    two repetitions, and an amplitude that has drifted by less than 0.25 %
 //!    a cycle between cycles of the same phase at least
 //!    `steady_lever_cycles` apart, it is LCO(n).
-//!    Decaying monotonically over 3 cycles is STABLE while the flag is down;
-//!    a raised flag stays up through a decay until the oscillation has
-//!    stopped (below the noise floor, or the quiet time out). Growing monotonically
+//!    Decaying monotonically over 3 cycles is STABLE; growing monotonically
 //!    over `divergent_cycles` cycles, or any |θ| past `amplitude_limit_rad`,
 //!    is DIVERGENT. Anything else, once `irregular_cycles` cycles are in, is
 //!    IRREGULAR, unless the trend over the last (up to 8) cycles is decaying
@@ -139,17 +132,6 @@ pub struct DetectorConfig {
     /// stopped even before any period is known (2 s at 1 kHz). Also re-centres
     /// the trigger, e.g. when the motion settles away from its starting pitch.
     pub quiet_samples: u32,
-    /// Cycles over which the decay of a response is measured (the least
-    /// squares slope of ln(amplitude) per cycle, and its standard error).
-    pub decay_window_cycles: u32,
-    /// A decay at least this fast, per cycle (ln of the amplitude ratio), and
-    /// `decay_sigmas` standard errors from zero, is a measurable decay: the
-    /// response to a rap, a step or a release dying out. While the flag is
-    /// down, a measurable decay holds it down; a flag that is up stays up
-    /// through a decay until the oscillation has stopped (amplitude below
-    /// the noise floor, or no cycle for the quiet time).
-    pub decay_min_per_cycle: f64,
-    pub decay_sigmas: f64,
 }
 
 impl Default for DetectorConfig {
@@ -169,9 +151,6 @@ impl Default for DetectorConfig {
             quiet_periods: 3.0,
             quiet_time: 0.0,
             quiet_samples: 2000,
-            decay_window_cycles: 6,
-            decay_min_per_cycle: 0.001,
-            decay_sigmas: 2.0,
         }
     }
 }
@@ -452,24 +431,12 @@ impl Detector {
         };
 
         let irregular = self.config.irregular_cycles.max(3) as usize;
-        let flagged = self.status.state.flag();
         let (candidate, period) = if amplitude < self.config.noise_floor_rad {
-            (FlutterState::Stable, 0)
-        } else if !flagged && self.decaying_measurably(cycles) {
-            // The response to an excitation dying out: evidence of
-            // stability, whatever the cycles look like meanwhile.
             (FlutterState::Stable, 0)
         } else if let Some(n) = self.period_of_cycles(amplitude, cycles).filter(|&n| self.held_over_periods(n as usize, amplitude, cycles)) {
             (FlutterState::Lco, n)
         } else if growth_per_cycle < -steady_tolerance && monotone(3, false) {
-            // Decaying: STABLE if the flag is down; a raised flag stays
-            // raised (an LCO settling onto a smaller orbit, or dying out)
-            // until the oscillation has stopped.
-            if flagged {
-                (self.status.state, self.status.period)
-            } else {
-                (FlutterState::Stable, 0)
-            }
+            (FlutterState::Stable, 0)
         } else if growth_per_cycle > steady_tolerance && monotone(self.config.divergent_cycles as usize, true) {
             (FlutterState::Divergent, 0)
         } else if cycles >= irregular && growth_per_cycle < -4.0 * steady_tolerance {
@@ -489,40 +456,6 @@ impl Detector {
         // for the full `confirm_cycles`.
         let sharp = amplitude * self.config.periodicity_tolerance >= 0.5 * self.config.hysteresis_rad;
         self.consider(candidate, period, sharp);
-    }
-
-    /// Whether the amplitude of the last `decay_window_cycles` cycles falls
-    /// at a measurable rate: the least-squares slope of ln(amplitude) per
-    /// cycle below −`decay_min_per_cycle` and `decay_sigmas` standard errors
-    /// below zero. Sensor noise widens the error, so a noisy steady orbit is
-    /// not taken for a decay.
-    fn decaying_measurably(&self, cycles: usize) -> bool {
-        let n = cycles.min(self.config.decay_window_cycles as usize).min(RING);
-        if n < 3 {
-            return false;
-        }
-        // x = cycle index (0 = oldest of the window), y = ln amplitude.
-        let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
-        for k in 0..n {
-            let x = (n - 1 - k) as f64;
-            let y = self.cycle(k).amplitude().max(f64::MIN_POSITIVE).ln();
-            sx += x;
-            sy += y;
-            sxx += x * x;
-            sxy += x * y;
-        }
-        let m = n as f64;
-        let sxx_c = sxx - sx * sx / m;
-        let slope = (sxy - sx * sy / m) / sxx_c;
-        let intercept = (sy - slope * sx) / m;
-        let mut ssr = 0.0;
-        for k in 0..n {
-            let x = (n - 1 - k) as f64;
-            let r = self.cycle(k).amplitude().max(f64::MIN_POSITIVE).ln() - (intercept + slope * x);
-            ssr += r * r;
-        }
-        let se = if n > 2 { (ssr / (m - 2.0) / sxx_c).sqrt() } else { f64::INFINITY };
-        slope < -self.config.decay_min_per_cycle && slope < -self.config.decay_sigmas * se
     }
 
     /// The smallest n ≤ max_period such that the cycle maxima and minima
