@@ -65,6 +65,9 @@ pub struct LocalSample {
     pub damping_ratio: f64,
     pub linear_flutter_airspeed_m_s: f64,
     pub flutter_margin: f64,
+    /// NaN while unknown (as the status message).
+    pub measured_flutter_airspeed_m_s: f64,
+    pub measured_flutter_margin: f64,
     pub resets: u64,
     pub period: u32,
     /// `FlutterStatus` state: 0 STABLE, 1 LCO, 2 IRREGULAR, 3 DIVERGENT.
@@ -102,6 +105,8 @@ impl LocalSample {
             damping_ratio: s.damping_ratio,
             linear_flutter_airspeed_m_s: finite_or_zero(sample.linear_flutter_airspeed_m_s),
             flutter_margin: finite_or_zero(sample.flutter_margin),
+            measured_flutter_airspeed_m_s: sample.measured_flutter_airspeed_m_s,
+            measured_flutter_margin: sample.measured_flutter_margin,
             resets: sample.resets,
             period: s.period,
             state: s.state as u8,

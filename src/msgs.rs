@@ -80,6 +80,8 @@ pub struct FlutterStatus {
     pub damping_ratio: f64,
     pub linear_flutter_airspeed_m_s: f64,
     pub flutter_margin: f64,
+    pub measured_flutter_airspeed_m_s: f64,
+    pub measured_flutter_margin: f64,
 }
 
 /// `freeplay_msgs/InputEvent` (recorded only).

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::model::{flutter_speed, FlutterSearch};
-use crate::detect::{Detector, DetectorConfig, FlutterState, Status};
+use crate::detect::{DampingTrend, Detector, DetectorConfig, FlutterState, Status};
 use crate::error::{Error, Result};
 use crate::integrate::SemiLinearRk4;
 use crate::model::{ModalBasis, PetersInflow, PhysicalScaling, Section, SectionParams, State, Stiffness, StiffnessLaw};
@@ -152,6 +152,11 @@ pub struct Sample {
     pub status: Status,
     pub linear_flutter_airspeed_m_s: f64,
     pub flutter_margin: f64,
+    /// Data-based: where the damping trend of the decays measured across
+    /// the airspeeds flown reaches zero (NaN until known), and
+    /// 1 − airspeed / that airspeed.
+    pub measured_flutter_airspeed_m_s: f64,
+    pub measured_flutter_margin: f64,
     pub resets: u64,
 }
 
@@ -199,6 +204,7 @@ pub struct Surface {
     x0: State<NODE_STATE_SIZE>,
     step_s: f64,
     detector: Detector,
+    trend: DampingTrend,
     scaling: PhysicalScaling,
     mu_ref: f64,
     airspeed_m_s: f64,
@@ -226,6 +232,7 @@ impl Surface {
             x0,
             step_s,
             detector: Detector::new(spec.detector),
+            trend: DampingTrend::default(),
             scaling: fleet.scaling,
             mu_ref: fleet.section.mu,
             airspeed_m_s: fleet.initial_airspeed_m_s,
@@ -268,6 +275,8 @@ impl Surface {
             status.period = 0;
         }
         let v_f = self.flutter.at(self.section.params().mu);
+        self.trend.observe(self.airspeed_m_s, &status);
+        let measured_v_f = self.trend.predicted_flutter_airspeed_m_s();
         let sample = Sample {
             surface: self.index,
             step: k,
@@ -284,6 +293,8 @@ impl Surface {
             status,
             linear_flutter_airspeed_m_s: v_f,
             flutter_margin: if v_f.is_finite() { 1.0 - self.airspeed_m_s / v_f } else { 1.0 },
+            measured_flutter_airspeed_m_s: measured_v_f,
+            measured_flutter_margin: 1.0 - self.airspeed_m_s / measured_v_f,
             resets: self.resets,
         };
         stepper.advance(&mut self.section, &mut self.x);

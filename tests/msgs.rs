@@ -116,6 +116,8 @@ fn every_message_matches_its_msg_file() {
             damping_ratio: 0.01,
             linear_flutter_airspeed_m_s: 87.4,
             flutter_margin: 0.25,
+            measured_flutter_airspeed_m_s: 61.5,
+            measured_flutter_margin: 0.2,
         },
     );
     check(

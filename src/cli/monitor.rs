@@ -98,6 +98,9 @@ fn snapshot_json(views: &[View]) -> serde_json::Value {
             "frequency_hz": finite(s.frequency_hz),
             "flutter_margin": s.flutter_margin,
             "linear_flutter_airspeed_m_s": s.linear_flutter_airspeed_m_s,
+            "damping_ratio": finite(s.damping_ratio),
+            "measured_flutter_airspeed_m_s": finite(s.measured_flutter_airspeed_m_s),
+            "measured_flutter_margin": finite(s.measured_flutter_margin),
         }))).collect::<Vec<_>>()
     })
 }
@@ -149,9 +152,10 @@ fn once(args: &MonitorArgs) -> anyhow::Result<()> {
     for v in &views {
         if let Some(s) = v.last {
             println!(
-                "{:<14} {:<9} flag {:<4} step {:>9}  pitch {:+8.3}°  plunge {:+8.2} mm  airspeed {:6.2} m/s  V {:.3}  amplitude {:.3}°  frequency {:.2} Hz  margin {:+.3}",
+                "{:<14} {:<9} flag {:<4} step {:>9}  pitch {:+8.3}°  plunge {:+8.2} mm  airspeed {:6.2} m/s  V {:.3}  amplitude {:.3}°  frequency {:.2} Hz  damping {}  margin {:+.3}  measured margin {}",
                 v.name, s.state_name(), if s.flag != 0 { "UP" } else { "down" }, s.step, s.pitch_rad.to_degrees(), s.plunge_m * 1e3,
-                s.true_airspeed_m_s, s.reduced_velocity, s.amplitude_rad.to_degrees(), if s.frequency_hz.is_finite() { s.frequency_hz } else { 0.0 }, s.flutter_margin
+                s.true_airspeed_m_s, s.reduced_velocity, s.amplitude_rad.to_degrees(), if s.frequency_hz.is_finite() { s.frequency_hz } else { 0.0 },
+                or_dash(s.damping_ratio, false), s.flutter_margin, or_dash(s.measured_flutter_margin, true)
             );
         }
     }
@@ -310,7 +314,7 @@ fn draw(frame: &mut ratatui::Frame, views: &[View], notices: &VecDeque<String>, 
     ]);
     frame.render_widget(Paragraph::new(title), rows[0]);
 
-    let header = Row::new(["surface", "state", "flag", "amplitude °", "freq Hz", "airspeed m/s", "V", "margin", "step", "rate/s"]).style(Style::default().add_modifier(Modifier::BOLD));
+    let header = Row::new(["surface", "state", "flag", "amplitude °", "freq Hz", "damping ζ", "airspeed m/s", "V", "margin", "measured", "step", "rate/s"]).style(Style::default().add_modifier(Modifier::BOLD));
     let body: Vec<Row> = views
         .iter()
         .map(|v| match v.last {
@@ -323,9 +327,11 @@ fn draw(frame: &mut ratatui::Frame, views: &[View], notices: &VecDeque<String>, 
                 Span::styled(if s.flag != 0 { "UP" } else { "down" }, Style::default().fg(if s.flag != 0 { Color::Red } else { Color::Green })),
                 Span::raw(format!("{:.3}", s.amplitude_rad.to_degrees())),
                 Span::raw(if s.frequency_hz.is_finite() { format!("{:.2}", s.frequency_hz) } else { "–".into() }),
+                Span::raw(or_dash(s.damping_ratio, false)),
                 Span::raw(format!("{:.2}", s.true_airspeed_m_s)),
                 Span::raw(format!("{:.3}", s.reduced_velocity)),
                 Span::styled(format!("{:+.3}", s.flutter_margin), Style::default().fg(if s.flutter_margin < 0.0 { Color::Red } else { Color::Reset })),
+                Span::styled(or_dash(s.measured_flutter_margin, true), Style::default().fg(if s.measured_flutter_margin < 0.1 { Color::Red } else { Color::Reset })),
                 Span::raw(s.step.to_string()),
                 Span::raw(format!("{:.0}", v.rate_hz)),
             ]),
@@ -338,9 +344,11 @@ fn draw(frame: &mut ratatui::Frame, views: &[View], notices: &VecDeque<String>, 
         Constraint::Length(5),
         Constraint::Length(12),
         Constraint::Length(8),
+        Constraint::Length(10),
         Constraint::Length(13),
         Constraint::Length(7),
         Constraint::Length(8),
+        Constraint::Length(9),
         Constraint::Length(10),
         Constraint::Length(7),
     ];
@@ -372,4 +380,13 @@ fn draw(frame: &mut ratatui::Frame, views: &[View], notices: &VecDeque<String>, 
     }
     let lines: Vec<Line> = notices.iter().map(|n| Line::raw(n.clone())).collect();
     frame.render_widget(Paragraph::new(lines).block(Block::default().borders(Borders::ALL).title(" notices ")), rows[3]);
+}
+
+/// A value for display, or "–" while it is unknown (NaN).
+fn or_dash(value: f64, signed: bool) -> String {
+    match (value.is_finite(), signed) {
+        (false, _) => "–".into(),
+        (true, true) => format!("{value:+.3}"),
+        (true, false) => format!("{value:.3}"),
+    }
 }

@@ -44,6 +44,9 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod trend;
+pub use trend::DampingTrend;
+
 /// What the detector says about the response.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
@@ -132,6 +135,25 @@ pub struct DetectorConfig {
     /// stopped even before any period is known (2 s at 1 kHz). Also re-centres
     /// the trigger, e.g. when the motion settles away from its starting pitch.
     pub quiet_samples: u32,
+    /// Cycles over which the decay of a response is measured: the
+    /// least-squares slope of ln(amplitude) per cycle and its standard error.
+    pub decay_window_cycles: u32,
+    /// A decay at least this fast per cycle (ln of the amplitude ratio),
+    /// and `decay_sigmas` standard errors below zero, is measurable: the
+    /// response to a rap, a step or a release dying out. While the flag is
+    /// down such a decay holds it down, however periodic or irregular the
+    /// cycles look meanwhile.
+    pub decay_min_per_cycle: f64,
+    pub decay_sigmas: f64,
+    /// The steady-amplitude tolerance of an LCO is widened to this many
+    /// times the amplitude's rms jitter about its trend.
+    pub jitter_sigmas: f64,
+    /// An LCO's amplitude trend over the decay window must be flat within
+    /// this much per cycle at `decay_sigmas` standard errors.
+    pub steady_bound_per_cycle: f64,
+    /// Cycles an IRREGULAR candidate must hold out of STABLE while its
+    /// envelope is lower than 8 cycles before (otherwise `confirm_cycles`).
+    pub irregular_confirm_cycles: u32,
 }
 
 impl Default for DetectorConfig {
@@ -151,6 +173,12 @@ impl Default for DetectorConfig {
             quiet_periods: 3.0,
             quiet_time: 0.0,
             quiet_samples: 2000,
+            decay_window_cycles: 6,
+            decay_min_per_cycle: 0.0025,
+            decay_sigmas: 2.0,
+            jitter_sigmas: 3.0,
+            steady_bound_per_cycle: 0.03,
+            irregular_confirm_cycles: 8,
         }
     }
 }
@@ -170,6 +198,8 @@ pub struct Status {
     pub growth_rate: f64,
     /// ζ = −σ/√(σ² + ω²); NaN if unknown.
     pub damping_ratio: f64,
+    /// Cycles closed since the start (or the last reset).
+    pub cycles: u64,
 }
 
 impl Default for Status {
@@ -182,6 +212,7 @@ impl Default for Status {
             period: 0,
             growth_rate: f64::NAN,
             damping_ratio: f64::NAN,
+            cycles: 0,
         }
     }
 }
@@ -355,6 +386,7 @@ impl Detector {
                 let cycle = Cycle { t_start: self.cycle_start_t, period: t - self.cycle_start_t, max: self.cycle_max, min: self.cycle_min };
                 self.ring[self.count % RING] = cycle;
                 self.count += 1;
+                self.status.cycles += 1;
                 self.center = 0.5 * (cycle.max + cycle.min);
                 self.evaluate();
             }
@@ -372,17 +404,31 @@ impl Detector {
         let quiet_limit = self.quiet_limit;
         let quiet = (quiet_limit > 0.0 && t - self.cycle_start_t > quiet_limit) || self.samples_in_cycle > self.config.quiet_samples;
         if quiet {
+            // A raised flag is not dropped by a pause in the crossings while
+            // the motion still spans more than the noise band (an orbit whose
+            // mean moved, a long period-n loop): the trigger re-centres and
+            // the verdict stands. Otherwise the oscillation has stopped: the
+            // cycles so far describe a response that is over, so they are
+            // forgotten (a second rap starts its own evidence).
+            let moving = self.cycle_max - self.cycle_min > 2.0 * self.config.noise_floor_rad;
             self.samples_in_cycle = 0;
-            self.center = pitch_rad;
             self.above = false;
             self.cycle_open = false;
             self.cycle_start_t = t;
+            if self.status.flag && moving {
+                self.center = 0.5 * (self.cycle_max + self.cycle_min);
+            } else {
+                self.center = pitch_rad;
+                self.count = 0;
+                self.last_cycle_samples = 0;
+                self.status.amplitude_rad = 0.0;
+                self.status.growth_rate = f64::NAN;
+                self.status.damping_ratio = f64::NAN;
+                self.consider(FlutterState::Stable, 0, false);
+            }
             self.cycle_max = pitch_rad;
             self.cycle_min = pitch_rad;
-            self.status.amplitude_rad = 0.0;
-            self.status.growth_rate = f64::NAN;
-            self.status.damping_ratio = f64::NAN;
-            self.consider(FlutterState::Stable, 0, false);
+            self.reset_span(pitch_rad);
         }
         &self.status
     }
@@ -431,15 +477,29 @@ impl Detector {
         };
 
         let irregular = self.config.irregular_cycles.max(3) as usize;
+        let flagged = self.status.state.flag();
+        let window = self.config.decay_window_cycles as usize;
         let (candidate, period) = if amplitude < self.config.noise_floor_rad {
+            (FlutterState::Stable, 0)
+        } else if !flagged && self.decaying_measurably(cycles, window, true) {
+            // The response to an excitation dying out is evidence of
+            // stability, whatever its cycles look like meanwhile.
             (FlutterState::Stable, 0)
         } else if let Some(n) = self.period_of_cycles(amplitude, cycles).filter(|&n| self.held_over_periods(n as usize, amplitude, cycles)) {
             (FlutterState::Lco, n)
         } else if growth_per_cycle < -steady_tolerance && monotone(3, false) {
-            (FlutterState::Stable, 0)
+            // Decaying: STABLE while the flag is down. A raised flag stays up
+            // (an LCO settling onto a smaller orbit, chaos shrinking for a
+            // while) until the oscillation has stopped: below the noise
+            // floor, or no cycle for the quiet time.
+            if flagged {
+                (self.status.state, self.status.period)
+            } else {
+                (FlutterState::Stable, 0)
+            }
         } else if growth_per_cycle > steady_tolerance && monotone(self.config.divergent_cycles as usize, true) {
             (FlutterState::Divergent, 0)
-        } else if cycles >= irregular && growth_per_cycle < -4.0 * steady_tolerance {
+        } else if cycles >= irregular && (growth_per_cycle < -4.0 * steady_tolerance || self.decaying_measurably(cycles, 2 * window, false) || self.envelope_decaying(cycles)) {
             // Decaying on the 8-cycle trend, though not monotonically (a
             // transient with beating modes, a dead band's stick-slip): no
             // new verdict either way until the trend says more.
@@ -455,7 +515,91 @@ impl Detector {
         // for `lco_confirm_cycles`; a small orbit near the floor must hold
         // for the full `confirm_cycles`.
         let sharp = amplitude * self.config.periodicity_tolerance >= 0.5 * self.config.hysteresis_rad;
+
         self.consider(candidate, period, sharp);
+    }
+
+    /// The least-squares line of ln(amplitude) against the cycle index over
+    /// the newest `n` cycles: slope per cycle, its standard error, and the
+    /// rms residual (the amplitude's jitter about its trend).
+    fn ln_amplitude_fit(&self, n: usize) -> (f64, f64, f64) {
+        // x = cycle index (0 = oldest of the window), y = ln amplitude.
+        let point = |k: usize| ((n - 1 - k) as f64, self.cycle(k).amplitude().max(f64::MIN_POSITIVE).ln());
+        let m = n as f64;
+        let (sx, sy) = (0..n).map(point).fold((0.0, 0.0), |(a, b), (x, y)| (a + x, b + y));
+        let (mx, my) = (sx / m, sy / m);
+        let (sxx, sxy) = (0..n).map(point).fold((0.0, 0.0), |(a, b), (x, y)| (a + (x - mx) * (x - mx), b + (x - mx) * (y - my)));
+        let slope = sxy / sxx;
+        let ssr: f64 = (0..n).map(point).map(|(x, y)| (y - my - slope * (x - mx)).powi(2)).sum();
+        let se = if n > 2 { (ssr / (m - 2.0) / sxx).sqrt() } else { f64::INFINITY };
+        (slope, se, (ssr / m).sqrt())
+    }
+
+    /// Whether the amplitude of the last `decay_window_cycles` cycles falls
+    /// at a measurable rate: the least-squares slope of ln(amplitude) per
+    /// cycle below −`decay_min_per_cycle` and `decay_sigmas` standard errors
+    /// below zero, with the newest three cycles falling too (a decay onto
+    /// an orbit has stopped once they no longer do). Sensor noise widens the
+    /// error, so a noisy steady orbit is not taken for a decay.
+    fn decaying_measurably(&self, cycles: usize, window: usize, still_falling: bool) -> bool {
+        let n = cycles.min(window).min(RING);
+        if n < 3 {
+            return false;
+        }
+        let fit = |n: usize| self.ln_amplitude_fit(n);
+        let min = self.config.decay_min_per_cycle;
+        let (slope, se, _) = fit(n);
+        slope < -min && slope < -self.config.decay_sigmas * se && (!still_falling || (fit(3).0 < -min.max(self.config.decay_sigmas * se) && !self.settling_onto_orbit()))
+    }
+
+    /// Whether the newest three amplitudes close in on a non-zero orbit,
+    /// with less than `periodicity_tolerance` of the amplitude left to go:
+    /// Aitken's Δ² extrapolation of a geometric approach. A decay to rest
+    /// extrapolates to zero; one onto an LCO, to the orbit's amplitude.
+    fn settling_onto_orbit(&self) -> bool {
+        if self.count.min(RING) < 4 {
+            return false;
+        }
+        let amplitude = |k: usize| self.cycle(k).amplitude();
+        // Aitken's limit of the three amplitudes from `back` on (newest last).
+        let limit = |back: usize| {
+            let (a, b, c) = (amplitude(back + 2), amplitude(back + 1), amplitude(back));
+            let (d1, d2) = (b - a, c - b);
+            let dd = d2 - d1;
+            (d2 < 0.0 && dd > 0.0).then(|| c - d2 * d2 / dd)
+        };
+        let c = amplitude(0);
+        let tolerance = self.config.periodicity_tolerance * c;
+        // Two overlapping extrapolations must agree: noise makes them scatter.
+        match (limit(0), limit(1)) {
+            (Some(now), Some(before)) => now > self.config.noise_floor_rad && c - now <= tolerance && (now - before).abs() <= tolerance,
+            _ => false,
+        }
+    }
+
+    /// Whether the envelope (the largest amplitude of 4 cycles) has fallen
+    /// over the last 8 cycles by more than `decay_min_per_cycle` a cycle:
+    /// a slow decay whose cycles beat or split, which neither the
+    /// monotone test nor the least-squares trend can see.
+    fn envelope_decaying(&self, cycles: usize) -> bool {
+        if cycles < 12 {
+            return false;
+        }
+        let envelope = |from: usize| (from..from + 4).map(|k| self.cycle(k).amplitude()).fold(0.0, f64::max);
+        (envelope(0) / envelope(8)).ln() < -8.0 * self.config.decay_min_per_cycle
+    }
+
+    /// Whether the envelope (the largest amplitude of 4 cycles) is lower now
+    /// than 4 to 8 cycles ago by more than the repetition tolerance (or too
+    /// few cycles to tell).
+    fn envelope_shrinking(&self) -> bool {
+        let cycles = self.count.min(RING);
+        if cycles < 8 {
+            return true;
+        }
+        let lag = (cycles - 4).min(8);
+        let envelope = |from: usize| (from..from + 4).map(|k| self.cycle(k).amplitude()).fold(0.0, f64::max);
+        envelope(0) < (1.0 - self.config.periodicity_tolerance) * envelope(lag)
     }
 
     /// The smallest n ≤ max_period such that the cycle maxima and minima
@@ -492,8 +636,22 @@ impl Detector {
         }
         let older = self.cycle(lag).amplitude();
         let drift = self.config.periodicity_tolerance * (lag.min(4) as f64 / 4.0);
-        let tolerance = drift.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
-        (amplitude - older).abs() <= amplitude * tolerance
+        // What widens it is the amplitude's measured jitter about its trend
+        // over the newest 4 cycles (sensor noise, a period-n orbit's unequal
+        // loops), not a fixed share of the hysteresis: a clean slow decay at
+        // small amplitude has no jitter and so cannot pass for steady. And
+        // that trend must be known to be flat: near the noise floor the
+        // jitter can hide a decay of a few per cent a cycle.
+        let recent = cycles.min(4);
+        let (slope, se, jitter) = if recent >= 3 { self.ln_amplitude_fit(recent) } else { (0.0, f64::INFINITY, f64::INFINITY) };
+        let tolerance = drift.max(self.config.jitter_sigmas * jitter);
+        // (A period-n orbit's loops differ by design: its repetition over
+        // same-phase cycles is the test.)
+        let flat = n > 1 || slope.abs() + self.config.decay_sigmas * se <= self.config.steady_bound_per_cycle;
+        // A period-1 orbit closing in geometrically with less than the
+        // tolerance left to go has settled, though the lever arm still sees
+        // the last of the approach.
+        (n == 1 && self.settling_onto_orbit()) || (flat && (amplitude - older).abs() <= amplitude * tolerance)
     }
 
     /// Hysteresis: a candidate becomes the state after holding long enough.
@@ -513,6 +671,10 @@ impl Detector {
         let needed = match (candidate, self.status.state) {
             (FlutterState::Lco, FlutterState::Stable) if sharp => self.config.lco_confirm_cycles,
             (_, FlutterState::Irregular) => 2 * self.config.confirm_cycles,
+            // A bounded response that is neither periodic nor decaying
+            // measurably may still be a slow transient whose cycles beat or
+            // split: chaos must outlast that before the flag rises.
+            (FlutterState::Irregular, FlutterState::Stable) if self.envelope_shrinking() => self.config.irregular_confirm_cycles,
             _ => self.config.confirm_cycles,
         };
         if same || self.pending_cycles >= needed.max(1) {

@@ -99,6 +99,8 @@ impl OutputStage {
                 damping_ratio: s.damping_ratio,
                 linear_flutter_airspeed_m_s: finite_or(sample.linear_flutter_airspeed_m_s, 0.0),
                 flutter_margin: finite_or(sample.flutter_margin, 0.0),
+                measured_flutter_airspeed_m_s: sample.measured_flutter_airspeed_m_s,
+                measured_flutter_margin: sample.measured_flutter_margin,
             });
             if flag_changed || periodic {
                 out.flag = Some(Bool { data: s.flag });

@@ -84,6 +84,8 @@ class FlutterStatus(IdlStruct, typename="freeplay_msgs::msg::dds_::FlutterStatus
     damping_ratio: types.float64
     linear_flutter_airspeed_m_s: types.float64
     flutter_margin: types.float64
+    measured_flutter_airspeed_m_s: types.float64
+    measured_flutter_margin: types.float64
 
 
 @dataclass

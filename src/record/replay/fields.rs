@@ -76,6 +76,8 @@ impl Fields for FlutterStatus {
             ("damping_ratio", self.damping_ratio),
             ("linear_flutter_airspeed_m_s", self.linear_flutter_airspeed_m_s),
             ("flutter_margin", self.flutter_margin),
+            ("measured_flutter_airspeed_m_s", self.measured_flutter_airspeed_m_s),
+            ("measured_flutter_margin", self.measured_flutter_margin),
         ] {
             v.push((name, Value::F(x.to_bits())));
         }
