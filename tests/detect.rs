@@ -307,7 +307,7 @@ fn damping_trend_predicts_where_the_damping_reaches_zero() {
         trend.observe(airspeed, &status); // the same cycle again: counted once
     };
     for _ in 0..5 {
-        feed(&mut trend, 30.0, 0.06, FlutterState::Stable);
+        feed(&mut trend, 30.2, 0.06, FlutterState::Stable);
     }
     assert!(trend.predicted_flutter_airspeed_m_s().is_nan(), "one airspeed says nothing");
     // An LCO's cycles and a NaN damping are not decays.
