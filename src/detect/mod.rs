@@ -17,7 +17,17 @@
 //!    frequency comes from the mean of the last periods. Growth rate σ is the
 //!    least-squares slope of ln(amplitude) against time over up to 8 cycles.
 //!    The damping ratio is ζ = −σ/√(σ² + ω²).
-//! 3. **Candidate.** Below `noise_floor_rad` the candidate is STABLE. With
+//! 3. **Candidate.** Below `noise_floor_rad` the candidate is STABLE. While
+//!    the flag is down, a measurable decay is STABLE too (the response to a
+//!    release, a rap or a step dying out, however periodic or irregular its
+//!    cycles look): the least-squares slope of ln(amplitude) over the last
+//!    `decay_window_cycles` below −`decay_min_per_cycle` and `decay_sigmas`
+//!    standard errors, with the newest cycles still falling and not settling
+//!    onto an orbit (Aitken's Δ² extrapolation of the amplitudes). An LCO's
+//!    steadiness tolerance is widened by the amplitude's measured jitter,
+//!    never by a fixed share of the hysteresis. A raised flag is not dropped
+//!    by a decay, nor by a pause in the crossings while the motion spans the
+//!    noise band; a quiet timeout otherwise forgets the cycles. With
 //!    maxima and minima that repeat every n cycles (n ≤ `max_period`) over
 //!    two repetitions, and an amplitude that has drifted by less than 0.25 %
 //!    a cycle between cycles of the same phase at least
