@@ -158,11 +158,12 @@ pub struct DetectorConfig {
     /// The steady-amplitude tolerance of an LCO is widened to this many
     /// times the amplitude's rms jitter about its trend.
     pub jitter_sigmas: f64,
-    /// An LCO's amplitude trend over the decay window must be flat within
-    /// this much per cycle at `decay_sigmas` standard errors.
+    /// A period-1 LCO's amplitude trend over its newest 4 cycles must be
+    /// flat within this much per cycle at `decay_sigmas` standard errors.
     pub steady_bound_per_cycle: f64,
     /// Cycles an IRREGULAR candidate must hold out of STABLE while its
-    /// envelope is lower than 8 cycles before (otherwise `confirm_cycles`).
+    /// envelope is lower than 4 to 8 cycles before (otherwise
+    /// `confirm_cycles`).
     pub irregular_confirm_cycles: u32,
 }
 
@@ -509,7 +510,7 @@ impl Detector {
             }
         } else if growth_per_cycle > steady_tolerance && monotone(self.config.divergent_cycles as usize, true) {
             (FlutterState::Divergent, 0)
-        } else if cycles >= irregular && (growth_per_cycle < -4.0 * steady_tolerance || self.decaying_measurably(cycles, 2 * window, false) || self.envelope_decaying(cycles)) {
+        } else if cycles >= irregular && (growth_per_cycle < -4.0 * steady_tolerance || self.decaying_measurably(cycles, 2 * window, false) || self.envelope_decaying()) {
             // Decaying on the 8-cycle trend, though not monotonically (a
             // transient with beating modes, a dead band's stick-slip): no
             // new verdict either way until the trend says more.
@@ -525,7 +526,6 @@ impl Detector {
         // for `lco_confirm_cycles`; a small orbit near the floor must hold
         // for the full `confirm_cycles`.
         let sharp = amplitude * self.config.periodicity_tolerance >= 0.5 * self.config.hysteresis_rad;
-
         self.consider(candidate, period, sharp);
     }
 
@@ -545,21 +545,22 @@ impl Detector {
         (slope, se, (ssr / m).sqrt())
     }
 
-    /// Whether the amplitude of the last `decay_window_cycles` cycles falls
-    /// at a measurable rate: the least-squares slope of ln(amplitude) per
+    /// Whether the amplitude of the last `window` cycles falls at a
+    /// measurable rate: the least-squares slope of ln(amplitude) per
     /// cycle below −`decay_min_per_cycle` and `decay_sigmas` standard errors
-    /// below zero, with the newest three cycles falling too (a decay onto
-    /// an orbit has stopped once they no longer do). Sensor noise widens the
+    /// below zero; with `still_falling`, the newest three cycles falling
+    /// beyond that error too and not settling onto an orbit (a decay onto an
+    /// LCO has stopped once they no longer do). Sensor noise widens the
     /// error, so a noisy steady orbit is not taken for a decay.
     fn decaying_measurably(&self, cycles: usize, window: usize, still_falling: bool) -> bool {
         let n = cycles.min(window).min(RING);
         if n < 3 {
             return false;
         }
-        let fit = |n: usize| self.ln_amplitude_fit(n);
         let min = self.config.decay_min_per_cycle;
-        let (slope, se, _) = fit(n);
-        slope < -min && slope < -self.config.decay_sigmas * se && (!still_falling || (fit(3).0 < -min.max(self.config.decay_sigmas * se) && !self.settling_onto_orbit()))
+        let (slope, se, _) = self.ln_amplitude_fit(n);
+        let measurable = |slope: f64| slope < -min.max(self.config.decay_sigmas * se);
+        measurable(slope) && (!still_falling || (measurable(self.ln_amplitude_fit(3).0) && !self.settling_onto_orbit()))
     }
 
     /// Whether the newest three amplitudes close in on a non-zero orbit,
@@ -587,29 +588,25 @@ impl Detector {
         }
     }
 
-    /// Whether the envelope (the largest amplitude of 4 cycles) has fallen
-    /// over the last 8 cycles by more than `decay_min_per_cycle` a cycle:
-    /// a slow decay whose cycles beat or split, which neither the
-    /// monotone test nor the least-squares trend can see.
-    fn envelope_decaying(&self, cycles: usize) -> bool {
-        if cycles < 12 {
-            return false;
-        }
+    /// The envelope (the largest amplitude of 4 cycles) now, over the one
+    /// `lag` cycles back: a slow decay whose cycles beat or split shows
+    /// here, where neither the monotone test nor the least-squares trend
+    /// can see it. None with fewer than `lag` + 4 cycles.
+    fn envelope_ratio(&self, lag: usize) -> Option<f64> {
         let envelope = |from: usize| (from..from + 4).map(|k| self.cycle(k).amplitude()).fold(0.0, f64::max);
-        (envelope(0) / envelope(8)).ln() < -8.0 * self.config.decay_min_per_cycle
+        (self.count.min(RING) >= lag + 4).then(|| envelope(0) / envelope(lag))
     }
 
-    /// Whether the envelope (the largest amplitude of 4 cycles) is lower now
-    /// than 4 to 8 cycles ago by more than the repetition tolerance (or too
-    /// few cycles to tell).
+    /// Fallen over the last 8 cycles by more than `decay_min_per_cycle` a cycle.
+    fn envelope_decaying(&self) -> bool {
+        self.envelope_ratio(8).is_some_and(|r| r.ln() < -8.0 * self.config.decay_min_per_cycle)
+    }
+
+    /// Lower than 4 to 8 cycles ago by more than the repetition tolerance
+    /// (or too few cycles to tell).
     fn envelope_shrinking(&self) -> bool {
-        let cycles = self.count.min(RING);
-        if cycles < 8 {
-            return true;
-        }
-        let lag = (cycles - 4).min(8);
-        let envelope = |from: usize| (from..from + 4).map(|k| self.cycle(k).amplitude()).fold(0.0, f64::max);
-        envelope(0) < (1.0 - self.config.periodicity_tolerance) * envelope(lag)
+        let lag = self.count.min(RING).saturating_sub(4).min(8);
+        lag < 4 || self.envelope_ratio(lag).map_or(true, |r| r < 1.0 - self.config.periodicity_tolerance)
     }
 
     /// The smallest n ≤ max_period such that the cycle maxima and minima

@@ -30,6 +30,8 @@ pub struct DampingTrend {
     half_width_m_s: f64,
     last_cycle: u64,
     feeds: u64,
+    /// The prediction, refitted when a point comes in (not on every step).
+    predicted_m_s: f64,
 }
 
 impl Default for DampingTrend {
@@ -41,7 +43,7 @@ impl Default for DampingTrend {
 impl DampingTrend {
     /// Bins `bin_width_m_s` wide.
     pub fn new(bin_width_m_s: f64) -> Self {
-        Self { bins: [Bin::default(); BINS], half_width_m_s: 0.5 * bin_width_m_s, last_cycle: 0, feeds: 0 }
+        Self { bins: [Bin::default(); BINS], half_width_m_s: 0.5 * bin_width_m_s, last_cycle: 0, feeds: 0, predicted_m_s: f64::NAN }
     }
 
     /// Takes the status after a sample at `airspeed_m_s`: once per closed
@@ -72,12 +74,17 @@ impl DampingTrend {
         bin.damping_ratio += weight * (zeta - bin.damping_ratio);
         bin.points += 1.0;
         bin.fed = self.feeds;
+        self.predicted_m_s = self.fit();
     }
 
     /// The airspeed at which the least-squares line of damping ratio
     /// against airspeed reaches zero: NaN until two bins at least 2 m/s
     /// apart say the damping falls with airspeed.
     pub fn predicted_flutter_airspeed_m_s(&self) -> f64 {
+        self.predicted_m_s
+    }
+
+    fn fit(&self) -> f64 {
         let used = self.bins.iter().filter(|b| b.points > 0.0);
         let (mut n, mut sv, mut sz, mut svv, mut svz, mut lo, mut hi) = (0.0, 0.0, 0.0, 0.0, 0.0, f64::INFINITY, f64::NEG_INFINITY);
         for b in used {
@@ -100,10 +107,5 @@ impl DampingTrend {
         } else {
             f64::NAN
         }
-    }
-
-    /// Forgets every point.
-    pub fn clear(&mut self) {
-        *self = Self::new(2.0 * self.half_width_m_s);
     }
 }
