@@ -43,6 +43,8 @@ enum Command {
     FitCubic(cli::simulate::FitCubicArgs),
     /// Probability of flutter versus flight hours since maintenance.
     Risk(cli::risk::RiskArgs),
+    /// Modes at each test point and a predicted flutter airspeed, from a recording, a rosbag2 MCAP or a CSV.
+    Analyze(cli::analyze::AnalyzeArgs),
     /// Score the online detector against the offline classifier.
     DetectorEval(cli::eval::EvalArgs),
     /// Model and replay benchmarks (ns per evaluation, thesis-length run vs SciPy, replay speed); all: launch-scripts/bench-all.sh.
@@ -70,6 +72,7 @@ fn main() {
         Command::FitCubic(args) => cli::simulate::fit_cubic(args),
         Command::Risk(args) => cli::risk::run(args),
         Command::DetectorEval(args) => cli::eval::run(args),
+        Command::Analyze(args) => cli::analyze::run(args),
         Command::Bench(args) => cli::bench::run(args),
     };
     let code = match outcome {

@@ -4,6 +4,7 @@ pub mod classify;
 pub mod evaluate;
 pub mod history;
 pub mod linear;
+pub mod modal;
 pub mod observe;
 pub mod risk;
 pub mod sweep;

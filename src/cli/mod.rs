@@ -2,6 +2,7 @@
 //! and one module per command. Each command returns `anyhow::Result<()>`;
 //! `main` alone maps the outcome to an exit code.
 
+pub mod analyze;
 pub mod bench;
 pub mod classify;
 pub mod eval;

@@ -24,11 +24,12 @@
 //! Files: [`format`] (constants, CDR, errors), [`writer`] (the recorder),
 //! [`synth`] (synthesis), [`replay`] (reading, summary, check).
 
+pub mod foreign;
 pub mod format;
 pub mod replay;
 pub mod synth;
 pub mod writer;
 
 pub use format::{decode, encode, RecordError, FORMAT, METADATA_NAME};
-pub use synth::synthesize;
+pub use synth::{synthesize, synthesize_inputs, InputMessage, Refusals};
 pub use writer::{Entry, Payload, RecordReport, Recorder, RunInfo};

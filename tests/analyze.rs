@@ -1,0 +1,143 @@
+//! `freeplay analyze` on measured-looking data: freeplay's own linear-law
+//! surface flown through test points below flutter, stick raps at each,
+//! sensor noise on the signals. The identified modes are checked against the
+//! model's eigenvalues and the predicted flutter airspeed against the
+//! model's linear flutter airspeed.
+
+use std::fmt::Write as _;
+use std::process::Command;
+
+use freeplay::analysis::modal::model_modes;
+use freeplay::config::Config;
+use freeplay::step::{Input, StepDriver, StepEvent};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+const CONFIG: &str = "[fleet]\ninitial_airspeed_m_s = 40.0\n[[fleet.surfaces]]\nname = \"wing\"\nstiffness = \"linear\"\ntheta0_deg = 0.0\n";
+
+/// Flies the test points (m/s, as shares of the linear V_f), `hold_s` each
+/// with raps of ±1° for 50 ms at `raps` times into the hold, 5 m/s² between
+/// points, and returns a CSV with noisy pitch and plunge.
+fn fly(shares: &[f64], hold_s: f64, raps: &[f64], pitch_noise_rad: f64, plunge_noise_m: f64, seed: u64) -> (String, f64, Config) {
+    let config = Config::from_toml(CONFIG).unwrap();
+    let fleet = config.validate().unwrap();
+    let rho = config.fleet.scaling.reference_density_kg_m3;
+    let vf = fleet.surfaces()[0].linear_flutter_airspeed_m_s(rho);
+    let mut driver = StepDriver::new(fleet);
+    let dt = config.step_s();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let pitch_noise = Normal::new(0.0, pitch_noise_rad).unwrap();
+    let plunge_noise = Normal::new(0.0, plunge_noise_m).unwrap();
+    let mut csv = String::from("time_s,airspeed_m_s,pitch_rad,plunge_m\n");
+    let mut schedule: Vec<(f64, f64)> = Vec::new(); // (until time, airspeed or NaN for ramp end)
+    let mut t = 0.0;
+    let mut u_prev = shares[0] * vf;
+    let mut segments = Vec::new(); // (t0, t1, u0, u1)
+    for &s in shares {
+        let u = s * vf;
+        if (u - u_prev).abs() > 0.0 {
+            let ramp = (u - u_prev).abs() / 5.0;
+            segments.push((t, t + ramp, u_prev, u));
+            t += ramp;
+        }
+        segments.push((t, t + hold_s, u, u));
+        for &r in raps {
+            schedule.push((t + r, 1f64.to_radians() * if schedule.len() % 2 == 0 { 1.0 } else { -1.0 }));
+        }
+        t += hold_s;
+        u_prev = u;
+    }
+    let steps = (t / dt) as u64;
+    let mut command = 0.0;
+    for k in 0..steps {
+        let time = k as f64 * dt;
+        let seg = segments.iter().find(|s| time < s.1).unwrap_or(segments.last().unwrap());
+        let u = seg.2 + (seg.3 - seg.2) * ((time - seg.0) / (seg.1 - seg.0)).clamp(0.0, 1.0);
+        if k % 10 == 0 {
+            driver.apply(Input::AirData { airspeed_m_s: u, density_kg_m3: rho }, |_| {});
+        }
+        let rap = schedule.iter().find(|(at, _)| time >= *at && time < at + 0.05).map_or(0.0, |r| r.1);
+        if rap != command {
+            command = rap;
+            driver.apply(Input::Command { surface: 0, deflection_rad: command }, |_| {});
+        }
+        driver.step(|e| {
+            if let StepEvent::Sample(s) = e {
+                let _ = writeln!(csv, "{:.4},{:.4},{:.6e},{:.6e}", s.sim_time_s, s.airspeed_m_s, s.pitch_rad + pitch_noise.sample(&mut rng), s.plunge_m + plunge_noise.sample(&mut rng));
+            }
+        });
+    }
+    (csv, vf, config)
+}
+
+fn analyze(csv: &str, name: &str) -> serde_json::Value {
+    let dir = std::env::temp_dir().join(format!("freeplay-analyze-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("points.csv");
+    std::fs::write(&path, csv).unwrap();
+    if std::env::var_os("FP_KEEP").is_some() {
+        std::fs::write(format!("/tmp/points-{name}.csv"), csv).unwrap();
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["analyze", path.to_str().unwrap(), "--signal", "pitch_rad", "--signal", "plunge_m", "--json", "--plot"])
+        .arg(dir.join("vg.png"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::metadata(dir.join("vg.png")).unwrap().len() > 10_000, "the V–g plot is written");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    v
+}
+
+/// Checks every test point's two structural modes against the model's and
+/// the prediction against V_f; returns the prediction's error.
+fn check(v: &serde_json::Value, vf: f64, config: &Config, shares: &[f64], tolerance: f64) -> f64 {
+    let points = v["test_points"].as_array().unwrap();
+    assert_eq!(points.len(), shares.len(), "one test point per hold: {v:#}");
+    let spec = &config.fleet;
+    for (p, share) in points.iter().zip(shares) {
+        let u = p["airspeed_m_s"].as_f64().unwrap();
+        assert!((u - share * vf).abs() < 0.5, "test point at {u} m/s, flown at {}", share * vf);
+        let model = model_modes(&spec.section, 1.0, &spec.scaling, u, spec.scaling.reference_density_kg_m3).unwrap();
+        let modes = p["modes"].as_array().unwrap();
+        eprintln!("{u:.1} m/s: model {model:.4?}; identified {:?}", modes.iter().map(|m| (m["frequency_hz"].as_f64().unwrap(), m["damping_ratio"].as_f64().unwrap(), m["damping_ratio_sd"].as_f64().unwrap())).collect::<Vec<_>>());
+        for (f_model, z_model) in model {
+            let nearest = modes
+                .iter()
+                .min_by(|a, b| (a["frequency_hz"].as_f64().unwrap() - f_model).abs().total_cmp(&(b["frequency_hz"].as_f64().unwrap() - f_model).abs()))
+                .unwrap_or_else(|| panic!("no mode at {u} m/s: {p:#}"));
+            let f = nearest["frequency_hz"].as_f64().unwrap();
+            let z = nearest["damping_ratio"].as_f64().unwrap();
+            assert!((f - f_model).abs() <= 0.03 * f_model, "{u:.1} m/s: frequency {f:.3} Hz, model {f_model:.3} Hz");
+            assert!((z - z_model).abs() <= 0.01f64.max(0.15 * z_model), "{u:.1} m/s: damping {z:.4}, model {z_model:.4}");
+        }
+    }
+    let p = &v["flutter_prediction"];
+    eprintln!("predictions {} (V_f {vf:.2})", v["predictions"]);
+    let predicted = p["airspeed_m_s"].as_f64().unwrap_or_else(|| panic!("no prediction: {v:#}"));
+    let error = (predicted - vf).abs() / vf;
+    assert!(error <= tolerance, "predicted {predicted:.2} m/s ({}) vs the model's linear V_f {vf:.2} m/s: {:.1} %", p["method"], 100.0 * error);
+    let interval = p["interval_m_s"].as_array().unwrap();
+    assert!(interval[0].as_f64().unwrap() <= predicted && predicted <= interval[1].as_f64().unwrap(), "{p}");
+    error
+}
+
+#[test]
+fn four_test_points_below_flutter_predict_the_linear_flutter_airspeed() {
+    let shares = [0.6, 0.7, 0.8, 0.9];
+    let (csv, vf, config) = fly(&shares, 8.0, &[2.0, 5.0], 2e-4, 2e-4, 1);
+    let v = analyze(&csv, "a");
+    let error = check(&v, vf, &config, &shares, 0.05);
+    eprintln!("predicted within {:.2} % of V_f = {vf:.2} m/s", 100.0 * error);
+}
+
+#[test]
+fn other_points_and_more_noise_still_predict_within_five_percent() {
+    // Three uneven points, other rap times, noise twice as large.
+    let shares = [0.55, 0.72, 0.86];
+    let (csv, vf, config) = fly(&shares, 8.0, &[1.5, 4.5], 4e-4, 4e-4, 7);
+    let v = analyze(&csv, "b");
+    check(&v, vf, &config, &shares, 0.05);
+}
+
