@@ -45,6 +45,8 @@ enum Command {
     Risk(cli::risk::RiskArgs),
     /// Modes at each test point and a predicted flutter airspeed, from a recording, a rosbag2 MCAP or a CSV.
     Analyze(cli::analyze::AnalyzeArgs),
+    /// Fly the fleet through the airspeed and commands of any rosbag2 MCAP; writes a freeplay recording.
+    Resim(cli::resim::ResimArgs),
     /// Score the online detector against the offline classifier.
     DetectorEval(cli::eval::EvalArgs),
     /// Model and replay benchmarks (ns per evaluation, thesis-length run vs SciPy, replay speed); all: launch-scripts/bench-all.sh.
@@ -73,6 +75,7 @@ fn main() {
         Command::Risk(args) => cli::risk::run(args),
         Command::DetectorEval(args) => cli::eval::run(args),
         Command::Analyze(args) => cli::analyze::run(args),
+        Command::Resim(args) => cli::resim::run(args),
         Command::Bench(args) => cli::bench::run(args),
     };
     let code = match outcome {

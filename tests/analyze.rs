@@ -141,3 +141,65 @@ fn other_points_and_more_noise_still_predict_within_five_percent() {
     check(&v, vf, &config, &shares, 0.05);
 }
 
+
+fn python() -> std::path::PathBuf {
+    match std::env::var_os("FREEPLAY_PYTHON") {
+        Some(p) => p.into(),
+        None => std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"),
+    }
+}
+
+fn freeplay(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_freeplay")).args(args).output().unwrap()
+}
+
+/// A log written by the PyPI MCAP writer (Float64 airspeed and command, no
+/// freeplay metadata) is flown by `resim`, the result replays bit for bit,
+/// and `analyze` finds the model's modes and flutter airspeed in it.
+#[test]
+fn resim_flies_a_foreign_log_and_analyze_reads_the_result() {
+    let dir = std::env::temp_dir().join(format!("freeplay-resim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("rig.mcap");
+    let out = Command::new(python())
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/interop/foreign_log.py"))
+        .args([log.to_str().unwrap(), "--points", "50,60,68,77", "--hold", "6", "--bad"])
+        .output()
+        .expect("python runs (launch-scripts/test.sh makes .venv, or set FREEPLAY_PYTHON)");
+    assert!(out.status.success(), "foreign_log.py: {}", String::from_utf8_lossy(&out.stderr));
+    let log_s = log.to_str().unwrap();
+    let foreign = freeplay(&["replay", "--check", log_s]);
+    assert!(!foreign.status.success() && String::from_utf8_lossy(&foreign.stderr).contains("not a freeplay recording"), "the log carries no freeplay metadata");
+
+    let config = dir.join("linear.toml");
+    std::fs::write(&config, CONFIG.replace("name = \"wing\"", "name = \"stabilator\"")).unwrap();
+    let recording = dir.join("resim.mcap");
+    let r = freeplay(&["resim", log_s, "--config", config.to_str().unwrap(), "--airspeed-topic", "/adc/tas", "--command-topic", "stabilator=/fcs/stab_cmd", "--out", recording.to_str().unwrap(), "--json"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!((summary["refused_airspeed"].as_u64(), summary["refused_command"].as_u64()), (Some(1), Some(1)), "the NaN airspeed and the 45° command are refused: {summary}");
+    assert!(summary["inputs"].as_u64().unwrap() > 1000);
+
+    let check = freeplay(&["replay", "--check", recording.to_str().unwrap()]);
+    assert!(check.status.success() && String::from_utf8_lossy(&check.stdout).contains("identical"), "{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+
+    let a = freeplay(&["analyze", recording.to_str().unwrap(), "--json"]);
+    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
+    let points = v["test_points"].as_array().unwrap();
+    assert_eq!(points.len(), 4, "{v:#}");
+    for (p, flown) in points.iter().zip([50.0, 60.0, 68.0, 77.0]) {
+        assert!((p["airspeed_m_s"].as_f64().unwrap() - flown).abs() < 0.5);
+        for model in p["model_modes"].as_array().unwrap() {
+            let (f_model, z_model) = (model["frequency_hz"].as_f64().unwrap(), model["damping_ratio"].as_f64().unwrap());
+            let found = p["modes"].as_array().unwrap().iter().any(|m| {
+                (m["frequency_hz"].as_f64().unwrap() / f_model - 1.0).abs() < 0.005 && (m["damping_ratio"].as_f64().unwrap() - z_model).abs() < 0.002
+            });
+            assert!(found, "{flown} m/s: no mode at the model's {f_model:.3} Hz, ζ {z_model:.4}: {p:#}");
+        }
+    }
+    let vf = v["model_linear_flutter_airspeed_m_s"].as_f64().unwrap();
+    let predicted = v["flutter_prediction"]["airspeed_m_s"].as_f64().unwrap();
+    assert!((predicted / vf - 1.0).abs() < 0.05, "predicted {predicted:.1} m/s, model V_f {vf:.1} m/s");
+    let _ = std::fs::remove_dir_all(&dir);
+}

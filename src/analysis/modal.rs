@@ -340,6 +340,13 @@ pub fn identify_modes(decays: &[Vec<Vec<f64>>], dt_s: f64, options: &ModalOption
     }
     let mut joint = fit(&refs);
     let singles: Vec<Vec<Mode>> = refs.iter().map(|r| fit(std::slice::from_ref(r))).collect();
+    // A decay that is not free (a forced stretch, a disturbance) spoils the
+    // joint realisation; then the single decay with the most modes stands.
+    if let Some(best) = singles.iter().max_by_key(|m| m.len()) {
+        if best.len() > joint.len() {
+            joint = best.clone();
+        }
+    }
     for mode in &mut joint {
         let matched: Vec<Mode> = singles
             .iter()

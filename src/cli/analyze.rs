@@ -103,7 +103,7 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
     if !(args.hold_tolerance_m_s > 0.0 && args.min_hold_s > 0.0 && args.density_kg_m3 > 0.0 && args.max_modes >= 2) {
         return Err(UsageError("--hold-tolerance-m-s, --min-hold-s and --density-kg-m3 must be positive, --max-modes at least 2".into()).into());
     }
-    let series = load(&args)?;
+    let series = load(args)?;
     let options = ModalOptions { airspeed_tolerance_m_s: args.hold_tolerance_m_s, min_hold_s: args.min_hold_s, max_modes: args.max_modes, ..ModalOptions::default() };
     let dt = series.time_s.get(1).map_or(0.0, |t1| t1 - series.time_s[0]);
     if series.time_s.len() < 64 || !(dt > 0.0) {
@@ -240,7 +240,7 @@ fn load(args: &AnalyzeArgs) -> anyhow::Result<Series> {
     let head = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     if head.starts_with(b"\x89MCAP") {
         if args.topic.is_none() {
-            if let Ok(recording) = Recording::open(&[path.clone()]) {
+            if let Ok(recording) = Recording::open(std::slice::from_ref(path)) {
                 return from_recording(args, &recording);
             }
             return Err(UsageError(format!("{}: not a freeplay recording; name the signal with --topic (and --field)", path.display())).into());
@@ -408,8 +408,8 @@ fn uniform(source: String, mut rows: Vec<Vec<f64>>, names: Vec<String>) -> anyho
         if (a[0] - t).abs() > 0.01 * dt && w > 0.0 {
             repaired += 1;
         }
-        for c in 0..width {
-            grid[c][k] = a[c] + w * (b[c] - a[c]);
+        for (c, column) in grid.iter_mut().enumerate() {
+            column[k] = a[c] + w * (b[c] - a[c]);
         }
     }
     grid[0] = (0..n).map(|k| t0 + k as f64 * dt).collect();

@@ -10,6 +10,7 @@ pub mod flutter;
 pub mod monitor;
 pub mod node;
 pub mod replay;
+pub mod resim;
 pub mod risk;
 pub mod simulate;
 pub mod sweep;
