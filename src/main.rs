@@ -43,6 +43,8 @@ enum Command {
     FitCubic(cli::simulate::FitCubicArgs),
     /// Probability of flutter versus flight hours since maintenance.
     Risk(cli::risk::RiskArgs),
+    /// The LCO/flutter detector on a measured signal over ROS 2 (Float64, Imu, AeroelasticState).
+    Watch(cli::watch::WatchArgs),
     /// Modes at each test point and a predicted flutter airspeed, from a recording, a rosbag2 MCAP or a CSV.
     Analyze(cli::analyze::AnalyzeArgs),
     /// Fly the fleet through the airspeed and commands of any rosbag2 MCAP; writes a freeplay recording.
@@ -75,6 +77,7 @@ fn main() {
         Command::Risk(args) => cli::risk::run(args),
         Command::DetectorEval(args) => cli::eval::run(args),
         Command::Analyze(args) => cli::analyze::run(args),
+        Command::Watch(args) => cli::watch::run(args),
         Command::Resim(args) => cli::resim::run(args),
         Command::Bench(args) => cli::bench::run(args),
     };

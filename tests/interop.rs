@@ -251,3 +251,99 @@ fn node_interoperates_with_cyclone_dds() {
     assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `freeplay watch` against a Cyclone DDS publisher of a synthetic measured
+/// signal: three stick-rap responses that decay, then a sustained
+/// oscillation. On both the Imu topic (header stamps) and the Float64 topic
+/// (arrival times) the flag stays down through the decays and rises within
+/// 5 cycles of the oscillation's start; the NaN and the repeated stamp are
+/// counted, and the diagnostics name the time source.
+#[test]
+fn watch_flags_a_measured_oscillation_not_the_decays() {
+    let py = python();
+    let domain = (20 + (std::process::id() + 77) % 150).to_string();
+    let dir = std::env::temp_dir().join(format!("freeplay-watch-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let watch = |args: &[&str], name: &str| {
+        let child = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+            .arg("watch")
+            .args(args)
+            .args(["--duration", "25", "--record-dir"])
+            .arg(dir.join(name))
+            .env("ROS_DOMAIN_ID", &domain)
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .stdout(log(&format!("{name}.out")))
+            .stderr(log(&format!("{name}.err")))
+            .spawn()
+            .expect("watch starts");
+        Guard(child)
+    };
+    let mut imu = watch(&["--topic", "/rig/imu", "--type", "imu", "--field", "angular_velocity.y"], "imu");
+    let mut pitch = watch(&["--topic", "/rig/pitch"], "pitch");
+    std::thread::sleep(Duration::from_millis(500));
+    let peer = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/signal_peer.py"))
+        .args(["--domain", &domain, "--out"])
+        .arg(dir.join("peer.json"))
+        .env("CYCLONEDDS_URI", LOOPBACK)
+        .stdout(log("peer.out"))
+        .stderr(log("peer.err"))
+        .spawn()
+        .expect("the peer starts");
+    let mut peer = Guard(peer);
+    let started = Instant::now();
+    let peer_status = loop {
+        if let Some(status) = peer.0.try_wait().unwrap() {
+            break status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "the peer did not finish in 60 s");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(peer_status.success(), "peer failed: {}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default());
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("peer.json")).unwrap()).unwrap();
+    for w in [&mut imu, &mut pitch] {
+        interrupt(&w.0);
+    }
+    for (w, name) in [(&mut imu, "imu"), (&mut pitch, "pitch")] {
+        let stopping = Instant::now();
+        let status = loop {
+            if let Some(s) = w.0.try_wait().unwrap() {
+                break s;
+            }
+            assert!(stopping.elapsed() < Duration::from_secs(30), "watch {name} did not stop within 30 s of SIGINT");
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let err = std::fs::read_to_string(dir.join(format!("{name}.err"))).unwrap_or_default();
+        assert!(status.success(), "watch {name}: {status:?}: {err}");
+    }
+    let cycle_ns = 1e9 / report["frequency_hz"].as_f64().unwrap();
+    for (name, from_key, source) in [("imu", "sustained_from_stamp_ns", "header stamps"), ("pitch", "sustained_from_wall_ns", "arrival times")] {
+        let files: Vec<PathBuf> = std::fs::read_dir(dir.join(name)).unwrap().map(|e| e.unwrap().path()).collect();
+        assert_eq!(files.len(), 1, "{files:?}");
+        let (messages, truncated) = freeplay::record::foreign::read_log(&files[0]).unwrap();
+        assert!(truncated.is_none(), "{truncated:?}");
+        let inputs = messages.iter().filter(|m| m.topic.starts_with("/rig/")).count();
+        assert!(inputs as u64 >= report["samples"].as_u64().unwrap() * 9 / 10, "{name}: {inputs} inputs recorded");
+        let statuses: Vec<freeplay::msgs::FlutterStatus> = messages.iter().filter(|m| m.topic.ends_with("/flutter_status")).filter_map(|m| freeplay::record::decode(&m.data)).collect();
+        assert!(statuses.len() > 50, "{name}: {} statuses", statuses.len());
+        let from = report[from_key].as_i64().unwrap();
+        let raised: Vec<i64> = statuses.iter().filter(|s| s.flag).map(|s| s.header.stamp.to_nanos()).collect();
+        let first = *raised.first().unwrap_or_else(|| panic!("{name}: the flag never rose"));
+        assert!(first >= from, "{name}: the flag rose {:.2} s before the oscillation, during the decays", (from - first) as f64 * 1e-9);
+        let latency_cycles = (first - from) as f64 / cycle_ns;
+        // The Float64 watcher times samples by arrival: allow the DDS hop (~ms) on top.
+        assert!(latency_cycles <= 5.0 + if name == "pitch" { 0.5 } else { 0.0 }, "{name}: flag after {latency_cycles:.2} cycles");
+        eprintln!("{name}: flag {latency_cycles:.2} cycles after the oscillation began");
+        let last = statuses.last().unwrap();
+        assert!(last.flag, "{name}: the flag stays up through the oscillation");
+        let diagnostics: Vec<freeplay::msgs::DiagnosticArray> = messages.iter().filter(|m| m.topic == "/diagnostics").filter_map(|m| freeplay::record::decode(&m.data)).collect();
+        let values = &diagnostics.last().expect("diagnostics recorded").status[0].values;
+        let value = |k: &str| values.iter().find(|v| v.key == k).map(|v| v.value.clone()).unwrap_or_default();
+        assert_eq!(value("time_source"), source, "{name}");
+        if name == "imu" {
+            assert_eq!((value("not_finite").as_str(), value("out_of_order").as_str()), ("1", "1"), "{name}: {values:?}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

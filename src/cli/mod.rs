@@ -14,6 +14,7 @@ pub mod resim;
 pub mod risk;
 pub mod simulate;
 pub mod sweep;
+pub mod watch;
 
 use clap::{Args, ValueEnum};
 use freeplay::analysis::history::Method;

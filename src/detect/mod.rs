@@ -54,6 +54,10 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod measured;
+
+/// A new cycle this many times the last one's amplitude starts new evidence.
+const JUMP_RATIO: f64 = 5.0;
 pub mod trend;
 pub use trend::DampingTrend;
 
@@ -395,6 +399,19 @@ impl Detector {
             if self.cycle_open {
                 self.last_cycle_samples = self.samples_in_cycle;
                 let cycle = Cycle { t_start: self.cycle_start_t, period: t - self.cycle_start_t, max: self.cycle_max, min: self.cycle_min };
+                // A cycle five times both of the last two, with the flag
+                // down, is a new excitation: a rap while the last one still
+                // rings. The cycles before it belong to another response,
+                // and a jump then a decay must not read as an irregular
+                // envelope. No self-excited growth gains five times over two
+                // cycles short of the amplitude limit (that is ζ ≈ −0.13).
+                // Both of the last two, since the cycle the rap began in is
+                // partly old; two at least, since the first after a quiet
+                // reset may be partial.
+                let last = if self.count >= 2 { self.cycle(0).amplitude().max(self.cycle(1).amplitude()) } else { f64::INFINITY };
+                if !self.status.flag && cycle.amplitude() > JUMP_RATIO * last {
+                    self.count = 0;
+                }
                 self.ring[self.count % RING] = cycle;
                 self.count += 1;
                 self.status.cycles += 1;

@@ -19,13 +19,13 @@ use rustdds::dds::CreateError as DdsCreateError;
 use thiserror::Error;
 
 use crate::config::NodeSettings;
-use crate::msgs::{AeroelasticState, Airspeed, Bool, DiagnosticArray, FlutterStatus, InputEvent, SurfaceCommand};
+use crate::msgs::{AeroelasticState, Airspeed, Bool, DiagnosticArray, Float64, FlutterStatus, Imu, InputEvent, SurfaceCommand};
 use crate::topics::{Qos, TopicSpec};
 
 macro_rules! ros_message {
     ($($t:ty),*) => { $(impl ros2_client::Message for $t {})* };
 }
-ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, DiagnosticArray);
+ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, DiagnosticArray, Float64, Imu);
 
 /// What DDS refused, with ros2-client's or RustDDS's own error as the source.
 #[derive(Debug, Error)]
@@ -88,15 +88,32 @@ pub fn profile(qos: Qos) -> QosProfile {
 
 /// The DDS topic of a table entry (`rt/<name>`, ROS 2 type naming).
 pub fn topic(node: &mut Node, spec: &TopicSpec) -> Result<rustdds::Topic, DdsError> {
-    let name = spec.topic.as_str();
+    let (package, type_name) = spec.package_and_type();
+    topic_named(node, &spec.topic, package, type_name, spec.qos)
+}
+
+/// A DDS topic by ROS 2 name and type (`freeplay watch` subscribes to
+/// topics outside the node's table).
+pub fn topic_named(node: &mut Node, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<rustdds::Topic, DdsError> {
     let (ns, base) = match name.rsplit_once('/') {
         Some(("", base)) => ("/", base),
         Some((ns, base)) => (ns, base),
         None => ("/", name),
     };
     let ros_name = Name::new(ns, base).map_err(|source| DdsError::TopicName { topic: name.to_string(), source })?;
-    let (package, type_name) = spec.package_and_type();
-    node.create_topic(&ros_name, MessageTypeName::new(package, type_name), &profile(spec.qos)).map_err(|source| DdsError::Topic { topic: name.to_string(), source })
+    node.create_topic(&ros_name, MessageTypeName::new(package, type_name), &profile(qos)).map_err(|source| DdsError::Topic { topic: name.to_string(), source })
+}
+
+/// A subscription to a topic outside the table.
+pub fn subscription_named<M: 'static>(node: &mut Node, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<Subscription<M>, DdsError> {
+    let t = topic_named(node, name, package, type_name, qos)?;
+    node.create_subscription(&t, None).map_err(|source| DdsError::Subscribe { topic: name.to_string(), source })
+}
+
+/// A publisher on a topic outside the table.
+pub fn publisher_named<M: serde::Serialize>(node: &mut Node, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<Publisher<M>, DdsError> {
+    let t = topic_named(node, name, package, type_name, qos)?;
+    node.create_publisher(&t, None).map_err(|source| DdsError::Advertise { topic: name.to_string(), source })
 }
 
 pub fn publisher<M: serde::Serialize>(node: &mut Node, spec: &TopicSpec) -> Result<Publisher<M>, DdsError> {
