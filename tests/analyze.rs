@@ -29,10 +29,10 @@ fn fly(shares: &[f64], hold_s: f64, raps: &[f64], pitch_noise_rad: f64, plunge_n
     let pitch_noise = Normal::new(0.0, pitch_noise_rad).unwrap();
     let plunge_noise = Normal::new(0.0, plunge_noise_m).unwrap();
     let mut csv = String::from("time_s,airspeed_m_s,pitch_rad,plunge_m\n");
-    let mut schedule: Vec<(f64, f64)> = Vec::new(); // (until time, airspeed or NaN for ramp end)
+    let mut schedule: Vec<(f64, f64)> = Vec::new(); // raps: (start time, deflection)
     let mut t = 0.0;
     let mut u_prev = shares[0] * vf;
-    let mut segments = Vec::new(); // (t0, t1, u0, u1)
+    let mut segments = Vec::new(); // airspeed: (t0, t1, u0, u1), holds and ramps
     for &s in shares {
         let u = s * vf;
         if (u - u_prev).abs() > 0.0 {

@@ -41,6 +41,18 @@ impl Drop for Guard {
     }
 }
 
+/// Waits for a child to exit, at most `limit` (a hang catcher, not a timing test).
+fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> std::process::ExitStatus {
+    let started = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(started.elapsed() < limit, "{what} did not finish within {limit:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 fn interrupt(child: &Child) {
     // SAFETY: sending a signal to our own child process.
     unsafe {
@@ -82,14 +94,7 @@ fn node_interoperates_with_cyclone_dds() {
         .spawn()
         .expect("the peer starts");
     let mut peer = Guard(peer);
-    let started = Instant::now();
-    let peer_status = loop {
-        if let Some(status) = peer.0.try_wait().unwrap() {
-            break status;
-        }
-        assert!(started.elapsed() < Duration::from_secs(60), "the peer did not finish in 60 s");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let peer_status = wait_bounded(&mut peer.0, Duration::from_secs(60), "the peer");
     let peer_err = std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default();
     assert!(peer_status.success(), "peer failed: {peer_err}");
     let report: serde_json::Value =
@@ -97,15 +102,8 @@ fn node_interoperates_with_cyclone_dds() {
 
     // Clean shutdown on SIGINT.
     interrupt(&node.0);
-    let stopping = Instant::now();
-    let status = loop {
-        if let Some(status) = node.0.try_wait().unwrap() {
-            break status;
-        }
-        // A hang catcher, not a timing test: a clean stop takes milliseconds.
-        assert!(stopping.elapsed() < Duration::from_secs(30), "the node did not stop within 30 s of SIGINT");
-        std::thread::sleep(Duration::from_millis(10));
-    };
+    // A clean stop takes milliseconds.
+    let status = wait_bounded(&mut node.0, Duration::from_secs(30), "the node, after SIGINT,");
     let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
     assert!(status.success(), "node exit status {status:?}: {node_err}");
     assert!(node_err.contains("input refused (airspeed_not_finite"), "the refusal is logged: {node_err}");
@@ -292,28 +290,14 @@ fn watch_flags_a_measured_oscillation_not_the_decays() {
         .spawn()
         .expect("the peer starts");
     let mut peer = Guard(peer);
-    let started = Instant::now();
-    let peer_status = loop {
-        if let Some(status) = peer.0.try_wait().unwrap() {
-            break status;
-        }
-        assert!(started.elapsed() < Duration::from_secs(60), "the peer did not finish in 60 s");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let peer_status = wait_bounded(&mut peer.0, Duration::from_secs(60), "the peer");
     assert!(peer_status.success(), "peer failed: {}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default());
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("peer.json")).unwrap()).unwrap();
     for w in [&mut imu, &mut pitch] {
         interrupt(&w.0);
     }
     for (w, name) in [(&mut imu, "imu"), (&mut pitch, "pitch")] {
-        let stopping = Instant::now();
-        let status = loop {
-            if let Some(s) = w.0.try_wait().unwrap() {
-                break s;
-            }
-            assert!(stopping.elapsed() < Duration::from_secs(30), "watch {name} did not stop within 30 s of SIGINT");
-            std::thread::sleep(Duration::from_millis(10));
-        };
+        let status = wait_bounded(&mut w.0, Duration::from_secs(30), &format!("watch {name}, after SIGINT,"));
         let err = std::fs::read_to_string(dir.join(format!("{name}.err"))).unwrap_or_default();
         assert!(status.success(), "watch {name}: {status:?}: {err}");
     }

@@ -296,15 +296,13 @@ fn from_log(args: &AnalyzeArgs, path: &Path) -> anyhow::Result<Series> {
     if let Some(reason) = truncated {
         eprintln!("warning: {reason}");
     }
-    let topics = foreign::topics(&messages);
-    let listing = || topics.iter().map(|(t, s)| format!("{t} [{s}]")).collect::<Vec<_>>().join(", ");
-    let schema_of = |t: &str| topics.iter().find(|(name, _)| name == t).map(|(_, s)| s.clone());
-    let schema = schema_of(topic).ok_or_else(|| UsageError(format!("{}: no topic {topic} (topics: {})", path.display(), listing())))?;
-    let fields: Vec<String> = if args.field.is_empty() { vec![foreign::default_field(&schema).unwrap_or("data").to_string()] } else { args.field.clone() };
-    let readers = fields.iter().map(|f| FieldReader::new(topic, &schema, f)).collect::<Result<Vec<_>, _>>()?;
-    let air_schema = schema_of(&args.airspeed_topic).ok_or_else(|| UsageError(format!("{}: no airspeed topic {} (topics: {}); name it with --airspeed-topic", path.display(), args.airspeed_topic, listing())))?;
-    let air = FieldReader::new(&args.airspeed_topic, &air_schema, foreign::default_field(&air_schema).unwrap_or("data"))?;
-    let air_density = FieldReader::new(&args.airspeed_topic, &air_schema, "air_density_kg_m3").ok();
+    let topics = foreign::LogTopics::of(&messages);
+    let schema = topics.schema(topic).ok_or_else(|| UsageError(format!("{}: no topic {topic} (topics: {})", path.display(), topics.listing())))?;
+    let fields: Vec<String> = if args.field.is_empty() { vec![foreign::default_field(schema).unwrap_or("data").to_string()] } else { args.field.clone() };
+    let readers = fields.iter().map(|f| FieldReader::new(topic, schema, f)).collect::<Result<Vec<_>, _>>()?;
+    let air_schema = topics.schema(&args.airspeed_topic).ok_or_else(|| UsageError(format!("{}: no airspeed topic {} (topics: {}); name it with --airspeed-topic", path.display(), args.airspeed_topic, topics.listing())))?;
+    let air = FieldReader::new(&args.airspeed_topic, air_schema, foreign::default_field(air_schema).unwrap_or("data"))?;
+    let air_density = FieldReader::new(&args.airspeed_topic, air_schema, "air_density_kg_m3").ok();
     let (mut u, mut rho) = (f64::NAN, 0.0);
     let mut rows = Vec::new();
     let mut t0 = None;

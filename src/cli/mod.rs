@@ -143,3 +143,12 @@ pub fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(value)?);
     Ok(())
 }
+
+/// The configuration in `path` (TOML), or the built-in one; a file that does
+/// not parse or validate is a usage error naming it.
+pub fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<freeplay::config::Config> {
+    use anyhow::Context;
+    let Some(path) = path else { return Ok(freeplay::config::Config::default()) };
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(freeplay::config::Config::from_toml(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?)
+}

@@ -9,7 +9,7 @@ use anyhow::Context as _;
 use clap::Args;
 
 use super::UsageError;
-use freeplay::config::{Config, NodeSettings};
+use freeplay::config::NodeSettings;
 use freeplay::excitation::Excitation;
 use freeplay::msgs::{Airspeed, Header, SurfaceCommand, Time};
 use freeplay::node::dds;
@@ -51,13 +51,7 @@ pub struct RunArgs {
 }
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            Config::from_toml(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?
-        }
-        None => Config::default(),
-    };
+    let mut config = super::load_config(args.config.as_deref())?;
     if args.print_config {
         print!("{}", toml::to_string(&config)?);
         return Ok(());

@@ -8,8 +8,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use serde_json::json;
 
-use super::{print_json, UsageError};
-use freeplay::config::Config;
+use super::{load_config, print_json, UsageError};
 use freeplay::record::foreign::{self, FieldReader, LogMessage};
 use freeplay::record::{synthesize_inputs, InputMessage};
 
@@ -57,13 +56,7 @@ enum Feed {
 }
 
 pub fn run(args: &ResimArgs) -> anyhow::Result<()> {
-    let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            Config::from_toml(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?
-        }
-        None => Config::default(),
-    };
+    let mut config = load_config(args.config.as_deref())?;
     if !(args.tail_s >= 0.0 && args.tail_s.is_finite()) {
         return Err(UsageError(format!("--tail-s must be a non-negative number, got {}", args.tail_s)).into());
     }
@@ -72,15 +65,13 @@ pub fn run(args: &ResimArgs) -> anyhow::Result<()> {
     if let Some(reason) = &truncated {
         eprintln!("warning: {reason}");
     }
-    let topics = foreign::topics(&messages);
-    let listing = || topics.iter().map(|(t, s)| format!("{t} [{s}]")).collect::<Vec<_>>().join(", ");
-    let schema_of = |t: &str| topics.iter().find(|(name, _)| name == t).map(|(_, s)| s.clone());
+    let topics = foreign::LogTopics::of(&messages);
 
     let mut feeds: Vec<(String, Feed)> = Vec::new();
     let air_topic = args.airspeed_topic.clone().unwrap_or_else(|| config.node.airspeed_topic.clone());
-    let air_schema = schema_of(&air_topic).ok_or_else(|| UsageError(format!("{}: no airspeed topic {air_topic} (topics: {}); name it with --airspeed-topic", args.log.display(), listing())))?;
-    let value = FieldReader::new(&air_topic, &air_schema, foreign::default_field(&air_schema).unwrap_or("data"))?;
-    let density = FieldReader::new(&air_topic, &air_schema, "air_density_kg_m3").ok();
+    let air_schema = topics.schema(&air_topic).ok_or_else(|| UsageError(format!("{}: no airspeed topic {air_topic} (topics: {}); name it with --airspeed-topic", args.log.display(), topics.listing())))?;
+    let value = FieldReader::new(&air_topic, air_schema, foreign::default_field(air_schema).unwrap_or("data"))?;
+    let density = FieldReader::new(&air_topic, air_schema, "air_density_kg_m3").ok();
     feeds.push((air_topic.clone(), Feed::Airspeed { value, density }));
     let mut explicit: Vec<(usize, String)> = Vec::new();
     for pair in &args.command_topic {
@@ -89,11 +80,11 @@ pub fn run(args: &ResimArgs) -> anyhow::Result<()> {
         explicit.push((index, topic.to_string()));
     }
     if explicit.is_empty() {
-        explicit = names.iter().enumerate().map(|(i, n)| (i, freeplay::topics::surface_topic(n, "command"))).filter(|(_, t)| schema_of(t).is_some()).collect();
+        explicit = names.iter().enumerate().map(|(i, n)| (i, freeplay::topics::surface_topic(n, "command"))).filter(|(_, t)| topics.schema(t).is_some()).collect();
     }
     for (surface, topic) in explicit {
-        let schema = schema_of(&topic).ok_or_else(|| UsageError(format!("{}: no command topic {topic} (topics: {})", args.log.display(), listing())))?;
-        let value = FieldReader::new(&topic, &schema, foreign::default_field(&schema).unwrap_or("data"))?;
+        let schema = topics.schema(&topic).ok_or_else(|| UsageError(format!("{}: no command topic {topic} (topics: {})", args.log.display(), topics.listing())))?;
+        let value = FieldReader::new(&topic, schema, foreign::default_field(schema).unwrap_or("data"))?;
         feeds.push((topic, Feed::Command { surface, value }));
     }
 

@@ -99,6 +99,7 @@ impl MeasuredSignal {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
 
     #[test]
     fn nan_repeats_gaps_and_rate_changes_are_counted_never_fed() {
@@ -143,8 +144,6 @@ mod tests {
             })
             .collect()
     }
-
-    use rand::SeedableRng;
 
     #[test]
     fn decaying_raps_never_flag_and_a_sustained_oscillation_flags_within_five_cycles() {

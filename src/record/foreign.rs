@@ -24,8 +24,6 @@ pub enum ForeignError {
     UnsupportedType { topic: String, schema: String },
     #[error("topic {topic}: {schema} has no numeric field {field:?} (fields: {available})")]
     NoField { topic: String, schema: String, field: String, available: String },
-    #[error("{path}: no topic {topic} (topics: {available})")]
-    NoTopic { path: PathBuf, topic: String, available: String },
 }
 
 /// The types whose fields can be read.
@@ -68,15 +66,30 @@ pub fn read_log(path: &Path) -> Result<(Vec<LogMessage>, Option<String>), Foreig
     Ok((out, None))
 }
 
-/// The topics of a log with their types, for error messages and `--help`.
-pub fn topics(messages: &[LogMessage]) -> Vec<(String, String)> {
-    let mut seen: Vec<(String, String)> = Vec::new();
-    for m in messages {
-        if !seen.iter().any(|(t, _)| *t == m.topic) {
-            seen.push((m.topic.clone(), m.schema.clone()));
+/// The topics of a log with their types, in first-seen order.
+#[derive(Debug, Clone, Default)]
+pub struct LogTopics(Vec<(String, String)>);
+
+impl LogTopics {
+    pub fn of(messages: &[LogMessage]) -> Self {
+        let mut seen: Vec<(String, String)> = Vec::new();
+        for m in messages {
+            if !seen.iter().any(|(t, _)| *t == m.topic) {
+                seen.push((m.topic.clone(), m.schema.clone()));
+            }
         }
+        Self(seen)
     }
-    seen
+
+    /// The schema name of `topic`, if the log has it.
+    pub fn schema(&self, topic: &str) -> Option<&str> {
+        self.0.iter().find(|(t, _)| t == topic).map(|(_, s)| s.as_str())
+    }
+
+    /// `topic [type], …`, for error messages.
+    pub fn listing(&self) -> String {
+        self.0.iter().map(|(t, s)| format!("{t} [{s}]")).collect::<Vec<_>>().join(", ")
+    }
 }
 
 /// CDR with either encapsulation (little or big endian).
