@@ -254,6 +254,9 @@ impl Surface {
     }
 
     fn apply_command(&mut self, command_rad: f64) {
+        if command_rad != self.command_rad {
+            self.detector.excite();
+        }
         self.command_rad = command_rad;
         self.section.set_command(command_rad, &self.x);
     }

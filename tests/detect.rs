@@ -286,7 +286,7 @@ fn fast_detector_evaluation_meets_the_targets() {
     // The flag within 5.5 cycles of the LCO settling, the period-4 orbit
     // included. The target is 5; the decay hold that removed the false
     // alarms costs a few cases a quarter of a cycle (5.09-5.26 in the full
-    // detector-eval run: the flight-test issue says so).
+    // detector-eval run).
     let period_four = report.cases.iter().find(|r| r.case.speed == 2.9 && r.period == 4).expect("V = 2.9 is period 4");
     assert!(period_four.latency_cycles.is_some_and(|c| c <= 5.5), "{period_four:#?}");
     let worst = report.latency_cycles_max.expect("LCO cases");
@@ -327,4 +327,66 @@ fn damping_trend_predicts_where_the_damping_reaches_zero() {
         feed(&mut rising, v, zeta, FlutterState::Stable);
     }
     assert!(rising.predicted_flutter_airspeed_m_s().is_nan());
+}
+
+/// Responses to raps: each rap adds a lightly damped ring, 10 Hz, ζ = 0.04.
+/// Raps land while the last still rings, at phases that differ, with jumps
+/// of 1.5–4× (less than the five times an unannounced jump needs).
+fn rap_train(t: f64, raps: &[(f64, f64)], zeta: f64) -> f64 {
+    let omega = 2.0 * PI * 10.0;
+    let omega_d = omega * (1.0 - zeta * zeta).sqrt();
+    raps.iter().filter(|r| t >= r.0).map(|&(t0, a)| a * (-zeta * omega * (t - t0)).exp() * (omega_d * (t - t0)).sin()).sum()
+}
+
+#[test]
+fn announced_raps_on_a_ringing_response_raise_no_flag() {
+    let mut checked = 0;
+    for (zeta, sigma, seed) in [(0.04, 0.0, 1), (0.03, 1e-4, 2), (0.06, 2e-4, 3), (0.02, 1e-4, 4)] {
+        for offset in [0.0, 0.013, 0.027, 0.041, 0.066, 0.083] {
+            let raps = [(0.5, 0.01), (1.3 + offset, -0.02), (2.05 + offset, 0.03), (2.6 + 2.0 * offset, -0.025), (3.9, 0.04)];
+            let mut detector = Detector::new(DetectorConfig::default());
+            let mut n = noise(sigma, seed);
+            let mut next = 0;
+            let mut max_amplitude: f64 = 0.0;
+            for k in 0..8000 {
+                let t = k as f64 * DT;
+                if next < raps.len() && t >= raps[next].0 {
+                    detector.excite();
+                    next += 1;
+                }
+                let status = *detector.update(t, rap_train(t, &raps, zeta) + n());
+                max_amplitude = max_amplitude.max(status.amplitude_rad);
+                assert!(!status.flag, "ζ {zeta}, noise {sigma}, offset {offset}: flag at t = {t:.3} s ({:?})", status.state);
+            }
+            assert!(max_amplitude > 0.01, "the raps were seen");
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 24);
+}
+
+#[test]
+fn an_excitation_inside_an_lco_never_drops_the_flag() {
+    for (amplitude, sigma) in [(0.02, 0.0), (0.005, 1e-4), (0.05, 2e-4)] {
+        let mut detector = Detector::new(DetectorConfig::default());
+        let mut n = noise(sigma, 9);
+        let mut raised = None;
+        for k in 0..8000 {
+            let t = k as f64 * DT;
+            // Raps every 0.7 s once the flag is up: a kick to the orbit that
+            // it recovers from within a cycle or two.
+            let kick = raised.is_some_and(|t0: f64| ((t - t0) % 0.7) < 0.05);
+            if raised.is_some_and(|t0: f64| ((t - t0) % 0.7).abs() < 0.5 * DT) {
+                detector.excite();
+            }
+            let x = amplitude * (2.0 * PI * 10.0 * t).sin() * if kick { 1.3 } else { 1.0 } + n();
+            let status = *detector.update(t, x);
+            match raised {
+                None if status.flag => raised = Some(t),
+                Some(t0) => assert!(status.flag, "amplitude {amplitude}: the flag dropped at t = {t:.3} s (up since {t0:.3} s)"),
+                None => {}
+            }
+        }
+        assert!(raised.is_some_and(|t| t < 1.0), "amplitude {amplitude}: LCO flagged, at {raised:?}");
+    }
 }

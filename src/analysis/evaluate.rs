@@ -28,10 +28,17 @@ pub struct Case {
 }
 
 /// The excitations of the rap cases: two stick raps (1° for 50 ms, as the
-/// demo's flight-test profile), and a 1° command step.
+/// demo's flight-test profile), a 1° command step, and a train of raps of
+/// both signs and several sizes each while the last still rings (the
+/// responses take seconds to die out; a rap on a ringing response is where
+/// a jump then a decay can pass for an irregular envelope).
 pub fn rap_excitations() -> Vec<Vec<Excitation>> {
     let parse = |list: &[&str]| list.iter().map(|e| e.parse().expect("valid")).collect::<Vec<Excitation>>();
-    vec![parse(&["pulse:1:0.05:1", "pulse:6:0.05:-1"]), parse(&["step:1:1"])]
+    vec![
+        parse(&["pulse:1:0.05:1", "pulse:6:0.05:-1"]),
+        parse(&["step:1:1"]),
+        parse(&["pulse:1:0.05:1", "pulse:1.55:0.05:-1", "pulse:2.3:0.08:2", "pulse:3.05:0.05:-1.5", "pulse:3.5:0.03:0.7", "pulse:4.4:0.05:-2"]),
+    ]
 }
 
 /// The labelled set: the cubic C₁ = 0.01, C₃ = 50 over `cubic_speeds`,

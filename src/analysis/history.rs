@@ -216,6 +216,7 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
     }
     bounds.push(spec.duration_tau);
     let mut integration = Integration { tau: 0.0, termination: Termination::Reached, stats: Default::default() };
+    let mut command_rad = 0.0;
     for w in bounds.windows(2) {
         let (a, b) = (w[0], w[1]);
         if b <= a {
@@ -224,7 +225,13 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
         if !spec.commands.is_empty() {
             // The middle of the segment: no rounding at an edge picks the
             // neighbour's value.
-            section.set_command(spec.commands.deflection_rad(0.5 * (a + b) / spec.tau_per_s), &x);
+            let deflection_rad = spec.commands.deflection_rad(0.5 * (a + b) / spec.tau_per_s);
+            if deflection_rad != command_rad {
+                // As the node does at a command change (Surface::apply_command).
+                detector.excite();
+                command_rad = deflection_rad;
+            }
+            section.set_command(deflection_rad, &x);
         }
         let mut analysers = (&mut classifier, &mut detector);
         let mut all = ((&mut extrema, &mut *extra), if spec.analyse { Some(&mut analysers) } else { None });

@@ -91,6 +91,11 @@ impl DetectorObserver {
         }
     }
 
+    /// A command jump at the current time (`Detector::excite`).
+    pub fn excite(&mut self) {
+        self.detector.excite();
+    }
+
     /// The summary for a run that ended at `tau_end`.
     pub fn summary(&self, sensor_noise_rad: f64) -> DetectorSummary {
         let status = self.detector.status();

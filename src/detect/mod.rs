@@ -284,6 +284,12 @@ pub struct Detector {
     status: Status,
     quiet_limit: f64,
     samples_rejected: u64,
+    // A known excitation (`excite`) since the last cycle closed.
+    excited: bool,
+    // `count` when the verdict's evidence last restarted at a known
+    // excitation: the estimates (amplitude, frequency, growth) read every
+    // cycle in the ring, the verdict only those since.
+    evidence_from: usize,
 }
 
 impl Detector {
@@ -312,6 +318,8 @@ impl Detector {
             status: Status::default(),
             quiet_limit: quiet_limit_for(&config, 0.0),
             samples_rejected: 0,
+            excited: false,
+            evidence_from: 0,
         }
     }
 
@@ -327,6 +335,23 @@ impl Detector {
     /// Samples ignored because they were not finite.
     pub fn samples_rejected(&self) -> u64 {
         self.samples_rejected
+    }
+
+    /// A known excitation has just been applied (a command jump: a stick
+    /// rap's edge, a step). With the flag down, the verdict's evidence
+    /// restarts at the next cycle's close (the estimates of amplitude,
+    /// frequency and growth go on reading the whole ring, as they are
+    /// published): the cycles before belong to the last response,
+    /// and a rap while that one still rings would otherwise read as a jump
+    /// then a decay (IRREGULAR). The `JUMP_RATIO` rule does the same for
+    /// excitations nobody announced (measured data), but only for jumps of
+    /// five times; a rap on a ringing response may add less. With the flag
+    /// up nothing changes: an excitation inside an LCO is not evidence that
+    /// it stopped. Commands that keep jumping (a chirp sent as 50 Hz steps)
+    /// keep restarting the evidence: the detector judges the free response
+    /// after them; the amplitude limit still holds meanwhile.
+    pub fn excite(&mut self) {
+        self.excited = true;
     }
 
     /// Forgets everything (after a reset of the surface).
@@ -411,7 +436,11 @@ impl Detector {
                 let last = if self.count >= 2 { self.cycle(0).amplitude().max(self.cycle(1).amplitude()) } else { f64::INFINITY };
                 if !self.status.flag && cycle.amplitude() > JUMP_RATIO * last {
                     self.count = 0;
+                    self.evidence_from = 0;
+                } else if !self.status.flag && self.excited {
+                    self.evidence_from = self.count;
                 }
+                self.excited = false;
                 self.ring[self.count % RING] = cycle;
                 self.count += 1;
                 self.status.cycles += 1;
@@ -448,6 +477,7 @@ impl Detector {
             } else {
                 self.center = pitch_rad;
                 self.count = 0;
+                self.evidence_from = 0;
                 self.last_cycle_samples = 0;
                 self.status.amplitude_rad = 0.0;
                 self.status.growth_rate = f64::NAN;
@@ -468,20 +498,15 @@ impl Detector {
         self.turned_up = false;
     }
 
-    /// Re-estimates from the cycles and weighs the new candidate.
-    fn evaluate(&mut self) {
-        let cycles = self.count.min(RING);
-        let newest = *self.cycle(0);
-        let amplitude = newest.amplitude();
-        self.status.amplitude_rad = amplitude;
-        let n_period = cycles.min(4);
-        let mean_period = (0..n_period).map(|k| self.cycle(k).period).sum::<f64>() / n_period as f64;
-        if mean_period > 0.0 {
-            self.status.frequency = 1.0 / mean_period;
-            self.quiet_limit = quiet_limit_for(&self.config, 1.0 / self.status.frequency);
-        }
-        // Growth: least squares of ln(amplitude) against time over up to 8 cycles.
-        let used = cycles.min(8);
+    /// Cycles of the verdict's evidence: those since the last restart.
+    fn evidence(&self) -> usize {
+        (self.count - self.evidence_from).min(RING)
+    }
+
+    /// σ: the least-squares slope of ln(amplitude) against time over the
+    /// newest `used` cycles; NaN below 3.
+    fn growth_over(&self, used: usize) -> f64 {
+        let newest = self.cycle(0);
         let (mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0);
         for k in 0..used {
             let c = self.cycle(k);
@@ -493,11 +518,35 @@ impl Detector {
         }
         let n = used as f64;
         let denominator = n * stt - st * st;
-        let growth = if used >= 3 && denominator > 0.0 { (n * sty - st * sy) / denominator } else { f64::NAN };
+        if used >= 3 && denominator > 0.0 {
+            (n * sty - st * sy) / denominator
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// Re-estimates from the cycles and weighs the new candidate.
+    fn evaluate(&mut self) {
+        // The estimates read the whole ring; the verdict, the evidence since
+        // the last known excitation.
+        let all = self.count.min(RING);
+        let cycles = self.evidence();
+        let newest = *self.cycle(0);
+        let amplitude = newest.amplitude();
+        self.status.amplitude_rad = amplitude;
+        let n_period = all.min(4);
+        let mean_period = (0..n_period).map(|k| self.cycle(k).period).sum::<f64>() / n_period as f64;
+        if mean_period > 0.0 {
+            self.status.frequency = 1.0 / mean_period;
+            self.quiet_limit = quiet_limit_for(&self.config, 1.0 / self.status.frequency);
+        }
+        // Growth: least squares of ln(amplitude) against time over up to 8 cycles.
+        let growth = self.growth_over(all.min(8));
         self.status.growth_rate = growth;
         let omega = 2.0 * std::f64::consts::PI * self.status.frequency;
         self.status.damping_ratio = if growth.is_finite() && omega.is_finite() { -growth / (growth * growth + omega * omega).sqrt() } else { f64::NAN };
-        let growth_per_cycle = growth * mean_period;
+        let evidence_growth = if cycles == all { growth } else { self.growth_over(cycles.min(8)) };
+        let growth_per_cycle = evidence_growth * mean_period;
         // Noise widens what counts as a steady amplitude.
         let steady_tolerance = self.config.growth_tolerance_per_cycle.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
         let monotone = |len: usize, rising: bool| {
@@ -585,7 +634,7 @@ impl Detector {
     /// Aitken's Δ² extrapolation of a geometric approach. A decay to rest
     /// extrapolates to zero; one onto an LCO, to the orbit's amplitude.
     fn settling_onto_orbit(&self) -> bool {
-        if self.count.min(RING) < 4 {
+        if self.evidence() < 4 {
             return false;
         }
         let amplitude = |k: usize| self.cycle(k).amplitude();
@@ -611,7 +660,7 @@ impl Detector {
     /// can see it. None with fewer than `lag` + 4 cycles.
     fn envelope_ratio(&self, lag: usize) -> Option<f64> {
         let envelope = |from: usize| (from..from + 4).map(|k| self.cycle(k).amplitude()).fold(0.0, f64::max);
-        (self.count.min(RING) >= lag + 4).then(|| envelope(0) / envelope(lag))
+        (self.evidence() >= lag + 4).then(|| envelope(0) / envelope(lag))
     }
 
     /// Fallen over the last 8 cycles by more than `decay_min_per_cycle` a cycle.
@@ -622,7 +671,7 @@ impl Detector {
     /// Lower than 4 to 8 cycles ago by more than the repetition tolerance
     /// (or too few cycles to tell).
     fn envelope_shrinking(&self) -> bool {
-        let lag = self.count.min(RING).saturating_sub(4).min(8);
+        let lag = self.evidence().saturating_sub(4).min(8);
         lag < 4 || self.envelope_ratio(lag).map_or(true, |r| r < 1.0 - self.config.periodicity_tolerance)
     }
 
