@@ -39,6 +39,34 @@ start=$(date +%s.%N); $bin sweep --stiffness cubic:0.01,50 --speeds $speeds --du
 echo "bench-all: detector against the offline classifier" >&2
 # shellcheck disable=SC2086
 $bin detector-eval --json $eval_args > "$tmp/eval.json"
+echo "bench-all: flutter clearance from measured data (the live node through 4 test points, then analyze, clean and with sensor noise)" >&2
+mkdir -p "$tmp/points"
+bash launch-scripts/flight-test.sh --test-points --record-dir "$tmp/points" > "$tmp/points.log" 2>&1 || { cat "$tmp/points.log"; exit 1; }
+points_file=$(ls "$tmp"/points/*.mcap)
+$bin analyze "$points_file" --json > "$tmp/analyze-0.json"
+for noise in 1e-4 1e-3; do
+  "$py" launch-scripts/noisy_csv.py "$points_file" stabilator "$tmp/noisy-$noise.csv" --pitch-noise-rad $noise --plunge-noise-m $noise --seed 7 >/dev/null
+  $bin analyze "$tmp/noisy-$noise.csv" --signal pitch_rad --signal plunge_m --json > "$tmp/analyze-$noise.json"
+done
+# One row per noise level: the prediction against the model's linear V_f,
+# and the worst mode against the model's eigenvalues at its test point.
+clearance=$(python3 -c "
+import json
+clean = json.load(open('$tmp/analyze-0.json'))
+v_f = clean['model_linear_flutter_airspeed_m_s']
+model = {round(p['airspeed_m_s']): p['model_modes'] for p in clean['test_points']}
+for label, name in [('none (the node\\'s own signals)', '0'), ('1e-4 rad, 1e-4 m', '1e-4'), ('1e-3 rad, 1e-3 m', '1e-3')]:
+    d = json.load(open(f'$tmp/analyze-{name}.json'))
+    f = d['flutter_prediction']
+    df = dz = 0.0
+    for p in d['test_points']:
+        for m in p['modes']:
+            ref = min(model[round(p['airspeed_m_s'])], key=lambda r: abs(r['frequency_hz'] - m['frequency_hz']))
+            df = max(df, abs(m['frequency_hz'] / ref['frequency_hz'] - 1))
+            dz = max(dz, abs(m['damping_ratio'] - ref['damping_ratio']))
+    lo, hi = f['interval_m_s']
+    print(f\"| sensor noise {label} | {f['airspeed_m_s']:.1f} m/s ({lo:.1f}–{hi:.1f}), {f['method']}; model V_f {v_f:.1f} m/s: {100 * (f['airspeed_m_s'] / v_f - 1):+.1f} % | {len(d['test_points'])} points; worst mode {100 * df:.2f} % in frequency, {dz:.4f} in ζ | within 5 % (aim 2 %); modes 3 %, ζ 0.01 |\")
+")
 echo "bench-all: node (loop timing, DDS latency with the Cyclone peer, capacity, recorder)" >&2
 bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
 
@@ -72,6 +100,14 @@ bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
   echo "| LCO flag latency after the oscillation settles | $(j "$tmp/eval.json" "f\"median {d['latency_cycles_median']:.1f}, worst {d['latency_cycles_max']:.1f} cycles\"") | ≤ 5 cycles |"
   echo "| the LCO state itself (its period named) after settling | $(j "$tmp/eval.json" "f\"median {d['lco_state_latency_cycles_median']:.1f}, worst {d['lco_state_latency_cycles_max']:.1f} cycles\"") | |"
   echo "| flags on stable cases during the transient only; state changes in all | $(j "$tmp/eval.json" "f\"{d['transient_flags']}; {sum(c['state_changes'] for c in d['cases'])}\"") | |"
+  echo
+  echo "## Flutter clearance from measured data (\`freeplay analyze\`)"
+  echo
+  echo "The live node flies the linear-law stabilator through 4 test points (52, 61, 70, 79 m/s: 0.6–0.9 of its linear flutter airspeed), two stick raps a point (\`launch-scripts/flight-test.sh --test-points\`); \`analyze\` reads its recording, then the same pitch and plunge with Gaussian sensor noise added (\`launch-scripts/noisy_csv.py\`, as a CSV). Modes are compared with the model's eigenvalues at each point."
+  echo
+  echo "| signals | predicted flutter airspeed (90 % interval) | modes | target |"
+  echo "|---|---|---|---|"
+  echo "$clearance"
   echo
   sed 's/^## Node benchmarks.*/## Node (`launch-scripts\/bench-node.sh`)/' "$tmp/node.md"
 } > "$out"
