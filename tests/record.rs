@@ -409,3 +409,95 @@ fn rotated_parts_replay_together_and_not_alone() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("give every part from 0 on"), "{}", String::from_utf8_lossy(&out.stderr));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Replays a copy of `file` with bit `bit` of byte `at` flipped.
+fn check_flipped(file: &Path, dir: &Path, at: usize, bit: u8) -> Output {
+    let mut bytes = std::fs::read(file).unwrap();
+    bytes[at] ^= 1 << bit;
+    let flipped = dir.join(format!("flipped-{at}-{bit}.mcap"));
+    std::fs::write(&flipped, &bytes).unwrap();
+    let out = freeplay(&["replay", "--check", flipped.to_str().unwrap()]);
+    std::fs::remove_file(&flipped).unwrap();
+    out
+}
+
+#[test]
+fn a_flipped_bit_anywhere_in_a_chunk_is_corruption_never_a_difference() {
+    use rand::{Rng, SeedableRng};
+    let dir = temp_dir("bitflip");
+    // Seeded, but a different place for each recording and each run of the
+    // seed list; 6 flips a recording, plus the issue's own example kind (a
+    // bit deep inside a chunk's compressed records).
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xb17f11b);
+    for file in committed() {
+        let bytes = std::fs::read(&file).unwrap();
+        let chunks = freeplay::record::replay::integrity::chunks(&bytes);
+        assert!(chunks.len() >= 3, "{}: {} chunks", file.display(), chunks.len());
+        for _ in 0..6 {
+            let chunk = &chunks[rng.gen_range(0..chunks.len())];
+            let at = rng.gen_range(chunk.start..chunk.end);
+            let bit = rng.gen_range(0..8u8);
+            let out = check_flipped(&file, &dir, at, bit);
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{}: bit {bit} of byte {at} (chunk at {}): {stderr}{}", file.display(), chunk.start, String::from_utf8_lossy(&out.stdout));
+            assert!(stderr.contains("corrupt"), "{stderr}");
+            // Named by the record and its offset: the chunk itself, or (for
+            // its header fields outside the chunk CRC) the data section.
+            assert!(stderr.contains(&format!("chunk at byte {}: ", chunk.start)) || stderr.contains("data end at byte"), "{stderr}");
+        }
+    }
+    // A file cut short (a crash) still checks up to its last complete chunk
+    // and says so; a flip in a chunk before the cut is still corruption.
+    let file = root().join("recordings/two-surfaces.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    let chunks = freeplay::record::replay::integrity::chunks(&bytes);
+    let cut_at = chunks[chunks.len() / 2].start + 100;
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..cut_at]).unwrap();
+    let out = freeplay(&["replay", "--check", "--json", cut.to_str().unwrap()]);
+    let report = json(&out);
+    assert!(out.status.success(), "{report}");
+    assert!(report["truncated"].as_str().unwrap().contains("without its footer"), "{report}");
+    let first = &chunks[1];
+    let out = check_flipped(&cut, &dir, first.start + (first.end - first.start) / 2, 5);
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("chunk at byte {}: ", first.start)), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // A flip in the recorded configuration (the metadata record, outside
+    // any chunk) would otherwise replay a different fleet: exit 2 as well.
+    let file = root().join("recordings/cubic-v1.3.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    let at = bytes.windows(10).position(|w| w == b"stabilator").expect("the configuration names the surface");
+    let out = check_flipped(&file, &dir, at + 2, 1);
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn junit_report_names_each_recording_and_each_failure() {
+    let dir = temp_dir("junit");
+    let good = root().join("recordings/cubic-v1.0.mcap");
+    let bytes = std::fs::read(&good).unwrap();
+    let chunk = freeplay::record::replay::integrity::chunks(&bytes)[2].clone();
+    let mut bad = bytes.clone();
+    bad[chunk.end - 5] ^= 0x04;
+    let corrupt = dir.join("corrupt.mcap");
+    std::fs::write(&corrupt, &bad).unwrap();
+    let report = dir.join("report.xml");
+    let out = freeplay(&["replay", "--check", "--junit", report.to_str().unwrap(), good.to_str().unwrap(), corrupt.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "the corrupt file decides the exit code");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("cubic-v1.0.mcap: identical"), "the good file is still checked");
+    let xml = std::fs::read_to_string(&report).unwrap();
+    assert!(xml.starts_with("<?xml"), "{xml}");
+    assert!(xml.contains("tests=\"2\" failures=\"1\""), "{xml}");
+    assert!(xml.contains("cubic-v1.0.mcap\" time="), "{xml}");
+    assert!(xml.contains(&format!("chunk at byte {}: CRC mismatch", chunk.start)) || xml.contains(&format!("chunk at byte {}: damaged", chunk.start)), "{xml}");
+    // Well formed for an independent XML parser.
+    let py = python();
+    let parsed = Command::new(&py)
+        .args(["-c", "import sys, xml.etree.ElementTree as E; r = E.parse(sys.argv[1]).getroot(); print(sum(1 for _ in r.iter('testcase')), sum(1 for _ in r.iter('failure')))", report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(String::from_utf8_lossy(&parsed.stdout).trim(), "2 1", "{}", String::from_utf8_lossy(&parsed.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

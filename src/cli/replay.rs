@@ -11,8 +11,8 @@ use freeplay::config::NodeSettings;
 use freeplay::record::replay::{check, summarize, Recording};
 
 #[derive(Debug, Args)]
-#[command(after_help = "Exit status of --check: 0 identical, 1 a difference (the first is named: topic, step, field), 2 an unreadable or foreign file.\n\
-Examples:\n  freeplay replay --check recordings/*.mcap      (each file on its own; parts of a rotated run are given together with --parts)\n  freeplay replay --summary recordings/stabilator-20261212T094512Z.mcap\n  freeplay replay --publish --rate 2 FILE        (twice real time over DDS, on loopback)")]
+#[command(after_help = "Exit status of --check: 0 identical, 1 a difference (the first is named: topic, step, field), 2 an unreadable, foreign or corrupt file (a CRC mismatch, named by record and byte offset). Every file is checked either way; 2 wins over 1.\n\
+Examples:\n  freeplay replay --check recordings/*.mcap      (each file on its own; parts of a rotated run are given together with --parts)\n  freeplay replay --check --junit report.xml recordings/*.mcap   (a JUnit XML report for CI dashboards)\n  freeplay replay --summary recordings/stabilator-20261212T094512Z.mcap\n  freeplay replay --publish --rate 2 FILE        (twice real time over DDS, on loopback)")]
 pub struct ReplayArgs {
     /// Recording(s). With --parts, the parts of one rotated run (any order);
     /// otherwise each file is a recording of its own.
@@ -39,6 +39,11 @@ pub struct ReplayArgs {
     /// One JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// With --check, also write a JUnit XML report: one test case per
+    /// recording (or rotated run), failing with the topic, step and field of
+    /// the first difference, or the corruption.
+    #[arg(long, value_name = "FILE", requires = "check")]
+    pub junit: Option<PathBuf>,
 }
 
 fn open(files: &[PathBuf], from_start: bool) -> anyhow::Result<Recording> {
@@ -68,11 +73,13 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     }
     let mut reports = Vec::new();
     let mut failed = Vec::new();
+    let mut invalid = Vec::new();
+    let mut cases = Vec::new();
     for files in &groups {
         let name = files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(" ");
-        let recording = open(files, !args.summary)?;
         if args.summary {
-            let s = summarize(&recording)?;
+            let recording = open(files, false)?;
+            let s = summarize(&recording).map_err(|e| UsageError(e.to_string()))?;
             if args.json {
                 reports.push(serde_json::to_value(&s)?);
                 continue;
@@ -94,9 +101,27 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
             continue;
         }
         let started = Instant::now();
-        let report = check(&recording)?;
+        // An unreadable, foreign or corrupt file is reported and the others
+        // are still checked (exit 2 at the end).
+        let outcome = Recording::open_parts(files, true).and_then(|recording| check(&recording).map(|report| (recording, report)));
+        let (recording, report) = match outcome {
+            Ok(done) => done,
+            Err(e) => {
+                eprintln!("freeplay: error: {e}");
+                if args.json {
+                    reports.push(serde_json::json!({ "file": name, "identical": false, "error": e.to_string() }));
+                }
+                cases.push(junit::Case { name: name.clone(), seconds: started.elapsed().as_secs_f64(), failure: Some(("corrupt or unreadable".into(), e.to_string())) });
+                invalid.push(name);
+                continue;
+            }
+        };
         let wall_s = started.elapsed().as_secs_f64();
         let simulated_s = report.steps as f64 / recording.config.fleet.step_rate_hz;
+        let failure = report.first_mismatch.as_ref().map(|m| {
+            ("different".to_string(), format!("first at {} step {}, field {}: recorded {}, replayed {}", m.topic, m.step, m.field, m.recorded, m.replayed))
+        });
+        cases.push(junit::Case { name: name.clone(), seconds: wall_s, failure });
         if args.json {
             let mut v = serde_json::to_value(&report)?;
             v["file"] = serde_json::json!(name);
@@ -126,13 +151,72 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
             failed.push(name);
         }
     }
+    if let Some(path) = &args.junit {
+        std::fs::write(path, junit::report("freeplay replay --check", &cases)).map_err(|e| anyhow::anyhow!("{}: cannot write the JUnit report: {e}", path.display()))?;
+    }
     if args.json {
         print_json(&if reports.len() == 1 { reports.remove(0) } else { serde_json::json!({ "recordings": reports }) })?;
+    }
+    if !invalid.is_empty() {
+        return Err(UsageError(format!("not checked (unreadable, foreign or corrupt): {}", invalid.join(", "))).into());
     }
     if !failed.is_empty() {
         anyhow::bail!("replay differs from the recording: {}", failed.join(", "));
     }
     Ok(())
+}
+
+/// JUnit XML, the report format CI dashboards read (the Ant schema's
+/// `testsuite` / `testcase` / `failure` subset that Jenkins, GitLab and
+/// GitHub reporters take).
+mod junit {
+    pub struct Case {
+        pub name: String,
+        pub seconds: f64,
+        /// (type, message) of a failure.
+        pub failure: Option<(String, String)>,
+    }
+
+    fn escape(text: &str) -> String {
+        let mut out = String::with_capacity(text.len());
+        for c in text.chars() {
+            match c {
+                '&' => out.push_str("&amp;"),
+                '<' => out.push_str("&lt;"),
+                '>' => out.push_str("&gt;"),
+                '"' => out.push_str("&quot;"),
+                '\'' => out.push_str("&apos;"),
+                // XML 1.0 allows no other control characters.
+                c if (c as u32) < 0x20 && !matches!(c, '\t' | '\n' | '\r') => out.push_str(&format!("\\x{:02x}", c as u32)),
+                c => out.push(c),
+            }
+        }
+        out
+    }
+
+    pub fn report(suite: &str, cases: &[Case]) -> String {
+        let failures = cases.iter().filter(|c| c.failure.is_some()).count();
+        let total: f64 = cases.iter().map(|c| c.seconds).sum();
+        let mut xml = format!(
+            "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites>\n  <testsuite name=\"{}\" tests=\"{}\" failures=\"{failures}\" errors=\"0\" time=\"{total:.3}\">\n",
+            escape(suite),
+            cases.len()
+        );
+        for case in cases {
+            xml.push_str(&format!("    <testcase classname=\"replay.check\" name=\"{}\" time=\"{:.3}\"", escape(&case.name), case.seconds));
+            match &case.failure {
+                None => xml.push_str("/>\n"),
+                Some((kind, message)) => xml.push_str(&format!(
+                    ">\n      <failure type=\"{}\" message=\"{}\">{}</failure>\n    </testcase>\n",
+                    escape(kind),
+                    escape(message),
+                    escape(message)
+                )),
+            }
+        }
+        xml.push_str("  </testsuite>\n</testsuites>\n");
+        xml
+    }
 }
 
 /// What this build would record differently from `recording` (integrator,

@@ -1,10 +1,11 @@
 //! Reading recordings back: [`reader`] (files, metadata, messages in
-//! order), [`summary`] (`replay --summary`), [`check`] (`replay --check`,
+//! order), [`integrity`] (the CRCs, before anything is read), [`summary`] (`replay --summary`), [`check`] (`replay --check`,
 //! sans-I/O, on the same step driver as the node) and [`fields`] (naming
 //! the first differing field).
 
 pub mod check;
 pub mod fields;
+pub mod integrity;
 pub mod reader;
 pub mod summary;
 

@@ -13,6 +13,7 @@ use thiserror::Error;
 
 use crate::config::Config;
 use crate::record::format::{FORMAT, METADATA_NAME};
+use crate::record::replay::integrity::{self, Corruption, Sans};
 
 /// Why a file cannot be replayed (exit code 2 at the command line).
 #[derive(Debug, Error)]
@@ -21,6 +22,9 @@ pub enum ReplayError {
     Unreadable { path: PathBuf, reason: String },
     #[error("{path}: not a freeplay recording: {reason}")]
     Foreign { path: PathBuf, reason: String },
+    /// A CRC or the framing says the bytes are not those written.
+    #[error("{path}: corrupt: {corruption}")]
+    Corrupt { path: PathBuf, corruption: Corruption },
     #[error("{0}")]
     Parts(String),
 }
@@ -67,6 +71,11 @@ pub fn read_part(path: &Path) -> Result<PartFile, ReplayError> {
         return Err(foreign(path, "no MCAP magic at the start"));
     }
     let complete = bytes.len() >= 16 && &bytes[bytes.len() - 8..] == mcap::MAGIC;
+    // Every CRC of a complete file before anything is read from it: the
+    // metadata (the recorded configuration) included.
+    if complete {
+        integrity::verify_complete(&bytes).map_err(|corruption| ReplayError::Corrupt { path: path.to_path_buf(), corruption })?;
+    }
     let mut metadata = None;
     let mut profile = None;
     for record in mcap::read::LinearReader::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into()).map_err(|e| unreadable(path, e))? {
@@ -170,7 +179,7 @@ pub enum Read<'a> {
 pub struct Messages<'a> {
     parts: &'a [PartFile],
     index: usize,
-    current: Option<mcap::read::ChunkFlattener<'a>>,
+    current: Option<Sans<'a>>,
     topics: HashMap<u16, Rc<str>>,
     done: bool,
 }
@@ -185,13 +194,7 @@ impl<'a> Iterator for Messages<'a> {
                 break;
             };
             if self.current.is_none() {
-                match mcap::read::ChunkFlattener::new_with_options(&part.bytes, mcap::read::Options::IgnoreEndMagic.into()) {
-                    Ok(reader) => self.current = Some(reader),
-                    Err(e) => {
-                        self.done = true;
-                        return Some(Err(unreadable(&part.path, e)));
-                    }
-                }
+                self.current = Some(Sans::new(&part.bytes));
                 self.topics.clear();
             }
             let reader = self.current.as_mut().expect("opened above");
@@ -209,13 +212,16 @@ impl<'a> Iterator for Messages<'a> {
                 Some(Ok(_)) => {}
                 Some(Err(e)) => {
                     self.done = true;
-                    if part.complete {
-                        return Some(Err(unreadable(&part.path, e)));
+                    // A file without its footer that simply stops is cut
+                    // short (a crash); anything else is damage.
+                    if !part.complete && (matches!(e, mcap::McapError::UnexpectedEof) || reader.stopped_in_cut_record()) {
+                        return Some(Ok(Read::Truncated(format!(
+                            "{} ends without its footer (the node was killed?): read up to the last complete chunk",
+                            part.path.display()
+                        ))));
                     }
-                    return Some(Ok(Read::Truncated(format!(
-                        "{} ends without its footer (the node was killed?): read up to the last complete chunk ({e})",
-                        part.path.display()
-                    ))));
+                    let corruption = reader.corruption(e);
+                    return Some(Err(ReplayError::Corrupt { path: part.path.clone(), corruption }));
                 }
                 None => {
                     if !part.complete {
