@@ -48,7 +48,7 @@ pub struct NodeSettings {
     pub diagnostics_rate_hz: f64,
     /// Capacity of the queue out of the real-time thread, samples.
     pub queue_capacity: usize,
-    /// Publish every sample on the local iceoryx2 path (`freeplay/<surface>/sample`)
+    /// Publish every sample on the local iceoryx2 path (`freeplay/<domain>/<surface>/sample`)
     /// for `freeplay monitor`.
     pub local_samples: bool,
     /// How the real-time thread waits for its next deadline: "sleep"

@@ -43,7 +43,7 @@
 //!   synthesis, and [`record::replay`], which re-simulates a recording and
 //!   compares every output bit for bit.
 //! - [`playback`]: `replay --publish`, a recording back onto DDS.
-//! - [`local`]: the iceoryx2 zero-copy path (`freeplay/<surface>/sample`).
+//! - [`local`]: the iceoryx2 zero-copy path (`freeplay/<domain>/<surface>/sample`).
 //! - [`error`]: the core's error type.
 //!
 //! The binary (`src/main.rs`, `src/cli/`) is the command line; it alone maps

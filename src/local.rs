@@ -1,7 +1,9 @@
 //! The local zero-copy path (iceoryx2): every surface's samples, state and
 //! detector status in one plain-data record, on the publish/subscribe
 //! service `freeplay/<surface>/sample`, for `freeplay monitor` and other
-//! tools on the machine that runs the node (no DDS, no ROS needed).
+//! tools on the machine that runs the node (no DDS, no ROS needed). The
+//! service is `freeplay/<domain>/<surface>/sample`: nodes on different ROS
+//! domains share a machine with the same surface names, as they do on DDS.
 //!
 //! The real-time thread publishes here itself (a departure from docs/design.md's
 //! "from the same bounded hand-off", recorded here and in the node): an
@@ -13,8 +15,10 @@
 //!
 //! Stale resources of a killed node are removed when the next one starts
 //! ([`remove_stale_nodes`]); each service admits one publisher, so a second
-//! node with the same surface names is refused with a clear error instead of
-//! interleaving samples.
+//! node with the same surface names on the same domain does not interleave
+//! samples with the first: it warns, and that surface runs without local
+//! samples (counted in /diagnostics). The local path is never fatal: DDS, the
+//! product's interface, does not depend on it.
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -34,8 +38,8 @@ pub const SUBSCRIBER_BUFFER: usize = 1024;
 pub enum LocalError {
     #[error("iceoryx2: {0}")]
     Iceoryx(String),
-    #[error("another freeplay node is already publishing surface `{0}` on this machine (service {SERVICE_PREFIX}{0}{SERVICE_SUFFIX}); stop it or rename the surface")]
-    AlreadyPublished(String),
+    #[error("another freeplay node is already publishing surface `{surface}` on ROS domain {domain} on this machine (service {}); stop it, rename the surface or use another domain", service_name(*domain, surface))]
+    AlreadyPublished { domain: u16, surface: String },
 }
 
 fn iox(e: impl std::fmt::Debug) -> LocalError {
@@ -134,9 +138,16 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// The service of `surface`.
-pub fn service_name(surface: &str) -> String {
-    format!("{SERVICE_PREFIX}{surface}{SERVICE_SUFFIX}")
+/// The service of `surface` on ROS domain `domain`.
+pub fn service_name(domain: u16, surface: &str) -> String {
+    format!("{SERVICE_PREFIX}{domain}/{surface}{SERVICE_SUFFIX}")
+}
+
+/// (domain, surface) of a service name of ours.
+pub fn parse_service_name(name: &str) -> Option<(u16, &str)> {
+    let rest = name.strip_prefix(SERVICE_PREFIX)?.strip_suffix(SERVICE_SUFFIX)?;
+    let (domain, surface) = rest.split_once('/')?;
+    Some((domain.parse().ok()?, surface)).filter(|(_, s)| !s.is_empty())
 }
 
 fn quiet() {
@@ -169,8 +180,8 @@ fn node(name: &str) -> Result<Node<ipc::Service>, LocalError> {
         .map_err(iox)
 }
 
-fn open_or_create(node: &Node<ipc::Service>, surface: &str) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, LocalSample, ()>, LocalError> {
-    let name = ServiceName::new(&service_name(surface)).map_err(iox)?;
+fn open_or_create(node: &Node<ipc::Service>, domain: u16, surface: &str) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, LocalSample, ()>, LocalError> {
+    let name = ServiceName::new(&service_name(domain, surface)).map_err(iox)?;
     node.service_builder(&name)
         .publish_subscribe::<LocalSample>()
         .max_publishers(1)
@@ -185,8 +196,10 @@ fn open_or_create(node: &Node<ipc::Service>, surface: &str) -> Result<iceoryx2::
 /// thread (iceoryx2 ports stay on the thread that made them).
 pub struct LocalPublisher {
     _node: Node<ipc::Service>,
-    services: Vec<PubSub>,
-    publishers: Vec<Publisher<ipc::Service, LocalSample, ()>>,
+    services: Vec<Option<PubSub>>,
+    publishers: Vec<Option<Publisher<ipc::Service, LocalSample, ()>>>,
+    /// Why a surface runs without local samples (None: it has them).
+    pub unpublished: Vec<Option<LocalError>>,
     /// Whether anyone subscribes to each surface (see [`Self::refresh_listeners`]).
     listening: Vec<bool>,
     /// Samples not delivered (pool exhausted or a subscriber queue full).
@@ -196,29 +209,47 @@ pub struct LocalPublisher {
 type PubSub = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, LocalSample, ()>;
 
 impl LocalPublisher {
-    pub fn new(surfaces: &[String]) -> Result<Self, LocalError> {
+    /// One publisher per surface on `domain`. A surface whose service
+    /// another node holds, or that iceoryx2 refuses, runs without local
+    /// samples (`unpublished` says why); only a failure to make the
+    /// iceoryx2 node at all is an error.
+    pub fn new(domain: u16, surfaces: &[String]) -> Result<Self, LocalError> {
         remove_stale_nodes();
         let node = node("freeplay")?;
         let mut publishers = Vec::with_capacity(surfaces.len());
         let mut services = Vec::with_capacity(surfaces.len());
+        let mut unpublished = Vec::with_capacity(surfaces.len());
         for surface in surfaces {
-            let service = open_or_create(&node, surface)?;
-            if service.dynamic_config().number_of_publishers() > 0 {
-                return Err(LocalError::AlreadyPublished(surface.clone()));
+            let taken = || LocalError::AlreadyPublished { domain, surface: surface.clone() };
+            let made = open_or_create(&node, domain, surface).and_then(|service| {
+                if service.dynamic_config().number_of_publishers() > 0 {
+                    return Err(taken());
+                }
+                let publisher = service
+                    .publisher_builder()
+                    .backpressure_strategy(BackpressureStrategy::DiscardData)
+                    .create()
+                    .map_err(|e| match e {
+                        iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => taken(),
+                        other => iox(other),
+                    })?;
+                Ok((service, publisher))
+            });
+            match made {
+                Ok((service, publisher)) => {
+                    services.push(Some(service));
+                    publishers.push(Some(publisher));
+                    unpublished.push(None);
+                }
+                Err(e) => {
+                    services.push(None);
+                    publishers.push(None);
+                    unpublished.push(Some(e));
+                }
             }
-            let publisher = service
-                .publisher_builder()
-                .backpressure_strategy(BackpressureStrategy::DiscardData)
-                .create()
-                .map_err(|e| match e {
-                    iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => LocalError::AlreadyPublished(surface.clone()),
-                    other => iox(other),
-                })?;
-            publishers.push(publisher);
-            services.push(service);
         }
         let listening = vec![false; publishers.len()];
-        let mut local = Self { _node: node, services, publishers, listening, drops: 0 };
+        let mut local = Self { _node: node, services, publishers, unpublished, listening, drops: 0 };
         local.refresh_listeners();
         Ok(local)
     }
@@ -230,7 +261,7 @@ impl LocalPublisher {
     /// the next refresh on.
     pub fn refresh_listeners(&mut self) {
         for (listening, service) in self.listening.iter_mut().zip(&self.services) {
-            *listening = service.dynamic_config().number_of_subscribers() > 0;
+            *listening = service.as_ref().is_some_and(|s| s.dynamic_config().number_of_subscribers() > 0);
         }
     }
 
@@ -241,7 +272,7 @@ impl LocalPublisher {
 
     /// Publishes one surface's sample. Never blocks, never allocates.
     pub fn publish(&mut self, surface: usize, sample: LocalSample) {
-        let Some(p) = self.publishers.get(surface) else { return };
+        let Some(Some(p)) = self.publishers.get(surface) else { return };
         match p.loan_uninit() {
             Ok(slot) => {
                 if slot.write_payload(sample).send().is_err() {
@@ -253,16 +284,21 @@ impl LocalPublisher {
     }
 }
 
-/// The monitor's side: discovers `freeplay/*/sample` services and holds a
-/// subscriber for each.
+/// The monitor's side: discovers `freeplay/<domain>/*/sample` services (of
+/// one domain, or of all) and holds a subscriber for each.
 pub struct LocalSubscriber {
     node: Node<ipc::Service>,
+    /// The domain watched (None: every domain).
+    domain: Option<u16>,
     pub surfaces: Vec<SubscribedSurface>,
 }
 
 /// One surface the monitor follows.
 pub struct SubscribedSurface {
+    /// The surface's name; `<domain>/<surface>` when every domain is watched.
     pub name: String,
+    pub domain: u16,
+    pub surface: String,
     service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, LocalSample, ()>,
     subscriber: Subscriber<ipc::Service, LocalSample, ()>,
 }
@@ -284,29 +320,30 @@ impl SubscribedSurface {
     }
 }
 
-/// Names of the surfaces with a `freeplay/<name>/sample` service now.
-pub fn discover() -> Result<Vec<String>, LocalError> {
+/// (domain, surface) of every `freeplay/<domain>/<surface>/sample` service
+/// now, of `domain` or of all.
+pub fn discover(domain: Option<u16>) -> Result<Vec<(u16, String)>, LocalError> {
     quiet();
-    let mut names = Vec::new();
+    let mut found = Vec::new();
     ipc::Service::list(Config::global_config(), |details| {
-        let name = details.static_details.name().as_str();
-        if let Some(surface) = name.strip_prefix(SERVICE_PREFIX).and_then(|r| r.strip_suffix(SERVICE_SUFFIX)) {
+        if let Some((d, surface)) = parse_service_name(details.static_details.name().as_str()) {
             let pubsub = matches!(details.static_details.messaging_pattern(), iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(_));
-            if pubsub && !names.iter().any(|n| n == surface) {
-                names.push(surface.to_string());
+            if pubsub && domain.map_or(true, |want| want == d) && !found.iter().any(|(fd, fs): &(u16, String)| *fd == d && fs == surface) {
+                found.push((d, surface.to_string()));
             }
         }
         CallbackProgression::Continue
     })
     .map_err(iox)?;
-    names.sort();
-    Ok(names)
+    found.sort();
+    Ok(found)
 }
 
 impl LocalSubscriber {
-    pub fn new() -> Result<Self, LocalError> {
+    /// Watches the surfaces of `domain`, or of every domain.
+    pub fn new(domain: Option<u16>) -> Result<Self, LocalError> {
         remove_stale_nodes();
-        Ok(Self { node: node("freeplay_monitor")?, surfaces: Vec::new() })
+        Ok(Self { node: node("freeplay_monitor")?, domain, surfaces: Vec::new() })
     }
 
     /// Subscribes to surfaces that appeared; forgets those whose service is
@@ -315,26 +352,28 @@ impl LocalSubscriber {
         // A node killed with SIGKILL stays registered as a publisher until
         // someone sweeps it: do it here, so that its surfaces go away.
         remove_stale_nodes();
-        let found = discover()?;
+        let found = discover(self.domain)?;
+        let label = |d: u16, surface: &str| if self.domain.is_some() { surface.to_string() } else { format!("{d}/{surface}") };
         let mut gone = Vec::new();
         self.surfaces.retain(|s| {
-            let keep = found.contains(&s.name) && s.has_publisher();
+            let keep = found.iter().any(|(d, n)| *d == s.domain && *n == s.surface) && s.has_publisher();
             if !keep {
                 gone.push(s.name.clone());
             }
             keep
         });
         let mut new = Vec::new();
-        for name in found {
-            if self.surfaces.iter().any(|s| s.name == name) {
+        for (domain, surface) in found {
+            if self.surfaces.iter().any(|s| s.domain == domain && s.surface == surface) {
                 continue;
             }
-            let Ok(service) = open_or_create(&self.node, &name) else { continue };
+            let Ok(service) = open_or_create(&self.node, domain, &surface) else { continue };
             if service.dynamic_config().number_of_publishers() == 0 {
                 continue; // a leftover without a node: nothing to watch
             }
             let subscriber = service.subscriber_builder().buffer_size(SUBSCRIBER_BUFFER).create().map_err(iox)?;
-            self.surfaces.push(SubscribedSurface { name: name.clone(), service, subscriber });
+            let name = label(domain, &surface);
+            self.surfaces.push(SubscribedSurface { name: name.clone(), domain, surface, service, subscriber });
             new.push(name);
         }
         self.surfaces.sort_by(|a, b| a.name.cmp(&b.name));

@@ -1,6 +1,8 @@
 //! The local zero-copy path (iceoryx2) and `freeplay monitor` (issue 7):
-//! the snapshot has every surface; a second node with the same surfaces is
-//! refused; a node killed with SIGKILL leaves nothing that stops the next
+//! the snapshot has every surface; a second node with the same surfaces on
+//! the same domain warns and runs on without local samples; nodes on two
+//! domains with the same surface names both run, and each monitor sees its
+//! own (issue 18); a node killed with SIGKILL leaves nothing that stops the next
 //! one; the terminal UI, driven under tmux, shows the surfaces live, notices
 //! one disappearing, and quits on `q`.
 //! Each test uses surface names of its own (iceoryx2 services are
@@ -19,9 +21,18 @@ impl Drop for Guard {
     }
 }
 
+/// This test process's ROS domain (the node's and the monitor's).
+fn domain() -> u32 {
+    20 + (std::process::id() + 101) % 150
+}
+
 fn config(tag: &str, surfaces: &[&str]) -> PathBuf {
+    config_at(tag, surfaces, 62.83185307179586)
+}
+
+fn config_at(tag: &str, surfaces: &[&str], airspeed_m_s: f64) -> PathBuf {
     let path = std::env::temp_dir().join(format!("freeplay-monitor-{tag}-{}.toml", std::process::id()));
-    let mut text = String::from("[fleet]\ninitial_airspeed_m_s = 62.83185307179586\n");
+    let mut text = format!("[fleet]\ninitial_airspeed_m_s = {airspeed_m_s:?}\n");
     for (i, s) in surfaces.iter().enumerate() {
         text += &format!("[[fleet.surfaces]]\nname = \"{s}\"\nstiffness = \"freeplay:{}\"\ntheta0_deg = 1.0\n", 0.3 + 0.7 * i as f64);
     }
@@ -30,10 +41,14 @@ fn config(tag: &str, surfaces: &[&str]) -> PathBuf {
 }
 
 fn node(config: &PathBuf, seconds: u32) -> Child {
+    node_on(config, seconds, domain())
+}
+
+fn node_on(config: &PathBuf, seconds: u32, domain: u32) -> Child {
     Command::new(env!("CARGO_BIN_EXE_freeplay"))
         .args(["run", "--no-record", "--duration", &seconds.to_string(), "--config"])
         .arg(config)
-        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 101) % 150).to_string())
+        .env("ROS_DOMAIN_ID", domain.to_string())
         .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -42,7 +57,14 @@ fn node(config: &PathBuf, seconds: u32) -> Child {
 }
 
 fn snapshot() -> serde_json::Value {
-    let out: Output = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["monitor", "--once", "--json", "--wait", "5"]).output().unwrap();
+    snapshot_with(&[])
+}
+
+/// `monitor --once --json` on this process's domain (from ROS_DOMAIN_ID, as
+/// a user's shell would have it), with `extra` flags.
+fn snapshot_with(extra: &[&str]) -> serde_json::Value {
+    let out: Output =
+        Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["monitor", "--once", "--json", "--wait", "5"]).args(extra).env("ROS_DOMAIN_ID", domain().to_string()).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).unwrap()
 }
@@ -98,16 +120,53 @@ fn snapshot_has_every_surface_with_its_state() {
 }
 
 #[test]
-fn a_second_node_with_the_same_surfaces_is_refused() {
+fn a_second_node_with_the_same_surfaces_on_the_domain_warns_and_runs_on() {
     let cfg = config("dup", &["mon_dup"]);
     let _first = Guard(node(&cfg, 30));
     wait_for(&["mon_dup"]);
-    let second = node(&cfg, 5);
+    let second = node(&cfg, 3);
     let out = second.wait_with_output().unwrap();
-    assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("already publishing surface `mon_dup`"), "{err}");
+    assert!(out.status.success(), "the second node runs its 3 s: {err}");
+    assert!(err.contains("surface mon_dup runs without local samples") && err.contains("already publishing surface `mon_dup` on ROS domain"), "{err}");
+    // The first still owns the surface's samples.
+    let s = snapshot();
+    assert!(names_in(&s).contains(&"mon_dup".to_string()), "{s}");
     let _ = std::fs::remove_file(cfg);
+}
+
+#[test]
+fn nodes_on_two_domains_with_the_same_surfaces_both_run_and_each_monitor_sees_its_own() {
+    // Told apart by their airspeeds: 30 m/s on this process's domain, 62.8
+    // on the next.
+    let (a, b) = (domain(), domain() + 1);
+    let cfg_a = config_at("dom-a", &["mon_dom"], 30.0);
+    let cfg_b = config_at("dom-b", &["mon_dom"], 62.83185307179586);
+    let mut first = Guard(node_on(&cfg_a, 30, a));
+    let mut second = Guard(node_on(&cfg_b, 30, b));
+    let airspeed_on = |domain: u32| {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            let s = snapshot_with(&["--domain", &domain.to_string()]);
+            if let Some(x) = s["surfaces"].as_array().unwrap().iter().find(|x| x["name"] == "mon_dom") {
+                assert_eq!(s["surfaces"].as_array().unwrap().iter().filter(|x| x["name"] == "mon_dom").count(), 1, "{s}");
+                return x["true_airspeed_m_s"].as_f64().unwrap();
+            }
+            assert!(Instant::now() < deadline, "no mon_dom on domain {domain}: {s}");
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    };
+    assert_eq!(airspeed_on(a), 30.0, "domain {a} shows its own node");
+    assert_eq!(airspeed_on(b), 62.83185307179586, "domain {b} shows its own node");
+    // Both nodes still run (neither was refused), and --all-domains shows both.
+    assert!(first.0.try_wait().unwrap().is_none() && second.0.try_wait().unwrap().is_none(), "both nodes run");
+    let all = snapshot_with(&["--all-domains"]);
+    let names = names_in(&all);
+    for d in [a, b] {
+        assert!(names.contains(&format!("{d}/mon_dom")), "{d}/mon_dom in {names:?}");
+    }
+    let _ = std::fs::remove_file(cfg_a);
+    let _ = std::fs::remove_file(cfg_b);
 }
 
 #[test]
@@ -149,7 +208,7 @@ fn the_terminal_ui_shows_surfaces_live_and_quits_on_q() {
     let mut node_a = Guard(node(&cfg, 60));
     wait_for(&["mon_tui_a", "mon_tui_b"]);
     let session = format!("freeplay-test-{}", std::process::id());
-    let command = format!("{} monitor", env!("CARGO_BIN_EXE_freeplay"));
+    let command = format!("{} monitor --domain {}", env!("CARGO_BIN_EXE_freeplay"), domain());
     let started = tmux(&["new-session", "-d", "-s", &session, "-x", "180", "-y", "45", &command]);
     assert!(started.status.success(), "{}", String::from_utf8_lossy(&started.stderr));
     struct Session(String);

@@ -37,6 +37,28 @@ pub struct MonitorArgs {
     /// With --once/--bench: wait this long for surfaces to appear, seconds.
     #[arg(long, default_value_t = 3.0)]
     pub wait: f64,
+    /// The ROS domain whose surfaces to show (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long, conflicts_with = "all_domains")]
+    pub domain: Option<u16>,
+    /// Show the surfaces of every domain, named DOMAIN/SURFACE.
+    #[arg(long)]
+    pub all_domains: bool,
+}
+
+impl MonitorArgs {
+    /// The domain watched (None: all), as the node picks its own.
+    fn domain(&self) -> anyhow::Result<Option<u16>> {
+        if self.all_domains {
+            return Ok(None);
+        }
+        if let Some(d) = self.domain {
+            return Ok(Some(d));
+        }
+        match std::env::var("ROS_DOMAIN_ID") {
+            Ok(v) if !v.trim().is_empty() => Ok(Some(v.trim().parse().map_err(|_| super::UsageError(format!("ROS_DOMAIN_ID={v:?} is not a domain number")))?)),
+            _ => Ok(Some(0)),
+        }
+    }
 }
 
 /// What the monitor keeps of one surface.
@@ -106,8 +128,8 @@ fn snapshot_json(views: &[View]) -> serde_json::Value {
 }
 
 /// Subscribes to whatever is there, waiting up to `wait_s` for the first surface.
-fn connect(wait_s: f64) -> anyhow::Result<LocalSubscriber> {
-    let mut local = LocalSubscriber::new()?;
+fn connect(args: &MonitorArgs, wait_s: f64) -> anyhow::Result<LocalSubscriber> {
+    let mut local = LocalSubscriber::new(args.domain()?)?;
     let deadline = Instant::now() + Duration::from_secs_f64(wait_s);
     loop {
         local.refresh()?;
@@ -129,7 +151,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<()> {
 }
 
 fn once(args: &MonitorArgs) -> anyhow::Result<()> {
-    let local = connect(args.wait)?;
+    let local = connect(args, args.wait)?;
     let mut views: Vec<View> = local.surfaces.iter().map(|s| View::new(s.name.clone())).collect();
     let deadline = Instant::now() + Duration::from_secs_f64(args.wait.max(0.5));
     while Instant::now() < deadline && views.iter().any(|v| v.last.is_none()) {
@@ -147,7 +169,8 @@ fn once(args: &MonitorArgs) -> anyhow::Result<()> {
         return print_json(&snapshot);
     }
     if views.is_empty() {
-        println!("no freeplay surfaces on this machine (is `freeplay run` going?)");
+        let on = args.domain()?.map_or("any ROS domain".to_string(), |d| format!("ROS domain {d}"));
+        println!("no freeplay surfaces on {on} on this machine (is `freeplay run` going? --all-domains shows every domain)");
     }
     for v in &views {
         if let Some(s) = v.last {
@@ -165,7 +188,7 @@ fn once(args: &MonitorArgs) -> anyhow::Result<()> {
 /// One-way latency (the real-time thread's publish to this process's
 /// receive, CLOCK_MONOTONIC) and sample rate per surface, busy-polling.
 fn bench(args: &MonitorArgs, seconds: f64) -> anyhow::Result<()> {
-    let mut local = connect(args.wait)?;
+    let mut local = connect(args, args.wait)?;
     // Let every surface of the node appear.
     std::thread::sleep(Duration::from_millis(300));
     local.refresh()?;
@@ -228,7 +251,7 @@ fn bench(args: &MonitorArgs, seconds: f64) -> anyhow::Result<()> {
 
 fn tui(args: &MonitorArgs) -> anyhow::Result<()> {
     let stop = super::node::stop_flag();
-    let mut local = LocalSubscriber::new()?;
+    let mut local = LocalSubscriber::new(args.domain()?)?;
     let mut views: Vec<View> = Vec::new();
     let mut notices: VecDeque<String> = VecDeque::new();
     let started = Instant::now();
@@ -238,7 +261,7 @@ fn tui(args: &MonitorArgs) -> anyhow::Result<()> {
             notices.pop_front();
         }
     };
-    notice("watching for freeplay/*/sample services".into(), &mut notices);
+    notice(args.domain()?.map_or("watching for freeplay/<domain>/*/sample services of every domain".to_string(), |d| format!("watching for freeplay/{d}/*/sample services (ROS domain {d})")), &mut notices);
     let mut selected = TableState::default().with_selected(Some(0));
     let mut next_refresh = Instant::now();
     let mut next_rate = Instant::now() + Duration::from_secs(1);

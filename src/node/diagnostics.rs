@@ -71,6 +71,9 @@ pub fn diagnostic_array(
                 kv("record_drops", record_drops.to_string()),
                 kv("local_drops", load(&shared.local_drops)),
             ];
+            let local_off = shared.local_unpublished.get().and_then(|v| v.get(i).cloned().flatten());
+            values.push(kv("local_samples", local_off.as_ref().map_or_else(|| "on".to_string(), |why| format!("off: {why}"))));
+            values.push(kv("local_unpublished", shared.local_unpublished.get().map_or(0, |v| v.iter().filter(|w| w.is_some()).count()).to_string()));
             for (cause, n) in InputError::CAUSES.iter().zip(inputs.rejected) {
                 values.push(KeyValue { key: format!("rejected_{cause}"), value: n.to_string() });
             }
@@ -78,9 +81,28 @@ pub fn diagnostic_array(
                 values.push(kv("state", s.status.state.name().into()));
                 values.push(kv("resets", s.resets.to_string()));
             }
-            let level = if rejected_total > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 { 1 } else { 0 };
+            let level = if rejected_total > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 || local_off.is_some() { 1 } else { 0 };
             DiagnosticStatus { level, name: format!("{node_name}: {name}"), message: last_states[i].to_string(), hardware_id: name.clone(), values }
         })
         .collect();
     DiagnosticArray { header: Header { stamp, frame_id: String::new() }, status }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_surface_without_local_samples_is_a_warning_with_the_reason() {
+        let names = vec!["left".to_string(), "right".to_string()];
+        let shared = Shared::new(2);
+        shared.local_unpublished.set(vec![None, Some("another node has it".into())]).unwrap();
+        let array = diagnostic_array("n", &names, &shared, &InputCounters::default(), 0, &[None, None], &["STABLE", "STABLE"], Time::default());
+        let value = |s: &DiagnosticStatus, key: &str| s.values.iter().find(|v| v.key == key).map(|v| v.value.clone()).unwrap();
+        assert_eq!(value(&array.status[0], "local_samples"), "on");
+        assert_eq!(array.status[0].level, 0);
+        assert_eq!(value(&array.status[1], "local_samples"), "off: another node has it");
+        assert_eq!(value(&array.status[1], "local_unpublished"), "1");
+        assert_eq!(array.status[1].level, 1, "WARN");
+    }
 }

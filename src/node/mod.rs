@@ -173,7 +173,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         step_s,
         max_steps: duration_s.map(|d| (d / step_s).round() as u64),
         stop: stop.clone(),
-        local_surfaces: settings.local_samples.then(|| names.clone()),
+        local_surfaces: settings.local_samples.then(|| (dds::domain_id(&settings), names.clone())),
         wait: settings.wait,
         rt_cpu,
         ready: ready_tx,

@@ -77,6 +77,9 @@ pub struct Shared {
     pub period_max_us: AtomicU64,
     pub queue_drops: AtomicU64,
     pub local_drops: AtomicU64,
+    /// Per surface, why it runs without local samples (None: it has them),
+    /// set once before the first step.
+    pub local_unpublished: std::sync::OnceLock<Vec<Option<String>>>,
     // Whole-run period percentiles, written once when the loop ends.
     pub run_p50_us: AtomicU64,
     pub run_p99_us: AtomicU64,
@@ -107,8 +110,8 @@ pub struct RtSetup {
     pub step_s: f64,
     pub max_steps: Option<u64>,
     pub stop: Arc<AtomicBool>,
-    /// Surfaces to publish on the local path (None: off).
-    pub local_surfaces: Option<Vec<String>>,
+    /// The ROS domain and the surfaces to publish on the local path (None: off).
+    pub local_surfaces: Option<(u16, Vec<String>)>,
     pub wait: WaitMode,
     pub rt_cpu: Option<usize>,
     /// The thread's id once it is ready, or why it could not start.
@@ -126,17 +129,27 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
     }
     // The iceoryx2 publishers are made here: their ports stay on the thread
     // that created them. The outcome goes back before the first step.
-    let mut local = match local_surfaces.map(|names| LocalPublisher::new(&names)).transpose() {
+    // The local path is never fatal: a surface whose service another node
+    // on the same domain holds, or a machine where iceoryx2 cannot start,
+    // runs without local samples, said here and in /diagnostics.
+    let local = local_surfaces.and_then(|(domain, names)| match LocalPublisher::new(domain, &names) {
         Ok(local) => {
-            let _ = ready.send(Ok(tid));
-            local
+            for (name, why) in names.iter().zip(&local.unpublished) {
+                if let Some(why) = why {
+                    eprintln!("freeplay: warning: surface {name} runs without local samples: {why}");
+                }
+            }
+            let _ = shared.local_unpublished.set(local.unpublished.iter().map(|w| w.as_ref().map(|e| e.to_string())).collect());
+            Some(local)
         }
         Err(e) => {
-            let _ = ready.send(Err(e));
-            shared.done.store(true, Ordering::Release);
-            return;
+            eprintln!("freeplay: warning: no local samples (freeplay monitor) for any surface: {e}");
+            let _ = shared.local_unpublished.set(names.iter().map(|_| Some(e.to_string())).collect());
+            None
         }
-    };
+    });
+    let mut local = local;
+    let _ = ready.send(Ok(tid));
     if wait == WaitMode::Sleep {
         if let Err(reason) = os::request_realtime_priority(50) {
             eprintln!("freeplay: note: no real-time priority for the step loop ({reason}); timing will jitter under load");
