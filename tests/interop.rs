@@ -331,3 +331,60 @@ fn watch_flags_a_measured_oscillation_not_the_decays() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Wrong-layout payloads under the input type names (a Cyclone peer,
+/// tests/interop/malformed_peer.py): those that cannot decode are counted
+/// as `inputs_malformed` and logged, those whose known fields decode to a
+/// bad value are refused as such, and the airspeed in force never changes.
+#[test]
+fn wrong_layout_payloads_are_counted_and_change_nothing() {
+    let py = python();
+    let domain = (20 + (std::process::id() + 61) % 150).to_string();
+    let dir = std::env::temp_dir().join(format!("freeplay-malformed-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--no-record", "--duration", "40"])
+        .env("ROS_DOMAIN_ID", &domain)
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(log("node.out"))
+        .stderr(log("node.err"))
+        .spawn()
+        .expect("the node starts");
+    let mut node = Guard(node);
+    let peer = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/malformed_peer.py"))
+        .args(["--domain", &domain, "--out"])
+        .arg(dir.join("peer.json"))
+        .env("CYCLONEDDS_URI", LOOPBACK)
+        .stdout(log("peer.out"))
+        .stderr(log("peer.err"))
+        .spawn()
+        .expect("the peer starts");
+    let mut peer = Guard(peer);
+    let peer_status = wait_bounded(&mut peer.0, Duration::from_secs(60), "the peer");
+    assert!(peer_status.success(), "peer failed: {}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default());
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("peer.json")).unwrap()).unwrap();
+    interrupt(&node.0);
+    let status = wait_bounded(&mut node.0, Duration::from_secs(30), "the node, after SIGINT,");
+    let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
+    assert!(status.success(), "the node runs on and stops cleanly: {node_err}");
+
+    let diag = &report["diagnostics"];
+    let value = |key: &str| diag[key].as_str().unwrap_or_else(|| panic!("{key} in {diag}")).parse::<u64>().unwrap();
+    let sent = &report["sent"];
+    let short = sent["short_airspeed"].as_u64().unwrap() + sent["short_command"].as_u64().unwrap();
+    // Reliable delivery, but a DDS reader may still lose some under load:
+    // most must be seen, none invented.
+    let malformed = value("inputs_malformed");
+    assert!(malformed >= short / 2 && malformed <= short, "inputs_malformed {malformed} of {short} short payloads: {diag}");
+    println!("inputs_malformed {malformed} of {short} short payloads; rejected_airspeed_not_finite {} of {}", value("rejected_airspeed_not_finite"), sent["long_airspeed"]);
+    assert!(value("rejected_airspeed_not_finite") >= sent["long_airspeed"].as_u64().unwrap() / 2, "the long payloads' NaN refused: {diag}");
+    assert!(node_err.contains("malformed input on the airspeed topic"), "logged: {node_err}");
+    assert!(node_err.matches("malformed input").count() <= 10, "logged at most once a second: {node_err}");
+    // The configured 30 m/s stays in force through all of it.
+    let states = report["states"].as_array().unwrap();
+    assert!(!states.is_empty());
+    assert!(states.iter().all(|s| s["airspeed"].as_f64() == Some(30.0) && s["pitch"].as_f64().is_some_and(f64::is_finite)), "{states:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

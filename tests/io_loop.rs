@@ -30,17 +30,17 @@ impl Clock for ManualClock {
 
 #[derive(Default)]
 struct FakeTransport {
-    air: VecDeque<Airspeed>,
-    commands: VecDeque<SurfaceCommand>,
+    air: VecDeque<Result<Airspeed, String>>,
+    commands: VecDeque<Result<SurfaceCommand, String>>,
     published: Vec<Output>,
     diagnostics: Vec<DiagnosticArray>,
 }
 
 impl Transport for FakeTransport {
-    fn take_air(&mut self) -> Option<Airspeed> {
+    fn take_air(&mut self) -> Option<Result<Airspeed, String>> {
         self.air.pop_front()
     }
-    fn take_command(&mut self, _surface: usize) -> Option<SurfaceCommand> {
+    fn take_command(&mut self, _surface: usize) -> Option<Result<SurfaceCommand, String>> {
         self.commands.pop_front()
     }
     fn publish(&mut self, output: Output) -> Result<(), String> {
@@ -69,13 +69,17 @@ fn bad_inputs_are_counted_and_never_reach_the_slots() {
     let (_tx, rx) = sync_channel(16);
     let router = OutputRouter::new(fleet.names(), 0, 1e-3, 1, 100);
     let mut transport = FakeTransport::default();
-    transport.air.extend([air(f64::NAN), air(-3.0), air(1e9), air(41.0)]);
-    transport.commands.push_back(SurfaceCommand { header: Header::default(), deflection_rad: 2.0 });
+    // A sample that does not decode sits between the good airspeed and the
+    // end: it changes nothing (41 stays in force) and is counted.
+    transport.air.extend([Ok(air(f64::NAN)), Ok(air(-3.0)), Ok(air(1e9)), Ok(air(41.0)), Err("deserialization: too short".into())]);
+    transport.commands.push_back(Ok(SurfaceCommand { header: Header::default(), deflection_rad: 2.0 }));
+    transport.commands.push_back(Err("deserialization: trailing bytes".into()));
     let mut io = IoLoop::new(clock.clone(), transport, shared.clone(), rx, router, None, fleet.validator(), "freeplay".into(), 1.0).quiet();
     io.poll();
     assert_eq!(io.inputs().accepted, 1);
     assert_eq!(io.inputs().rejected.iter().sum::<u64>(), 4);
     assert_eq!(io.inputs().rejected[InputError::AirspeedNotFinite(0.0).cause()], 1);
+    assert_eq!(io.inputs().malformed, 2, "the undecodable air data and command samples");
     let (version, airspeed, density) = shared.air.get().unwrap();
     assert_eq!((version, airspeed), (1, 41.0), "only the good airspeed is in the slot");
     assert_eq!(density, FleetSpec::default().scaling.reference_density_kg_m3);
@@ -86,6 +90,7 @@ fn bad_inputs_are_counted_and_never_reach_the_slots() {
     assert_eq!(d.len(), 1);
     assert_eq!(value(&d[0], "inputs_rejected"), "4");
     assert_eq!(value(&d[0], "rejected_deflection_out_of_range"), "1");
+    assert_eq!(value(&d[0], "inputs_malformed"), "2");
     assert_eq!(d[0].status[0].level, 1, "refused inputs raise the level to WARN");
     clock.0.set(Duration::from_millis(999));
     io.poll();
@@ -105,7 +110,7 @@ fn warnings_are_logged_at_most_once_a_second_per_cause() {
     let mut io = IoLoop::new(clock.clone(), FakeTransport::default(), shared, rx, router, None, fleet.validator(), "freeplay".into(), 1.0).quiet();
     for ms in 0..3000u64 {
         clock.0.set(Duration::from_millis(ms));
-        io.transport_mut().air.push_back(air(-1.0));
+        io.transport_mut().air.push_back(Ok(air(-1.0)));
         io.poll();
     }
     assert_eq!(io.inputs().rejected[InputError::AirspeedNegative(0.0).cause()], 3000);

@@ -14,9 +14,13 @@ use crate::surface::{InputError, Sample};
 pub struct InputCounters {
     pub accepted: u64,
     pub rejected: [u64; InputError::CAUSES.len()],
+    /// Samples that arrived but did not decode (wrong layout, too short or
+    /// too long for the type).
+    pub malformed: u64,
     /// Warnings printed (at most one a second per cause).
     pub warnings_logged: u64,
     last_warning: [Option<Duration>; InputError::CAUSES.len()],
+    last_malformed_warning: Option<Duration>,
 }
 
 impl InputCounters {
@@ -27,6 +31,18 @@ impl InputCounters {
         let due = self.last_warning[cause].map_or(true, |t| now.saturating_sub(t) >= Duration::from_secs(1));
         if due {
             self.last_warning[cause] = Some(now);
+            self.warnings_logged += 1;
+        }
+        due
+    }
+
+    /// Counts a malformed sample at monotonic time `now`; true if it is to
+    /// be logged (at most once a second).
+    pub fn malformed(&mut self, now: Duration) -> bool {
+        self.malformed += 1;
+        let due = self.last_malformed_warning.map_or(true, |t| now.saturating_sub(t) >= Duration::from_secs(1));
+        if due {
+            self.last_malformed_warning = Some(now);
             self.warnings_logged += 1;
         }
         due
@@ -67,6 +83,7 @@ pub fn diagnostic_array(
                 kv("busy_max_us", load(&shared.busy_max_us)),
                 kv("inputs_accepted", inputs.accepted.to_string()),
                 kv("inputs_rejected", rejected_total.to_string()),
+                kv("inputs_malformed", inputs.malformed.to_string()),
                 kv("queue_drops", load(&shared.queue_drops)),
                 kv("record_drops", record_drops.to_string()),
                 kv("local_drops", load(&shared.local_drops)),
@@ -81,7 +98,7 @@ pub fn diagnostic_array(
                 values.push(kv("state", s.status.state.name().into()));
                 values.push(kv("resets", s.resets.to_string()));
             }
-            let level = if rejected_total > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 || local_off.is_some() { 1 } else { 0 };
+            let level = if rejected_total > 0 || inputs.malformed > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 || local_off.is_some() { 1 } else { 0 };
             DiagnosticStatus { level, name: format!("{node_name}: {name}"), message: last_states[i].to_string(), hardware_id: name.clone(), values }
         })
         .collect();

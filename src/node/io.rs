@@ -55,8 +55,10 @@ impl Clock for SystemClock {
 
 /// What the I/O thread speaks through: inputs in, outputs out.
 pub trait Transport {
-    fn take_air(&mut self) -> Option<Airspeed>;
-    fn take_command(&mut self, surface: usize) -> Option<SurfaceCommand>;
+    /// The next airspeed message: `Some(Err(reason))` for a sample that
+    /// arrived but does not decode (the wrong layout under the type name).
+    fn take_air(&mut self) -> Option<Result<Airspeed, String>>;
+    fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>>;
     /// Publishes one output (input events are recorded only, never sent).
     fn publish(&mut self, output: Output) -> Result<(), String>;
     fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String>;
@@ -189,6 +191,14 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         }
     }
 
+    /// A sample that does not decode: counted, logged at most once a
+    /// second, and nothing changes (the previous input stays in force).
+    fn malformed(&mut self, topic: &str, reason: &str) {
+        if self.inputs.malformed(self.clock.monotonic()) {
+            eprintln!("freeplay: warning: malformed input on {topic} ({} so far): {reason}", self.inputs.malformed);
+        }
+    }
+
     fn refused(&mut self, error: InputError) {
         if self.inputs.refuse(error, self.clock.monotonic()) {
             let cause = error.cause();
@@ -200,6 +210,13 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
     /// recorded as received, accepted or not.
     fn take_inputs(&mut self) {
         while let Some(msg) = self.transport.take_air() {
+            let msg = match msg {
+                Ok(msg) => msg,
+                Err(reason) => {
+                    self.malformed("the airspeed topic", &reason);
+                    continue;
+                }
+            };
             if self.recorder.is_some() {
                 self.record(Payload::Airspeed(msg.clone()), msg.header.stamp);
             }
@@ -213,6 +230,14 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         }
         for i in 0..self.shared.commands.len() {
             while let Some(msg) = self.transport.take_command(i) {
+                let msg = match msg {
+                    Ok(msg) => msg,
+                    Err(reason) => {
+                        let topic = format!("surface {i}'s command topic");
+                        self.malformed(&topic, &reason);
+                        continue;
+                    }
+                };
                 if self.recorder.is_some() {
                     self.record(Payload::Command(i, msg.clone()), msg.header.stamp);
                 }

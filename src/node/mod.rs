@@ -116,12 +116,25 @@ impl DdsTransport {
     }
 }
 
-impl Transport for DdsTransport {
-    fn take_air(&mut self) -> Option<Airspeed> {
-        self.air.take().ok().flatten().map(|(m, _)| m)
+/// What ros2-client's `take` says: a message, nothing, or an error. RustDDS
+/// decodes when the sample is taken and advances past one that does not
+/// decode, returning the error (`ReadError::Deserialization`): that is a
+/// malformed sample, counted by the I/O loop. Other read errors are
+/// reported the same way, so nothing vanishes silently.
+fn taken<M>(result: ros2_client::ReadResult<Option<(M, ros2_client::MessageInfo)>>) -> Option<Result<M, String>> {
+    match result {
+        Ok(Some((m, _))) => Some(Ok(m)),
+        Ok(None) => None,
+        Err(e) => Some(Err(e.to_string())),
     }
-    fn take_command(&mut self, surface: usize) -> Option<SurfaceCommand> {
-        self.commands[surface].take().ok().flatten().map(|(m, _)| m)
+}
+
+impl Transport for DdsTransport {
+    fn take_air(&mut self) -> Option<Result<Airspeed, String>> {
+        taken(self.air.take())
+    }
+    fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>> {
+        taken(self.commands[surface].take())
     }
     fn publish(&mut self, output: Output) -> Result<(), String> {
         let e = |e: &dyn std::fmt::Display| e.to_string();
