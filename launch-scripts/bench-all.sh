@@ -67,6 +67,14 @@ for label, name in [('none (the node\\'s own signals)', '0'), ('1e-4 rad, 1e-4 m
     lo, hi = f['interval_m_s']
     print(f\"| sensor noise {label} | {f['airspeed_m_s']:.1f} m/s ({lo:.1f}–{hi:.1f}), {f['method']}; model V_f {v_f:.1f} m/s: {100 * (f['airspeed_m_s'] / v_f - 1):+.1f} % | {len(d['test_points'])} points; worst mode {100 * df:.2f} % in frequency, {dz:.4f} in ζ | within 5 % (aim 2 %); modes 3 %, ζ 0.01 |\")
 ")
+echo "bench-all: fuzzed decoders (mutated recordings through replay and the log reader; the binary on mutated files)" >&2
+fuzz_cases=10000; fuzz_bin=200
+if [ -n "$quick" ]; then fuzz_cases=64; fuzz_bin=4; fi
+start=$(date +%s.%N)
+FREEPLAY_FUZZ_CASES=$fuzz_cases FREEPLAY_FUZZ_BIN_CASES=$fuzz_bin cargo test --release --quiet --test fuzz -- --nocapture --test-threads 2 > "$tmp/fuzz.log" 2>&1 || { cat "$tmp/fuzz.log"; exit 1; }
+fuzz_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.0f}')")
+fuzz_replay=$(grep -m1 'fuzz: replay of' "$tmp/fuzz.log" | sed 's/^fuzz: //')
+fuzz_binary=$(grep -m1 'fuzz: the binary on' "$tmp/fuzz.log" | sed 's/^fuzz: //')
 echo "bench-all: node (loop timing, DDS latency with the Cyclone peer, capacity, recorder)" >&2
 bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
 
@@ -100,6 +108,15 @@ bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
   echo "| LCO flag latency after the oscillation settles | $(j "$tmp/eval.json" "f\"median {d['latency_cycles_median']:.1f}, worst {d['latency_cycles_max']:.1f} cycles\"") | ≤ 5 cycles |"
   echo "| the LCO state itself (its period named) after settling | $(j "$tmp/eval.json" "f\"median {d['lco_state_latency_cycles_median']:.1f}, worst {d['lco_state_latency_cycles_max']:.1f} cycles\"") | |"
   echo "| flags on stable cases during the transient only; state changes in all | $(j "$tmp/eval.json" "f\"{d['transient_flags']}; {sum(c['state_changes'] for c in d['cases'])}\"") | |"
+  echo
+  echo "## Fuzzed decoders (\`tests/fuzz.rs\`)"
+  echo
+  echo "| figure | measured | target |"
+  echo "|---|---|---|"
+  echo "| mutated recordings (bit flips, overwrites, cuts, splices) through the replay reader and checker, and the foreign-log reader | $fuzz_replay | ≥ 10,000, no panic |"
+  echo "| CDR decoders and the configuration parser, random bytes and mutated text | $fuzz_cases cases each, no panic | no panic |"
+  echo "| the binary (\`replay --check\`, \`--summary\`, \`analyze\` of a recording and of a CSV) on mutated files | $fuzz_binary | exit 0, 1 or 2 only |"
+  echo "| wall time of the run | $fuzz_s s | |"
   echo
   echo "## Flutter clearance from measured data (\`freeplay analyze\`)"
   echo

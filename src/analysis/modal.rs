@@ -252,7 +252,7 @@ fn hankel_svd(records: &[&Vec<Vec<f64>>], rows: usize) -> Option<HankelSvd> {
         }
         offset += n - rows - 1;
     }
-    let svd = h0.svd(true, true);
+    let svd = bounded_svd(h0)?;
     Some(HankelSvd { u: svd.u?, s: svd.singular_values, v_t: svd.v_t?, h1 })
 }
 
@@ -267,7 +267,7 @@ fn era_from(svd: &HankelSvd, records: &[&Vec<Vec<f64>>], order: usize) -> Option
     if !a.iter().all(|v| v.is_finite()) {
         return None;
     }
-    let poles: Vec<Complex<f64>> = a.complex_eigenvalues().iter().copied().filter(|z| z.im >= 0.0).collect();
+    let poles: Vec<Complex<f64>> = nalgebra::Schur::try_new(a, f64::EPSILON, ITERATION_LIMIT)?.complex_eigenvalues().iter().copied().filter(|z| z.im >= 0.0).collect();
     let mut total = vec![0.0; poles.len()];
     for y in records {
         for (t, (_, e)) in total.iter_mut().zip(amplitudes(y, &poles)) {
@@ -275,6 +275,20 @@ fn era_from(svd: &HankelSvd, records: &[&Vec<Vec<f64>>], order: usize) -> Option
         }
     }
     Some(poles.into_iter().zip(total.into_iter().map(f64::sqrt)).collect())
+}
+
+/// Sweeps an iterative decomposition may take before it gives up.
+const ITERATION_LIMIT: usize = 10_000;
+
+/// The SVD, or None for a matrix with a non-finite entry or one that does
+/// not converge: nalgebra's `svd` iterates until convergence, which a NaN
+/// (or an unstable pole's r^k overflowing) never reaches. Found by the
+/// fuzz test of `analyze` (tests/fuzz.rs).
+fn bounded_svd(m: DMatrix<f64>) -> Option<nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>> {
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    m.try_svd(true, true, f64::EPSILON, ITERATION_LIMIT)
 }
 
 /// Least-squares amplitudes of the response in the basis z^k (a pair as
@@ -298,7 +312,7 @@ fn amplitudes(y: &[Vec<f64>], poles: &[Complex<f64>]) -> Vec<(Complex<f64>, f64)
         }
         col += if z.im > 1e-12 { 2 } else { 1 };
     }
-    let svd = basis.svd(true, true);
+    let Some(svd) = bounded_svd(basis) else { return poles.iter().map(|&z| (z, 0.0)).collect() };
     let mut energy = vec![0.0; poles.len()];
     for channel in y {
         let b = DVector::from_column_slice(&channel[..n]);
@@ -635,7 +649,7 @@ fn polyfit(x: &[f64], y: &[f64], w: &[f64], degree: usize) -> Option<Vec<f64>> {
     }
     let a = DMatrix::from_fn(n, degree + 1, |i, k| w[i] * x[i].powi(k as i32));
     let b = DVector::from_fn(n, |i, _| w[i] * y[i]);
-    let c = a.svd(true, true).solve(&b, 1e-14).ok()?;
+    let c = bounded_svd(a)?.solve(&b, 1e-14).ok()?;
     Some(c.iter().copied().collect())
 }
 

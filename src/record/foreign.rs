@@ -49,18 +49,38 @@ pub struct LogMessage {
 /// up to its last complete record, and the second value says why it ended.
 pub fn read_log(path: &Path) -> Result<(Vec<LogMessage>, Option<String>), ForeignError> {
     let bytes = std::fs::read(path).map_err(|e| ForeignError::Unreadable { path: path.to_path_buf(), reason: e.to_string() })?;
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| ForeignError::Unreadable { path: path.to_path_buf(), reason: e.to_string() })?;
+    if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
+        return Err(ForeignError::Unreadable { path: path.to_path_buf(), reason: "no MCAP magic at the start".into() });
+    }
+    // The replay's reader, with every CRC checked and record lengths bounded
+    // (the `mcap` crate's MessageStream would try to allocate whatever a
+    // damaged length field says).
+    let mut reader = crate::record::replay::integrity::Sans::new(&bytes);
+    let mut schemas: std::collections::HashMap<u16, String> = Default::default();
+    let mut channels: std::collections::HashMap<u16, (String, String)> = Default::default();
     let mut out = Vec::new();
-    for message in stream {
-        match message {
-            Ok(m) => out.push(LogMessage {
-                topic: m.channel.topic.clone(),
-                schema: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
-                log_time_ns: m.log_time,
-                data: m.data.into_owned(),
-            }),
-            Err(e) => return Ok((out, Some(format!("{}: read up to a damaged or missing record ({e})", path.display())))),
+    let damaged = |out: Vec<LogMessage>, why: String| Ok((out, Some(format!("{}: read up to a damaged or missing record ({why})", path.display()))));
+    while let Some(record) = reader.next() {
+        match record {
+            Ok(mcap::records::Record::Schema { header, .. }) => {
+                schemas.insert(header.id, header.name);
+            }
+            Ok(mcap::records::Record::Channel(c)) => {
+                let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                channels.insert(c.id, (c.topic, schema));
+            }
+            Ok(mcap::records::Record::Message { header, data }) => {
+                let Some((topic, schema)) = channels.get(&header.channel_id) else {
+                    return damaged(out, format!("a message on unknown channel {}", header.channel_id));
+                };
+                out.push(LogMessage { topic: topic.clone(), schema: schema.clone(), log_time_ns: header.log_time, data: data.into_owned() });
+            }
+            Ok(_) => {}
+            Err(mcap::McapError::UnexpectedEof) => return damaged(out, "the file ends inside a record".into()),
+            Err(e) => {
+                let why = reader.corruption(e).to_string();
+                return damaged(out, why);
+            }
         }
     }
     Ok((out, None))
