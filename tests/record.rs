@@ -501,3 +501,56 @@ fn junit_report_names_each_recording_and_each_failure() {
     assert_eq!(String::from_utf8_lossy(&parsed.stdout).trim(), "2 1", "{}", String::from_utf8_lossy(&parsed.stderr));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_second_sigint_exits_at_once_leaving_a_readable_recording() {
+    let dir = temp_dir("second-sigint");
+    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--record-dir"])
+        .arg(&dir)
+        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 113) % 150).to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut node = Guard(node);
+    // Until the recording holds a second of steps (a chunk or two).
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        assert!(Instant::now() < deadline, "no recording with 1000 steps in 60 s");
+        std::thread::sleep(Duration::from_millis(200));
+        let Some(file) = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|e| e == "mcap")) else { continue };
+        let out = freeplay(&["replay", "--summary", "--json", file.to_str().unwrap()]);
+        if serde_json::from_slice::<serde_json::Value>(&out.stdout).ok().and_then(|s| s["steps"].as_u64()).unwrap_or(0) >= 1000 {
+            break;
+        }
+    }
+    // Two signals a millisecond apart (two pending SIGINTs merge into one):
+    // the second lands while the first's orderly stop (joining threads,
+    // writing the summary and index) is under way.
+    let pid = node.0.id() as i32;
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(pid, libc::SIGINT) };
+    std::thread::sleep(Duration::from_millis(1));
+    // SAFETY: as above.
+    unsafe { libc::kill(pid, libc::SIGINT) };
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = node.0.try_wait().unwrap() {
+            break status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(10), "the node did not exit after two SIGINTs");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    // 130 (128 + SIGINT) when the second signal cut the stop short; 0 if
+    // the first had already finished it.
+    assert!(matches!(status.code(), Some(130) | Some(0)), "{status:?}");
+    let file = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap();
+    let out = freeplay(&["replay", "--check", "--json", file.to_str().unwrap()]);
+    let report = json(&out);
+    assert!(out.status.success(), "readable and identical up to where it ends: {report}");
+    assert!(report["steps"].as_u64().unwrap() >= 1000, "{report}");
+    println!("second SIGINT: exit {:?}, {} steps checked, truncated: {}", status.code(), report["steps"], report["truncated"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -250,7 +250,7 @@ fn bench(args: &MonitorArgs, seconds: f64) -> anyhow::Result<()> {
 }
 
 fn tui(args: &MonitorArgs) -> anyhow::Result<()> {
-    let stop = super::node::stop_flag();
+    let stop = super::node::stop_flag_with(false);
     let mut local = LocalSubscriber::new(args.domain()?)?;
     let mut views: Vec<View> = Vec::new();
     let mut notices: VecDeque<String> = VecDeque::new();

@@ -18,8 +18,25 @@ use freeplay::topics::{Role, TopicTable};
 /// SIGINT/SIGTERM set the returned flag (signal-hook's async-signal-safe
 /// handler stores to it directly); the node and the tools poll it.
 pub fn stop_flag() -> Arc<AtomicBool> {
+    stop_flag_with(true)
+}
+
+/// The stop flag; with `second_exits`, a second signal exits at once (not
+/// for the terminal UI, which must restore the terminal on its way out).
+pub fn stop_flag_with(second_exits: bool) -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // A second signal while the first's orderly stop is under way (a
+        // slow disk flushing the recording) exits at once, with 128 + the
+        // signal as a shell reports it. The recording is then left as a
+        // crash leaves it: readable up to its last complete chunk (closed
+        // every 0.5 s). The conditional exit is registered first, so the
+        // first signal only sets the flag.
+        if second_exits {
+            if let Err(e) = signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, stop.clone()) {
+                eprintln!("freeplay: warning: cannot handle a second signal {signal} ({e})");
+            }
+        }
         if let Err(e) = signal_hook::flag::register(signal, stop.clone()) {
             eprintln!("freeplay: warning: cannot handle signal {signal} ({e}); stop with SIGKILL");
         }
