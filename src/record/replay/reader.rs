@@ -216,7 +216,7 @@ impl<'a> Iterator for Messages<'a> {
                     // short (a crash); anything else is damage.
                     if !part.complete && (matches!(e, mcap::McapError::UnexpectedEof) || reader.stopped_in_cut_record()) {
                         return Some(Ok(Read::Truncated(format!(
-                            "{} ends without its footer (the node was killed?): read up to the last complete chunk",
+                            "{} ends without its footer (the node was killed, stopped by a second signal, or its disk filled): read up to the last complete chunk",
                             part.path.display()
                         ))));
                     }
@@ -226,7 +226,7 @@ impl<'a> Iterator for Messages<'a> {
                 None => {
                     if !part.complete {
                         self.done = true;
-                        return Some(Ok(Read::Truncated(format!("{} ends without its footer (the node was killed?)", part.path.display()))));
+                        return Some(Ok(Read::Truncated(format!("{} ends without its footer (the node was killed, stopped by a second signal, or its disk filled)", part.path.display()))));
                     }
                     self.current = None;
                     self.index += 1;
