@@ -327,6 +327,11 @@ fn watch_flags_a_measured_oscillation_not_the_decays() {
         assert_eq!(value("time_source"), source, "{name}");
         if name == "imu" {
             assert_eq!((value("not_finite").as_str(), value("out_of_order").as_str()), ("1", "1"), "{name}: {values:?}");
+        } else {
+            // 20 one-byte samples under the Float64 type name (best effort:
+            // most arrive), counted, not dropped unseen.
+            let undecodable: u64 = value("undecodable").parse().unwrap_or(0);
+            assert!((10..=20).contains(&undecodable), "{name}: undecodable {undecodable}: {values:?}");
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -104,16 +104,25 @@ enum Source {
 }
 
 impl Source {
-    /// The next message, CDR-encoded as it came (for the recording and the field reader).
+    /// The next message, CDR-encoded as it came (for the recording and the
+    /// field reader): `Some(false)` for a sample that arrived but did not
+    /// decode (ros2-client's read error: RustDDS advances past it), counted
+    /// as undecodable rather than dropped unseen.
     fn take(&self, buf: &mut Vec<u8>) -> Option<bool> {
-        fn enc<T: serde::Serialize>(m: Option<T>, buf: &mut Vec<u8>) -> Option<bool> {
-            let m = m?;
-            Some(freeplay::record::encode(&m, buf).is_ok())
+        fn pick<T: serde::Serialize>(taken: ros2_client::ReadResult<Option<(T, ros2_client::MessageInfo)>>, buf: &mut Vec<u8>) -> Option<bool> {
+            match taken {
+                Ok(Some((m, _))) => Some(freeplay::record::encode(&m, buf).is_ok()),
+                Ok(None) => None,
+                Err(_) => {
+                    buf.clear();
+                    Some(false)
+                }
+            }
         }
         match self {
-            Source::Float64(s) => enc(s.take().ok().flatten().map(|(m, _)| m), buf),
-            Source::Imu(s) => enc(s.take().ok().flatten().map(|(m, _)| m), buf),
-            Source::State(s) => enc(s.take().ok().flatten().map(|(m, _)| m), buf),
+            Source::Float64(s) => pick(s.take(), buf),
+            Source::Imu(s) => pick(s.take(), buf),
+            Source::State(s) => pick(s.take(), buf),
         }
     }
 }
@@ -211,7 +220,7 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<()> {
             idle = false;
             let arrival = now_ns();
             let message = LogMessage { topic: args.topic.clone(), schema: type_name.into(), log_time_ns: arrival as u64, data: std::mem::take(&mut buf) };
-            if let Some(l) = log.as_mut() {
+            if let Some(l) = log.as_mut().filter(|_| ok) {
                 l.write(0, arrival, &message.data);
             }
             let reading = if ok { reader.read(&message) } else { None };

@@ -91,7 +91,22 @@ qos = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.Hist
 dp = DomainParticipant(a.domain)
 imu_w = DataWriter(dp, Topic(dp, "rt/rig/imu", Imu), qos=qos)
 f64_w = DataWriter(dp, Topic(dp, "rt/rig/pitch", Float64), qos=qos)
+
+
+@dataclass
+@annotate.final
+class ShortFloat64(IdlStruct, typename="std_msgs::msg::dds_::Float64_"):
+    data: types.int8
+
+
+# Wrong-layout samples under the Float64 type name (1 byte, not 8), from a
+# participant of their own: the watcher counts them as undecodable.
+bad_dp = DomainParticipant(a.domain)
+bad_w = DataWriter(bad_dp, Topic(bad_dp, "rt/rig/pitch", ShortFloat64), qos=qos)
 time.sleep(a.discovery)
+for _ in range(20):
+    bad_w.write(ShortFloat64(1))
+    time.sleep(0.002)
 
 rng = random.Random(3)
 w = 2 * math.pi * a.frequency
