@@ -19,7 +19,7 @@
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use freeplay::surface::{Fleet, FleetSpec};
 
@@ -32,26 +32,8 @@ fn python() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")
 }
 
-/// Ends a child by PID on drop (a failing assertion must not leak processes).
-struct Guard(Child);
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Waits for a child to exit, at most `limit` (a hang catcher, not a timing test).
-fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> std::process::ExitStatus {
-    let started = Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        assert!(started.elapsed() < limit, "{what} did not finish within {limit:?}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
+mod common;
+use common::{wait_bounded, Guard};
 
 fn interrupt(child: &Child) {
     // SAFETY: sending a signal to our own child process.

@@ -13,31 +13,14 @@
 //! Bounded in time; every process is ended by PID.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
 use byteorder::LittleEndian;
 use freeplay::msgs::{FlutterStatus, InputEvent};
 
-/// Ends a child by PID on drop (a failing assertion must not leak processes).
-struct Guard(Child);
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> std::process::ExitStatus {
-    let started = Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        assert!(started.elapsed() < limit, "{what} did not finish within {limit:?}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+mod common;
+use common::{wait_bounded, Guard};
 
 fn temp_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("freeplay-{name}-{}", std::process::id()));

@@ -248,6 +248,43 @@ impl Drop for Guard {
     }
 }
 
+/// The default node recording into `dir`, on a domain of this test process
+/// (`salt` keeps the tests' domains apart).
+fn recording_node(dir: &Path, salt: u32) -> Guard {
+    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--record-dir"])
+        .arg(dir)
+        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + salt) % 150).to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    Guard(node)
+}
+
+/// The recording a node is writing in `dir`, once there is one.
+fn recording_in(dir: &Path) -> Option<PathBuf> {
+    std::fs::read_dir(dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|e| e == "mcap"))
+}
+
+/// Counts steps, not seconds: waits (at most 120 s, for a loaded machine)
+/// until the recording in `dir`, read as a crash would leave it, holds
+/// `steps` steps; returns how many it holds.
+fn wait_for_steps(dir: &Path, steps: u64) -> u64 {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        assert!(Instant::now() < deadline, "the node did not record {steps} steps in 120 s");
+        std::thread::sleep(Duration::from_millis(200));
+        let Some(file) = recording_in(dir) else { continue };
+        let out = freeplay(&["replay", "--summary", "--json", file.to_str().unwrap()]);
+        let seen = serde_json::from_slice::<serde_json::Value>(&out.stdout).ok().and_then(|s| s["steps"].as_u64()).unwrap_or(0);
+        if seen >= steps {
+            return seen;
+        }
+    }
+}
+
 #[test]
 fn sigkill_loses_at_most_about_the_last_second() {
     let py = python();
@@ -257,31 +294,8 @@ fn sigkill_loses_at_most_about_the_last_second() {
         py.display()
     );
     let dir = temp_dir("sigkill");
-    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
-        .args(["run", "--record-dir"])
-        .arg(&dir)
-        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 77) % 150).to_string())
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut node = Guard(node);
-    // Count steps, not seconds: wait until the file, read as a crash would
-    // leave it, holds 3000 steps (a loaded machine may take longer).
-    let seen_steps = {
-        let deadline = Instant::now() + Duration::from_secs(120);
-        loop {
-            assert!(Instant::now() < deadline, "the node did not record 3000 steps in 120 s");
-            std::thread::sleep(Duration::from_millis(250));
-            let Some(file) = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|e| e == "mcap")) else { continue };
-            let out = freeplay(&["replay", "--summary", "--json", file.to_str().unwrap()]);
-            let steps = serde_json::from_slice::<serde_json::Value>(&out.stdout).ok().and_then(|s| s["steps"].as_u64()).unwrap_or(0);
-            if steps >= 3000 {
-                break steps;
-            }
-        }
-    };
+    let mut node = recording_node(&dir, 77);
+    let seen_steps = wait_for_steps(&dir, 3000);
     let killed_ns = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_nanos() as u64;
     node.0.kill().unwrap(); // SIGKILL
     node.0.wait().unwrap();
@@ -505,27 +519,9 @@ fn junit_report_names_each_recording_and_each_failure() {
 #[test]
 fn a_second_sigint_exits_at_once_leaving_a_readable_recording() {
     let dir = temp_dir("second-sigint");
-    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
-        .args(["run", "--record-dir"])
-        .arg(&dir)
-        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 113) % 150).to_string())
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut node = Guard(node);
+    let mut node = recording_node(&dir, 113);
     // Until the recording holds a second of steps (a chunk or two).
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        assert!(Instant::now() < deadline, "no recording with 1000 steps in 60 s");
-        std::thread::sleep(Duration::from_millis(200));
-        let Some(file) = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|e| e == "mcap")) else { continue };
-        let out = freeplay(&["replay", "--summary", "--json", file.to_str().unwrap()]);
-        if serde_json::from_slice::<serde_json::Value>(&out.stdout).ok().and_then(|s| s["steps"].as_u64()).unwrap_or(0) >= 1000 {
-            break;
-        }
-    }
+    wait_for_steps(&dir, 1000);
     // Two signals a millisecond apart (two pending SIGINTs merge into one):
     // the second lands while the first's orderly stop (joining threads,
     // writing the summary and index) is under way.
@@ -546,7 +542,7 @@ fn a_second_sigint_exits_at_once_leaving_a_readable_recording() {
     // 130 (128 + SIGINT) when the second signal cut the stop short; 0 if
     // the first had already finished it.
     assert!(matches!(status.code(), Some(130) | Some(0)), "{status:?}");
-    let file = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap();
+    let file = recording_in(&dir).unwrap();
     let out = freeplay(&["replay", "--check", "--json", file.to_str().unwrap()]);
     let report = json(&out);
     assert!(out.status.success(), "readable and identical up to where it ends: {report}");
