@@ -550,3 +550,111 @@ fn a_second_sigint_exits_at_once_leaving_a_readable_recording() {
     println!("second SIGINT: exit {:?}, {} steps checked, truncated: {}", status.code(), report["steps"], report["truncated"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The disk fills under a recording node: a 1.5 MiB tmpfs in a private
+/// mount namespace (`unshare`; the files are copied out before it goes).
+#[test]
+fn a_full_disk_stops_the_recorder_loudly_seals_the_file_and_the_node_steps_on() {
+    let py = python();
+    assert!(
+        Command::new(&py).args(["-c", "import cyclonedds, mcap_ros2"]).output().is_ok_and(|o| o.status.success()),
+        "needs {} with cyclonedds and mcap-ros2-support (run launch-scripts/test.sh, or set FREEPLAY_PYTHON)",
+        py.display()
+    );
+    let dir = temp_dir("disk-full");
+    let (small, out_dir) = (dir.join("small"), dir.join("out"));
+    std::fs::create_dir_all(&small).unwrap();
+    std::fs::create_dir_all(&out_dir).unwrap();
+    let config = dir.join("four.toml");
+    let mut toml = String::from("[node]\nlocal_samples = false\nstatus_rate_hz = 5.0\ndiagnostics_rate_hz = 4.0\n");
+    for (i, freeplay_deg) in [0.3, 0.5, 1.0, 2.0].iter().enumerate() {
+        toml.push_str(&format!("[[fleet.surfaces]]\nname = \"disk{i}\"\nstiffness = \"freeplay:{freeplay_deg}\"\ntheta0_deg = 1.0\n"));
+    }
+    std::fs::write(&config, toml).unwrap();
+    let domain = (20 + (std::process::id() + 137) % 150).to_string();
+    let loopback = r#"<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>"#;
+    let report = dir.join("peer.json");
+    let mut peer = Guard(
+        Command::new(&py)
+            .arg(root().join("tests/interop/cyclone_peer.py"))
+            .args(["--domain", &domain, "--surface", "disk0", "--listen", "90", "--until-quiet", "2", "--out", report.to_str().unwrap()])
+            .env("CYCLONEDDS_URI", loopback)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let summary = dir.join("summary.json");
+    // The node's recording fills the 512 KiB its 1 MiB reserve leaves in
+    // about two seconds (four surfaces at 1 kHz); it runs for eight.
+    let script = r#"mount -t tmpfs -o size=1536k freeplay-test "$1" || exit 99; shift; out=$1; shift; "$@"; rc=$?; cp -a "$SMALL/." "$out/"; exit $rc"#;
+    let out = Command::new("unshare")
+        .args(["--mount", "sh", "-c", script, "sh"])
+        .arg(&small)
+        .arg(&out_dir)
+        .arg(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--duration", "8", "--config", config.to_str().unwrap(), "--record-dir", small.to_str().unwrap(), "--summary-json", summary.to_str().unwrap()])
+        .env("SMALL", &small)
+        .env("ROS_DOMAIN_ID", &domain)
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(99), "cannot mount a tmpfs in a private mount namespace (needs root or user namespaces): {stderr}");
+    // Non-zero at the end, having stepped the whole run.
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("freeplay: error: the recorder stopped: the disk is full"), "{stderr}");
+    assert!(stderr.contains("No space left on device"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(summary["steps"], 8000, "{summary}");
+    assert!(summary["recording"]["stopped"].as_str().unwrap().starts_with("the disk is full"), "{summary}");
+    assert!(summary["recording"]["drops"].as_u64().unwrap() > 0, "{summary}");
+
+    // /diagnostics: recording, then ERROR with the reason from the moment
+    // it stops to the end, while the steps go on.
+    let deadline = Instant::now() + Duration::from_secs(100);
+    while peer.0.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < deadline, "the peer did not finish");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let got: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let disk0: Vec<&serde_json::Value> = got["diagnostics"].as_array().unwrap().iter().filter(|d| d["name"].as_str().unwrap().ends_with(": disk0")).collect();
+    let first_stop = disk0.iter().position(|d| d["values"]["recorder"].as_str().unwrap().starts_with("stopped")).expect("a diagnostics message saying the recorder stopped");
+    assert!(first_stop > 0 && disk0[..first_stop].iter().all(|d| d["values"]["recorder"] == "recording"), "{disk0:?}");
+    let after = &disk0[first_stop..];
+    assert!(after.len() >= 8, "diagnostics at 4 Hz for the ~6 s after the stop: {}", after.len());
+    for d in after {
+        assert_eq!(d["level"], 2, "ERROR: {d}");
+        assert!(d["values"]["recorder"].as_str().unwrap().contains("No space left on device"), "{d}");
+    }
+    let steps = |d: &serde_json::Value| d["values"]["steps"].as_str().unwrap().parse::<u64>().unwrap();
+    assert!(steps(after.last().unwrap()) > steps(after[0]) + 3000, "the node steps on after the stop");
+
+    // The file: sealed, so a complete MCAP that every reader opens, and
+    // replay says why it ends. The reserve is gone.
+    let names: Vec<String> = std::fs::read_dir(&out_dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert!(!names.iter().any(|n| n.ends_with(".reserve")), "{names:?}");
+    let files: Vec<PathBuf> = names.iter().filter(|n| n.ends_with(".mcap")).map(|n| out_dir.join(n)).collect();
+    assert_eq!(files.len(), 1, "{names:?}");
+    let bytes = std::fs::read(&files[0]).unwrap();
+    assert_eq!(&bytes[bytes.len() - 8..], mcap::MAGIC, "ends with the magic");
+    let out = freeplay(&["replay", "--check", "--json", files[0].to_str().unwrap()]);
+    let check = json(&out);
+    assert!(out.status.success(), "identical up to the stop: {check}");
+    let truncated = check["truncated"].as_str().unwrap();
+    assert!(truncated.contains("where the recorder stopped (the disk is full"), "{truncated}");
+    let recorded_steps = check["steps"].as_u64().unwrap();
+    assert!((500..7000).contains(&recorded_steps), "{recorded_steps} steps recorded before the disk filled");
+    // An independent reader: the seeking reader of PyPI's mcap.
+    let decoded = dir.join("decoded.json");
+    let status = Command::new(&py).arg(root().join("tests/interop/mcap_reader.py")).args(["decode", files[0].to_str().unwrap(), "--out", decoded.to_str().unwrap()]).status().unwrap();
+    assert!(status.success());
+    let decoded: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&decoded).unwrap()).unwrap();
+    let reason = decoded["metadata"]["freeplay.recorder_stopped"]["reason"].as_str().unwrap_or_else(|| panic!("{}", decoded["metadata"]));
+    assert!(reason.starts_with("the disk is full"), "{reason}");
+    let states = decoded["states"].as_array().unwrap().len() as u64;
+    assert!(states >= recorded_steps, "python decoded {states} states, replay checked {recorded_steps} steps");
+    println!("disk full: {recorded_steps} steps recorded of 8000, then {} diagnostics at ERROR; {states} states decoded by the python reader", after.len());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -107,12 +107,19 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             "freeplay: recording: {} messages, {:.2} MB{}; check it with `freeplay replay --check {}`",
             report.messages,
             report.bytes as f64 / 1e6,
-            if report.drops > 0 { format!(", {} DROPPED (queue full)", report.drops) } else { String::new() },
+            match (&report.stopped, report.drops) {
+                (Some(_), n) => format!(", STOPPED early ({n} messages unrecorded after it)"),
+                (None, 0) => String::new(),
+                (None, n) => format!(", {n} DROPPED (queue full)"),
+            },
             report.files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(" ")
         );
     }
     if let Some(path) = &args.summary_json {
         std::fs::write(path, serde_json::to_string_pretty(&summary)?).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(why) = summary.recording.as_ref().and_then(|r| r.stopped.as_ref()) {
+        anyhow::bail!("the recorder stopped during the run ({why}); the node stepped on, and the recording ends there, sealed");
     }
     Ok(())
 }

@@ -53,6 +53,31 @@ impl InputCounters {
     }
 }
 
+/// The recorder as /diagnostics reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecorderHealth<'a> {
+    /// Recording off (`--no-record`).
+    Off,
+    Recording,
+    /// Stopped, with the reason (a full disk, an I/O error): level ERROR.
+    Stopped(&'a str),
+}
+
+impl RecorderHealth<'_> {
+    fn value(&self) -> String {
+        match self {
+            RecorderHealth::Off => "off".into(),
+            RecorderHealth::Recording => "recording".into(),
+            RecorderHealth::Stopped(why) => format!("stopped: {why}"),
+        }
+    }
+}
+
+/// DiagnosticStatus levels.
+const OK: u8 = 0;
+const WARN: u8 = 1;
+const ERROR: u8 = 2;
+
 /// The diagnostics of every surface, stamped `stamp`.
 #[allow(clippy::too_many_arguments)]
 pub fn diagnostic_array(
@@ -60,6 +85,7 @@ pub fn diagnostic_array(
     names: &[String],
     shared: &Shared,
     inputs: &InputCounters,
+    recorder: RecorderHealth<'_>,
     record_drops: u64,
     latest: &[Option<Sample>],
     last_states: &[&'static str],
@@ -85,6 +111,7 @@ pub fn diagnostic_array(
                 kv("inputs_rejected", rejected_total.to_string()),
                 kv("inputs_malformed", inputs.malformed.to_string()),
                 kv("queue_drops", load(&shared.queue_drops)),
+                kv("recorder", recorder.value()),
                 kv("record_drops", record_drops.to_string()),
                 kv("local_drops", load(&shared.local_drops)),
             ];
@@ -98,8 +125,13 @@ pub fn diagnostic_array(
                 values.push(kv("state", s.status.state.name().into()));
                 values.push(kv("resets", s.resets.to_string()));
             }
-            let level = if rejected_total > 0 || inputs.malformed > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 || local_off.is_some() { 1 } else { 0 };
-            DiagnosticStatus { level, name: format!("{node_name}: {name}"), message: last_states[i].to_string(), hardware_id: name.clone(), values }
+            let warn = rejected_total > 0 || inputs.malformed > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 || local_off.is_some();
+            let (level, message) = match recorder {
+                // The run goes on unrecorded: the operator has to know now.
+                RecorderHealth::Stopped(why) => (ERROR, format!("{}; recorder stopped: {why}", last_states[i])),
+                _ => (if warn { WARN } else { OK }, last_states[i].to_string()),
+            };
+            DiagnosticStatus { level, name: format!("{node_name}: {name}"), message, hardware_id: name.clone(), values }
         })
         .collect();
     DiagnosticArray { header: Header { stamp, frame_id: String::new() }, status }
@@ -114,12 +146,33 @@ mod tests {
         let names = vec!["left".to_string(), "right".to_string()];
         let shared = Shared::new(2);
         shared.local_unpublished.set(vec![None, Some("another node has it".into())]).unwrap();
-        let array = diagnostic_array("n", &names, &shared, &InputCounters::default(), 0, &[None, None], &["STABLE", "STABLE"], Time::default());
+        let array = diagnostic_array("n", &names, &shared, &InputCounters::default(), RecorderHealth::Recording, 0, &[None, None], &["STABLE", "STABLE"], Time::default());
         let value = |s: &DiagnosticStatus, key: &str| s.values.iter().find(|v| v.key == key).map(|v| v.value.clone()).unwrap();
         assert_eq!(value(&array.status[0], "local_samples"), "on");
         assert_eq!(array.status[0].level, 0);
         assert_eq!(value(&array.status[1], "local_samples"), "off: another node has it");
         assert_eq!(value(&array.status[1], "local_unpublished"), "1");
         assert_eq!(array.status[1].level, 1, "WARN");
+    }
+
+    #[test]
+    fn a_stopped_recorder_is_an_error_on_every_surface_with_its_reason() {
+        let names = vec!["left".to_string(), "right".to_string()];
+        let shared = Shared::new(2);
+        // A warning elsewhere (a refused input) does not lower the level.
+        let mut inputs = InputCounters::default();
+        inputs.refuse(InputError::AirspeedNotFinite(f64::NAN), Duration::ZERO);
+        let why = "the disk is full: x.mcap: No space left on device (os error 28)";
+        let array = diagnostic_array("n", &names, &shared, &inputs, RecorderHealth::Stopped(why), 7, &[None, None], &["STABLE", "LCO"], Time::default());
+        let value = |s: &DiagnosticStatus, key: &str| s.values.iter().find(|v| v.key == key).map(|v| v.value.clone()).unwrap();
+        for (status, state) in array.status.iter().zip(["STABLE", "LCO"]) {
+            assert_eq!(status.level, ERROR);
+            assert_eq!(value(status, "recorder"), format!("stopped: {why}"));
+            assert_eq!(value(status, "record_drops"), "7");
+            assert!(status.message.starts_with(state) && status.message.contains(why), "{}", status.message);
+        }
+        let healthy = diagnostic_array("n", &names, &shared, &InputCounters::default(), RecorderHealth::Off, 0, &[None, None], &["STABLE", "STABLE"], Time::default());
+        assert_eq!(value(&healthy.status[0], "recorder"), "off");
+        assert_eq!(healthy.status[0].level, OK);
     }
 }

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::msgs::{Airspeed, DiagnosticArray, SurfaceCommand, Time};
-use crate::node::diagnostics::{diagnostic_array, InputCounters};
+use crate::node::diagnostics::{diagnostic_array, InputCounters, RecorderHealth};
 use crate::node::rt::Shared;
 use crate::record::{Entry, Payload, Recorder};
 use crate::step::{Output, OutputRouter, Sink, StepEvent};
@@ -88,6 +88,8 @@ pub struct IoLoop<C: Clock, T: Transport> {
     diagnostics_period: Duration,
     /// Print a line on each detector state change (the node's console).
     print_changes: bool,
+    /// The recorder's stop has been logged (once).
+    recorder_stop_logged: bool,
 }
 
 /// Most events taken in one pass before inputs and diagnostics get a turn.
@@ -164,6 +166,7 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
             next_diagnostics,
             diagnostics_period: Duration::from_secs_f64(1.0 / diagnostics_rate_hz),
             print_changes: true,
+            recorder_stop_logged: false,
         }
     }
 
@@ -280,19 +283,39 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         received
     }
 
+    /// Logs a stopped recorder once, when first seen, and makes the next
+    /// /diagnostics due at once: the ERROR goes out from the moment it stops.
+    fn note_recorder_stop(&mut self) {
+        if self.recorder_stop_logged {
+            return;
+        }
+        if let Some(why) = self.recorder.as_ref().and_then(Recorder::failure) {
+            self.recorder_stop_logged = true;
+            self.next_diagnostics = self.clock.monotonic();
+            let path = self.recorder.as_ref().map(|r| r.path().display().to_string()).unwrap_or_default();
+            eprintln!("freeplay: error: the recorder stopped: {why}. The node steps on, unrecorded; the recording ({path} and what follows) holds everything up to the last flush");
+        }
+    }
+
     /// Publishes `/diagnostics` when due.
     fn diagnostics(&mut self) {
+        self.note_recorder_stop();
         let now = self.clock.monotonic();
         if now < self.next_diagnostics {
             return;
         }
         self.next_diagnostics += self.diagnostics_period;
         let record_drops = self.recorder.as_ref().map_or(0, |r| r.drops());
+        let recorder = match &self.recorder {
+            None => RecorderHealth::Off,
+            Some(r) => r.failure().map_or(RecorderHealth::Recording, RecorderHealth::Stopped),
+        };
         let array = diagnostic_array(
             &self.node_name,
             self.router.names(),
             &self.shared,
             &self.inputs,
+            recorder,
             record_drops,
             &self.latest,
             &self.last_states,

@@ -221,8 +221,10 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let io = IoLoop::new(SystemClock::default(), transport, shared.clone(), rx, router, recorder, validator, settings.name.clone(), settings.diagnostics_rate_hz);
     let (recorder, report) = io.run();
     rt.join().map_err(|_| NodeError::RealTime("panicked"))?;
-    // Finish the file (summary, index) and report its error, if any.
-    let recording = recorder.map(|r| r.finish()).transpose()?;
+    // Finish the file (summary, index). A recorder that stopped during the
+    // run (a full disk) is in the report (`stopped`), not an error here: the
+    // summary is written either way, and the command exits non-zero.
+    let recording = recorder.map(|r| r.finish_with_error().map(|(report, _)| report)).transpose()?;
     let load = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
     Ok(RunSummary {
         steps: load(&shared.steps),

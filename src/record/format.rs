@@ -11,6 +11,10 @@ use thiserror::Error;
 pub const METADATA_NAME: &str = "freeplay";
 /// Format of the recording, bumped on an incompatible change of layout.
 pub const FORMAT: &str = "freeplay-recording/1";
+/// The metadata record that ends a part the recorder could not finish (a
+/// full disk, an I/O error): its `reason` says why, and readers report it
+/// instead of a crash. See [`crate::record::writer`].
+pub const STOPPED_NAME: &str = "freeplay.recorder_stopped";
 
 /// Errors of the recorder.
 #[derive(Debug, Error)]

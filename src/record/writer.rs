@@ -1,13 +1,26 @@
 //! The recorder: a thread that owns the MCAP writer, fed through a bounded
 //! queue that counts drops, so the node's I/O thread never waits on a disk.
+//!
+//! When a write fails (a full disk, an I/O error) the recorder stops, and
+//! says so at once ([`Recorder::failure`], which the node puts in
+//! /diagnostics at level ERROR), and the node steps on. The part it was
+//! writing is sealed: cut back to its last flush (complete records only),
+//! then ended with a [`STOPPED_NAME`] metadata record that gives the reason,
+//! a data end and a footer, so that a reader finds a valid file that says why
+//! it ends, instead of one that looks like a crash. A full disk leaves no room
+//! for those few bytes, so the recorder holds a reserve file
+//! ([`RESERVE_BYTES`] in the recording directory, `.<first part>.reserve`)
+//! that it deletes before sealing, and at the end of every run. A node killed
+//! with SIGKILL leaves its reserve behind (a hidden file, removable).
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError, TrySendError};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime};
 
@@ -15,7 +28,7 @@ use serde::Serialize;
 
 use crate::config::RecordSettings;
 use crate::msgs::{self, Airspeed, DiagnosticArray, SurfaceCommand};
-use crate::record::format::{encode, RecordError, FORMAT, METADATA_NAME};
+use crate::record::format::{encode, RecordError, FORMAT, METADATA_NAME, STOPPED_NAME};
 use crate::step::Output;
 use crate::topics::{Role, TopicSpec, TopicTable};
 
@@ -84,6 +97,9 @@ pub struct RecordReport {
     pub messages: u64,
     pub bytes: u64,
     pub drops: u64,
+    /// Why the recorder stopped before the end of the run (a full disk),
+    /// if it did; the last file is sealed there and says so.
+    pub stopped: Option<String>,
 }
 
 /// `2026-12-12T09:45:12Z` → `20261212T094512Z`, for file names.
@@ -154,13 +170,56 @@ fn finish_part(part: &mut Part) -> Result<u64, RecordError> {
     std::fs::metadata(&part.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: part.path.clone(), source })
 }
 
+/// Space held back for sealing a part after the disk fills (see the module
+/// documentation): far more than the few hundred bytes the seal writes, so
+/// that it still fits when other writers share the disk.
+pub const RESERVE_BYTES: usize = 1 << 20;
+
+/// The I/O error under a recording error, if there is one.
+fn io_source(error: &RecordError) -> Option<(&Path, &std::io::Error)> {
+    match error {
+        RecordError::Io { path, source } => Some((path, source)),
+        RecordError::Mcap { path, source: mcap::McapError::Io(source) } => Some((path, source)),
+        _ => None,
+    }
+}
+
+/// Whether a recording error is the disk (or the quota) being full.
+pub fn is_disk_full(error: &RecordError) -> bool {
+    io_source(error).and_then(|(_, e)| e.raw_os_error()).is_some_and(|code| code == libc::ENOSPC || code == libc::EDQUOT)
+}
+
+/// The words for a stopped recorder: what happened, the system's error
+/// (which mcap's own message leaves out), and the file.
+pub fn stop_reason(error: &RecordError) -> String {
+    match io_source(error) {
+        Some((path, io)) if is_disk_full(error) => format!("the disk is full ({io}) writing {}", path.display()),
+        Some((path, io)) => format!("I/O error ({io}) writing {}", path.display()),
+        None => error.to_string(),
+    }
+}
+
 /// The recorder: a thread that owns the MCAP writer, and the bounded queue
 /// into it. [`Recorder::record`] never blocks; a full queue counts a drop.
 pub struct Recorder {
     tx: Option<SyncSender<Entry>>,
     drops: Arc<AtomicU64>,
-    thread: Option<JoinHandle<Result<RecordReport, RecordError>>>,
+    failure: Arc<OnceLock<String>>,
+    thread: Option<JoinHandle<(RecordReport, Option<RecordError>)>>,
     first_path: PathBuf,
+}
+
+/// The reserve's path for a recording whose first part is `first`.
+fn reserve_path(first: &Path) -> PathBuf {
+    let name = first.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    first.with_file_name(format!(".{name}.reserve"))
+}
+
+/// Writes the reserve (real bytes: a sparse file would hold no space).
+fn make_reserve(path: &Path) -> std::io::Result<()> {
+    let mut file = File::create(path)?;
+    file.write_all(&vec![0u8; RESERVE_BYTES])?;
+    file.sync_all()
 }
 
 impl Recorder {
@@ -172,13 +231,42 @@ impl Recorder {
         let topics = TopicTable::new(&info.surfaces, &info.airspeed_topic);
         let part = open_part(&settings.dir, &info, topics.specs(), 0, &settings, None)?;
         let first_path = part.path.clone();
+        let reserve = reserve_path(&first_path);
+        make_reserve(&reserve).map_err(|source| RecordError::Io { path: reserve.clone(), source })?;
         let (tx, rx) = sync_channel(settings.queue_capacity);
         let drops = Arc::new(AtomicU64::new(0));
+        let failure = Arc::new(OnceLock::new());
+        let failed = failure.clone();
         let thread = std::thread::Builder::new()
             .name("freeplay-record".into())
-            .spawn(move || writer_loop(rx, part, settings, info, topics))
+            .spawn(move || {
+                let mut progress = Progress { path: part.path.clone(), sealed_len: 0, report: RecordReport { files: vec![part.path.clone()], ..Default::default() } };
+                let result = writer_loop(rx, part, settings, info, topics, &mut progress);
+                let error = result.err();
+                if let Some(e) = &error {
+                    // Said first, so /diagnostics shows it while the seal runs.
+                    let reason = stop_reason(e);
+                    let _ = failed.set(reason.clone());
+                    let _ = std::fs::remove_file(&reserve);
+                    match seal(&progress, &reason) {
+                        Ok(()) => {
+                            progress.report.bytes += std::fs::metadata(&progress.path).map_or(0, |m| m.len());
+                        }
+                        Err(seal_error) => eprintln!("freeplay: error: the recording stopped ({reason}); sealing {} failed too: {seal_error}", progress.path.display()),
+                    }
+                    progress.report.stopped = Some(reason);
+                }
+                let _ = std::fs::remove_file(&reserve);
+                (progress.report, error)
+            })
             .map_err(|source| RecordError::Io { path: first_path.clone(), source })?;
-        Ok(Self { tx: Some(tx), drops, thread: Some(thread), first_path })
+        Ok(Self { tx: Some(tx), drops, failure, thread: Some(thread), first_path })
+    }
+
+    /// Why the recorder stopped, from the moment it did (None while it
+    /// records). Messages handed over after that are counted as drops.
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.get().map(String::as_str)
     }
 
     /// The first file of the recording.
@@ -212,12 +300,22 @@ impl Recorder {
 
     /// Drains the queue, finishes the file (summary, index) and returns what
     /// was written, or the first error.
-    pub fn finish(mut self) -> Result<RecordReport, RecordError> {
+    pub fn finish(self) -> Result<RecordReport, RecordError> {
+        match self.finish_with_error()? {
+            (report, None) => Ok(report),
+            (_, Some(e)) => Err(e),
+        }
+    }
+
+    /// Like [`Recorder::finish`], but a recorder that stopped during the run
+    /// still reports what it wrote (with [`RecordReport::stopped`] set): the
+    /// node's summary wants both.
+    pub fn finish_with_error(mut self) -> Result<(RecordReport, Option<RecordError>), RecordError> {
         self.tx = None;
         let thread = self.thread.take().expect("finish is called once");
-        let mut report = thread.join().map_err(|_| RecordError::Panicked)??;
+        let (mut report, error) = thread.join().map_err(|_| RecordError::Panicked)?;
         report.drops += self.drops();
-        Ok(report)
+        Ok((report, error))
     }
 }
 
@@ -229,16 +327,93 @@ impl Drop for Recorder {
         self.tx = None;
         if let Some(thread) = self.thread.take() {
             match thread.join() {
-                Ok(Err(e)) => eprintln!("freeplay: error: finishing the recording: {e}"),
+                Ok((_, Some(e))) => eprintln!("freeplay: error: finishing the recording: {e}"),
                 Err(_) => eprintln!("freeplay: error: the recorder thread panicked"),
-                Ok(Ok(_)) => {}
+                Ok((_, None)) => {}
             }
         }
     }
 }
 
-fn writer_loop(rx: Receiver<Entry>, first: Part, settings: RecordSettings, info: RunInfo, topics: TopicTable) -> Result<RecordReport, RecordError> {
-    let mut report = RecordReport { files: vec![first.path.clone()], ..Default::default() };
+/// How far the part being written is known good: the file's length at its
+/// last flush (which ends the open chunk, so the file then ends with whole
+/// records), for [`seal`].
+struct Progress {
+    path: PathBuf,
+    sealed_len: u64,
+    /// What has been written so far (returned whether or not the run ends well).
+    report: RecordReport,
+}
+
+/// Ends a part whose writer failed: cuts it back to `sealed_len`, then
+/// appends a [`STOPPED_NAME`] metadata record, a data end (with the
+/// data-section CRC) and a footer without a summary, and the magic. The
+/// result is a complete MCAP file that every reader opens; its last
+/// complete chunk's messages are all it holds after the cut.
+fn seal(progress: &Progress, reason: &str) -> std::io::Result<()> {
+    let mut file = std::fs::OpenOptions::new().read(true).write(true).open(&progress.path)?;
+    file.set_len(progress.sealed_len)?;
+    let mut tail = Vec::with_capacity(512);
+    let string = |out: &mut Vec<u8>, s: &str| {
+        out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        out.extend_from_slice(s.as_bytes());
+    };
+    let entries = [
+        ("reason", reason.to_string()),
+        ("unix_ns", SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_nanos()).to_string()),
+        ("messages_written_before", progress.report.messages.to_string()),
+    ];
+    let mut map = Vec::new();
+    for (k, v) in &entries {
+        string(&mut map, k);
+        string(&mut map, v);
+    }
+    let mut body = Vec::new();
+    string(&mut body, STOPPED_NAME);
+    body.extend_from_slice(&(map.len() as u32).to_le_bytes());
+    body.extend_from_slice(&map);
+    tail.push(0x0C); // Metadata
+    tail.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    tail.extend_from_slice(&body);
+    // The data-section CRC: every byte before the data end record.
+    let mut crc = crc32fast::Hasher::new();
+    file.seek(SeekFrom::Start(0))?;
+    let mut kept = (&mut file).take(progress.sealed_len);
+    let mut buffer = vec![0u8; 1 << 16];
+    loop {
+        let n = kept.read(&mut buffer)?;
+        if n == 0 {
+            break;
+        }
+        crc.update(&buffer[..n]);
+    }
+    crc.update(&tail);
+    tail.push(0x0F); // Data End
+    tail.extend_from_slice(&4u64.to_le_bytes());
+    tail.extend_from_slice(&crc.finalize().to_le_bytes());
+    let footer_at = tail.len();
+    tail.push(0x02); // Footer: no summary
+    tail.extend_from_slice(&20u64.to_le_bytes());
+    tail.extend_from_slice(&0u64.to_le_bytes());
+    tail.extend_from_slice(&0u64.to_le_bytes());
+    let summary_crc = crc32fast::hash(&tail[footer_at..]);
+    tail.extend_from_slice(&summary_crc.to_le_bytes());
+    tail.extend_from_slice(mcap::MAGIC);
+    file.seek(SeekFrom::Start(progress.sealed_len))?;
+    file.write_all(&tail)?;
+    file.sync_all()
+}
+
+fn writer_loop(
+    rx: Receiver<Entry>,
+    first: Part,
+    settings: RecordSettings,
+    info: RunInfo,
+    topics: TopicTable,
+    progress: &mut Progress,
+) -> Result<(), RecordError> {
+    let Progress { path: sealed_path, sealed_len, report } = progress;
+    *sealed_len = std::fs::metadata(&first.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: first.path.clone(), source })?;
     let mut part = first;
     let mut part_index = 0u32;
     let mut buffer = Vec::with_capacity(1024);
@@ -282,17 +457,29 @@ fn writer_loop(rx: Receiver<Entry>, first: Part, settings: RecordSettings, info:
             part.writer.flush().map_err(|e| mc(&part.path, e))?;
             last_flush = Instant::now();
             written_since_flush = false;
-            let size = std::fs::metadata(&part.path).map(|m| m.len()).unwrap_or(0);
+            let size = std::fs::metadata(&part.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: part.path.clone(), source })?;
+            *sealed_len = size;
             if size >= max_bytes || part.opened.elapsed() >= max_age {
                 part_index += 1;
                 let next = open_part(&settings.dir, &info, topics.specs(), part_index, &settings, Some(&part.path))?;
-                report.bytes += finish_part(&mut part)?;
+                match finish_part(&mut part) {
+                    Ok(bytes) => report.bytes += bytes,
+                    Err(e) => {
+                        // The old part is the one sealed; the new one, empty, goes.
+                        let empty = next.path.clone();
+                        drop(next);
+                        let _ = std::fs::remove_file(empty);
+                        return Err(e);
+                    }
+                }
                 part = next;
                 report.files.push(part.path.clone());
+                *sealed_path = part.path.clone();
+                *sealed_len = std::fs::metadata(&part.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: part.path.clone(), source })?;
             }
         }
     }
     report.bytes += finish_part(&mut part)?;
-    Ok(report)
+    Ok(())
 }
 

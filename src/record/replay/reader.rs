@@ -12,7 +12,7 @@ use std::rc::Rc;
 use thiserror::Error;
 
 use crate::config::Config;
-use crate::record::format::{FORMAT, METADATA_NAME};
+use crate::record::format::{FORMAT, METADATA_NAME, STOPPED_NAME};
 use crate::record::replay::integrity::{self, Corruption, Sans};
 
 /// Why a file cannot be replayed (exit code 2 at the command line).
@@ -170,8 +170,9 @@ pub struct RecordedMessage<'a> {
 #[derive(Debug, Clone)]
 pub enum Read<'a> {
     Message(RecordedMessage<'a>),
-    /// The last part read ends without its footer (a crash): everything up
-    /// to its last complete chunk was read.
+    /// The last part read ends early: without its footer (a crash), or
+    /// sealed by a recorder that stopped (a full disk: its reason is given).
+    /// Everything up to its last complete chunk was read.
     Truncated(String),
 }
 
@@ -209,6 +210,15 @@ impl<'a> Iterator for Messages<'a> {
                     };
                     return Some(Ok(Read::Message(RecordedMessage { topic: topic.clone(), log_time_ns: header.log_time, publish_time_ns: header.publish_time, data })));
                 }
+                Some(Ok(mcap::records::Record::Metadata(m))) if m.name == STOPPED_NAME => {
+                    // A part the recorder sealed after a write failed.
+                    self.done = true;
+                    let reason = m.metadata.get("reason").map_or("no reason recorded", String::as_str);
+                    return Some(Ok(Read::Truncated(format!(
+                        "{} ends where the recorder stopped ({reason}): the node stepped on, unrecorded; read up to the last complete chunk",
+                        part.path.display()
+                    ))));
+                }
                 Some(Ok(_)) => {}
                 Some(Err(e)) => {
                     self.done = true;
@@ -216,7 +226,7 @@ impl<'a> Iterator for Messages<'a> {
                     // short (a crash); anything else is damage.
                     if !part.complete && (matches!(e, mcap::McapError::UnexpectedEof) || reader.stopped_in_cut_record()) {
                         return Some(Ok(Read::Truncated(format!(
-                            "{} ends without its footer (the node was killed, stopped by a second signal, or its disk filled): read up to the last complete chunk",
+                            "{} ends without its footer (the node was killed, or stopped by a second signal): read up to the last complete chunk",
                             part.path.display()
                         ))));
                     }
@@ -226,7 +236,7 @@ impl<'a> Iterator for Messages<'a> {
                 None => {
                     if !part.complete {
                         self.done = true;
-                        return Some(Ok(Read::Truncated(format!("{} ends without its footer (the node was killed, stopped by a second signal, or its disk filled)", part.path.display()))));
+                        return Some(Ok(Read::Truncated(format!("{} ends without its footer (the node was killed, or stopped by a second signal)", part.path.display()))));
                     }
                     self.current = None;
                     self.index += 1;
