@@ -2,7 +2,7 @@
 # Every benchmark of the project, written as one markdown report
 # (BENCHMARKS.md, or the file given): the machine, the date, each figure with
 # its target and, where an issue names a peer, the peer's figure measured in
-# the same run. About 12 minutes; not part of CI (which runs the --quick
+# the same run. About 55 minutes (30 of them the soak); not part of CI (which runs the --quick
 # smoke of each benchmark). Needs .venv (launch-scripts/test.sh makes it).
 #
 #   launch-scripts/bench-all.sh [--quick] [OUT.md]
@@ -77,6 +77,12 @@ fuzz_replay=$(grep -m1 'fuzz: replay of' "$tmp/fuzz.log" | sed 's/^fuzz: //')
 fuzz_binary=$(grep -m1 'fuzz: the binary on' "$tmp/fuzz.log" | sed 's/^fuzz: //')
 echo "bench-all: node (loop timing, DDS latency with the Cyclone peer, capacity, recorder)" >&2
 bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
+# The soak: 100 surfaces for 30 minutes (FREEPLAY_SOAK_MINUTES to change);
+# the smoke: 10 surfaces for 40 s, rotated every 10 s.
+soak_args=(--soak "${FREEPLAY_SOAK_MINUTES:-30}")
+if [ -n "$quick" ]; then soak_args=(--soak 0.67 --soak-surfaces 10 --soak-rotate-s 10); fi
+echo "bench-all: soak (the live node ${soak_args[*]}, bad inputs, rotation; then replay of every part)" >&2
+ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-95} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $bin bench "${soak_args[@]}" --json > "$tmp/soak.json"
 
 {
   echo "# Benchmarks"
@@ -127,6 +133,18 @@ bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
   echo "$clearance"
   echo
   sed 's/^## Node benchmarks.*/## Node (`launch-scripts\/bench-node.sh`)/' "$tmp/node.md"
+  echo
+  echo "## Soak (\`freeplay bench --soak\`)"
+  echo
+  echo "$(j "$tmp/soak.json" "f\"The live node (\`freeplay run\`, a child process), {d['surfaces']} surfaces at 1 kHz for {d['minutes']:g} minutes; the airspeed and every surface's command at {d['input_rate_hz']:g} Hz over DDS, one message in ten NaN, negative or absurd; recording rotated every {d['rotate_s']:g} s; states published every 10th step.\"")"
+  echo
+  echo "| figure | measured | target |"
+  echo "|---|---|---|"
+  echo "| node RSS growth after warm-up (largest RSS after it less RSS at its end) | $(j "$tmp/soak.json" "f\"{d['rss_growth_after_warm_up_mib']:.3f} MiB ({d['rss_at_warm_up_mib']:.1f} MiB at {d['warm_up_s']:.0f} s, largest {d['rss_max_after_warm_up_mib']:.1f}, final {d['rss_final_mib']:.1f}; trend {d['rss_trend_mib_per_hour']:+.2f} MiB/h over {d['rss_samples']} samples)\"") | < 1 MiB |"
+  echo "| queue drops, record drops | $(j "$tmp/soak.json" "f\"{d['queue_drops']}, {d['record_drops']}\"") | 0, 0 |"
+  echo "| overruns (worst lateness; step period p99; work per step p99) | $(j "$tmp/soak.json" "f\"{d['overruns']} in {d['steps']} steps ({d['worst_lateness_us']} µs; {d['period_p99_us']} µs; {d['busy_p99_us']} µs)\"") | (the host's stalls: see the node section) |"
+  echo "| inputs: sent good + bad; the node accepted, refused | $(j "$tmp/soak.json" "f\"{d['inputs_sent_good']} + {d['inputs_sent_bad']}; {d['inputs_accepted']}, {d['inputs_rejected']}\"") | every bad one refused |"
+  echo "| recording; \`replay --check\` of every part in a row | $(j "$tmp/soak.json" "f\"{d['parts']} parts, {d['recording_mib']:.0f} MiB; {'identical' if d['replay_identical'] else 'DIFFERENT'}: {d['replay_steps']} steps, {d['replay_messages_compared']} messages in {d['replay_s']:.0f} s\"") | bit for bit |"
 } > "$out"
 echo "bench-all: wrote $out" >&2
 cat "$out"

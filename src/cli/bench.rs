@@ -44,6 +44,24 @@ pub struct BenchArgs {
     /// here is the host's, not the node's. Prints JSON.
     #[arg(long, value_name = "SECONDS")]
     pub stall_probe: Option<f64>,
+    /// Only the soak: the live node (`freeplay run`, a child process) for
+    /// MINUTES under load: --soak-surfaces at 1 kHz, every input stream at
+    /// --soak-input-rate-hz with one message in ten out of range or NaN,
+    /// recording rotated every --soak-rotate-s. Reports the node's RSS growth
+    /// after warm-up, drops, overruns, refused inputs, and replays every part
+    /// bit for bit (an error if they differ). 30 minutes in bench-all.sh.
+    #[arg(long, value_name = "MINUTES")]
+    pub soak: Option<f64>,
+    #[arg(long, value_name = "N", default_value_t = 100, requires = "soak")]
+    pub soak_surfaces: usize,
+    #[arg(long, value_name = "SECONDS", default_value_t = 300.0, requires = "soak")]
+    pub soak_rotate_s: f64,
+    #[arg(long, value_name = "HZ", default_value_t = 50.0, requires = "soak")]
+    pub soak_input_rate_hz: f64,
+    /// Keep the soak's configuration, log and recording here (default: a
+    /// temporary directory, removed at the end).
+    #[arg(long, value_name = "DIR", requires = "soak")]
+    pub soak_dir: Option<PathBuf>,
 }
 
 /// See `BenchArgs::stall_probe`.
@@ -113,6 +131,17 @@ const SCIPY_PEER: &str = include_str!("../../launch-scripts/bench_scipy.py");
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if let Some(seconds) = args.stall_probe {
         return stall_probe(seconds);
+    }
+    if let Some(minutes) = args.soak {
+        anyhow::ensure!(args.soak_input_rate_hz.is_finite() && args.soak_input_rate_hz > 0.0 && args.soak_input_rate_hz <= 1000.0, "--soak-input-rate-hz takes 0 < HZ <= 1000");
+        return super::soak::run(&super::soak::SoakSpec {
+            minutes,
+            surfaces: args.soak_surfaces,
+            rotate_s: args.soak_rotate_s,
+            input_rate_hz: args.soak_input_rate_hz,
+            dir: args.soak_dir.clone(),
+            json: args.json,
+        });
     }
     let params = SectionParams::default();
     let cubic: StiffnessLaw = "cubic:0.01,50".parse()?;

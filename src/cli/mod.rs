@@ -13,6 +13,7 @@ pub mod replay;
 pub mod resim;
 pub mod risk;
 pub mod simulate;
+pub mod soak;
 pub mod sweep;
 pub mod watch;
 
