@@ -79,13 +79,13 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
             continue;
         }
         let p = match spec.role {
-            Role::AirData => AnyPublisher::Airspeed(dds::publisher(&mut node, spec)?),
-            Role::Command(_) => AnyPublisher::Command(dds::publisher(&mut node, spec)?),
-            Role::InputEvents => AnyPublisher::Input(dds::publisher(&mut node, spec)?),
-            Role::State(_) => AnyPublisher::State(dds::publisher(&mut node, spec)?),
-            Role::Status(_) => AnyPublisher::Status(dds::publisher(&mut node, spec)?),
-            Role::Flag(_) => AnyPublisher::Flag(dds::publisher(&mut node, spec)?),
-            Role::Diagnostics => AnyPublisher::Diagnostics(dds::publisher(&mut node, spec)?),
+            Role::AirData => AnyPublisher::Airspeed(dds::publisher(&ctx, &mut node, spec)?),
+            Role::Command(_) => AnyPublisher::Command(dds::publisher(&ctx, &mut node, spec)?),
+            Role::InputEvents => AnyPublisher::Input(dds::publisher(&ctx, &mut node, spec)?),
+            Role::State(_) => AnyPublisher::State(dds::publisher(&ctx, &mut node, spec)?),
+            Role::Status(_) => AnyPublisher::Status(dds::publisher(&ctx, &mut node, spec)?),
+            Role::Flag(_) => AnyPublisher::Flag(dds::publisher(&ctx, &mut node, spec)?),
+            Role::Diagnostics => AnyPublisher::Diagnostics(dds::publisher(&ctx, &mut node, spec)?),
         };
         publishers.insert(spec.topic.clone(), p);
     }

@@ -201,8 +201,8 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     let mut node = dds::node(&ctx, "freeplay_drive", false)?;
     // The node's own topic table, for the one surface driven.
     let table = TopicTable::new(std::slice::from_ref(&args.surface), &settings.airspeed_topic);
-    let air = dds::publisher::<Airspeed>(&mut node, table.spec(Role::AirData))?;
-    let command = dds::publisher::<SurfaceCommand>(&mut node, table.spec(Role::Command(0)))?;
+    let air = dds::publisher::<Airspeed>(&ctx, &mut node, table.spec(Role::AirData))?;
+    let command = dds::publisher::<SurfaceCommand>(&ctx, &mut node, table.spec(Role::Command(0)))?;
     let total: f64 = profile.iter().map(|s| s.seconds()).sum();
     let stop = stop_flag();
     eprintln!("freeplay drive: {} s profile at {} Hz{}", total, args.rate, if excitations.is_empty() { String::new() } else { format!(", {} excitation(s) on {}", excitations.len(), args.surface) });

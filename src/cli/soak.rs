@@ -172,8 +172,8 @@ pub fn run(spec: &SoakSpec) -> anyhow::Result<()> {
     let ctx = dds::context(&settings)?;
     let mut node = dds::node(&ctx, "freeplay_soak_driver", false)?;
     let table = TopicTable::new(&names, &settings.airspeed_topic);
-    let air = dds::publisher::<Airspeed>(&mut node, table.spec(Role::AirData))?;
-    let commands = (0..spec.surfaces).map(|i| dds::publisher::<SurfaceCommand>(&mut node, table.spec(Role::Command(i)))).collect::<Result<Vec<_>, _>>()?;
+    let air = dds::publisher::<Airspeed>(&ctx, &mut node, table.spec(Role::AirData))?;
+    let commands = (0..spec.surfaces).map(|i| dds::publisher::<SurfaceCommand>(&ctx, &mut node, table.spec(Role::Command(i)))).collect::<Result<Vec<_>, _>>()?;
 
     let started = Instant::now();
     let warm_up_s = (duration_s / 6.0).min(300.0);

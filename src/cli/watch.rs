@@ -194,9 +194,9 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<()> {
     };
     let status_topic = format!("/{name}/flutter_status");
     let flag_topic = format!("/{name}/lco_flag");
-    let status_pub = dds::publisher_named::<FlutterStatus>(&mut node, &status_topic, "freeplay_msgs", "FlutterStatus", Qos::Latched)?;
-    let flag_pub = dds::publisher_named::<Bool>(&mut node, &flag_topic, "std_msgs", "Bool", Qos::Latched)?;
-    let diag_pub = dds::publisher_named::<DiagnosticArray>(&mut node, "/diagnostics", "diagnostic_msgs", "DiagnosticArray", Qos::Reliable)?;
+    let status_pub = dds::publisher_named::<FlutterStatus>(&ctx, &mut node, &status_topic, "freeplay_msgs", "FlutterStatus", Qos::Latched)?;
+    let flag_pub = dds::publisher_named::<Bool>(&ctx, &mut node, &flag_topic, "std_msgs", "Bool", Qos::Latched)?;
+    let diag_pub = dds::publisher_named::<DiagnosticArray>(&ctx, &mut node, "/diagnostics", "diagnostic_msgs", "DiagnosticArray", Qos::Reliable)?;
     let mut log = if args.no_record {
         None
     } else {

@@ -110,18 +110,77 @@ pub fn subscription_named<M: 'static>(node: &mut Node, name: &str, package: &str
     node.create_subscription(&t, None).map_err(|source| DdsError::Subscribe { topic: name.to_string(), source })
 }
 
+/// The DDS QoS of a writer: the table's profile, and a resource limit of
+/// as many samples as its history keeps.
+///
+/// Why: RustDDS 0.15 keeps a reliable writer's samples until every matched
+/// reader has acknowledged them, and with no reader matched it counts none
+/// as acknowledged (`Writer::remove_all_acked_changes_but_keep_depth`: the
+/// minimum over no readers is sequence number zero). A reliable writer that
+/// nobody reads (the node's flutter status, LCO flag, diagnostics, in most
+/// runs) so keeps up to `DEFAULT_WRITER_MAX_SAMPLES` (8192) samples each:
+/// `freeplay bench --soak` measured the node growing 850 KiB/s with 100
+/// surfaces, towards ~650 MiB, and a late joiner of a latched topic would
+/// be sent the backlog. The resource limit is the backstop that bounds it;
+/// set to the depth, the writer keeps what KEEP_LAST promises and no more.
+/// ros2-client's `QosProfile` has no resource limits, so the topic is made
+/// on the participant directly, with the same DDS name and type name.
+fn writer_qos(qos: Qos) -> rustdds::QosPolicies {
+    let depth = match qos {
+        Qos::Latched => 1,
+        Qos::BestEffort | Qos::Reliable => 10,
+    };
+    let limits = rustdds::policy::ResourceLimits { max_samples: depth, max_instances: 1, max_samples_per_instance: depth };
+    rustdds::QosPolicies::from(profile(qos)).modify_by(&rustdds::QosPolicyBuilder::new().resource_limits(limits).build())
+}
+
+/// A writer's topic (see [`writer_qos`]).
+fn writer_topic(ctx: &Context, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<rustdds::Topic, DdsError> {
+    let (ns, base) = match name.rsplit_once('/') {
+        Some(("", base)) => ("/", base),
+        Some((ns, base)) => (ns, base),
+        None => ("/", name),
+    };
+    let ros_name = Name::new(ns, base).map_err(|source| DdsError::TopicName { topic: name.to_string(), source })?;
+    // The name is absolute, so the node's name plays no part in it.
+    let any_node = NodeName::new("/", "freeplay").map_err(|source| DdsError::NodeName { name: "freeplay".into(), source })?;
+    ctx.domain_participant()
+        .create_topic(ros_name.to_dds_name("rt", &any_node, ""), MessageTypeName::new(package, type_name).dds_msg_type(), &writer_qos(qos), rustdds::TopicKind::NoKey)
+        .map_err(|source| DdsError::Topic { topic: name.to_string(), source: source.into() })
+}
+
 /// A publisher on a topic outside the table.
-pub fn publisher_named<M: serde::Serialize>(node: &mut Node, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<Publisher<M>, DdsError> {
-    let t = topic_named(node, name, package, type_name, qos)?;
+pub fn publisher_named<M: serde::Serialize>(ctx: &Context, node: &mut Node, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<Publisher<M>, DdsError> {
+    let t = writer_topic(ctx, name, package, type_name, qos)?;
     node.create_publisher(&t, None).map_err(|source| DdsError::Advertise { topic: name.to_string(), source })
 }
 
-pub fn publisher<M: serde::Serialize>(node: &mut Node, spec: &TopicSpec) -> Result<Publisher<M>, DdsError> {
-    let t = topic(node, spec)?;
-    node.create_publisher(&t, None).map_err(|source| DdsError::Advertise { topic: spec.topic.clone(), source })
+pub fn publisher<M: serde::Serialize>(ctx: &Context, node: &mut Node, spec: &TopicSpec) -> Result<Publisher<M>, DdsError> {
+    let (package, type_name) = spec.package_and_type();
+    publisher_named(ctx, node, &spec.topic, package, type_name, spec.qos)
 }
 
 pub fn subscription<M: 'static>(node: &mut Node, spec: &TopicSpec) -> Result<Subscription<M>, DdsError> {
     let t = topic(node, spec)?;
     node.create_subscription(&t, None).map_err(|source| DdsError::Subscribe { topic: spec.topic.clone(), source })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bound that keeps unread reliable writers from holding 8192
+    /// samples each (see [`writer_qos`]; measured by `bench --soak`).
+    #[test]
+    fn writers_keep_no_more_samples_than_their_history() {
+        for (qos, depth) in [(Qos::Latched, 1), (Qos::Reliable, 10), (Qos::BestEffort, 10)] {
+            let policies = writer_qos(qos);
+            assert_eq!(policies.history(), Some(rustdds::policy::History::KeepLast { depth }), "{qos:?}");
+            let limits = policies.resource_limits().expect("a resource limit");
+            assert_eq!((limits.max_samples, limits.max_samples_per_instance), (depth, depth), "{qos:?}");
+            // Everything else is the table's profile.
+            assert_eq!(policies.reliability(), rustdds::QosPolicies::from(profile(qos)).reliability(), "{qos:?}");
+            assert_eq!(policies.durability(), rustdds::QosPolicies::from(profile(qos)).durability(), "{qos:?}");
+        }
+    }
 }

@@ -97,7 +97,7 @@ struct DdsTransport {
 }
 
 impl DdsTransport {
-    fn new(node: &mut ros2_client::Node, table: &TopicTable) -> Result<Self, DdsError> {
+    fn new(ctx: &ros2_client::Context, node: &mut ros2_client::Node, table: &TopicTable) -> Result<Self, DdsError> {
         let surfaces = table.surfaces();
         Ok(Self {
             air: dds::subscription(node, table.spec(Role::AirData))?,
@@ -105,13 +105,13 @@ impl DdsTransport {
             outputs: (0..surfaces)
                 .map(|i| {
                     Ok(SurfacePublishers {
-                        state: dds::publisher(node, table.spec(Role::State(i)))?,
-                        status: dds::publisher(node, table.spec(Role::Status(i)))?,
-                        flag: dds::publisher(node, table.spec(Role::Flag(i)))?,
+                        state: dds::publisher(ctx, node, table.spec(Role::State(i)))?,
+                        status: dds::publisher(ctx, node, table.spec(Role::Status(i)))?,
+                        flag: dds::publisher(ctx, node, table.spec(Role::Flag(i)))?,
                     })
                 })
                 .collect::<Result<_, DdsError>>()?,
-            diagnostics: dds::publisher(node, table.spec(Role::Diagnostics))?,
+            diagnostics: dds::publisher(ctx, node, table.spec(Role::Diagnostics))?,
         })
     }
 }
@@ -164,7 +164,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
 
     let ctx = context(&settings)?;
     let mut node = dds::node(&ctx, &settings.name, true)?;
-    let transport = DdsTransport::new(&mut node, &table)?;
+    let transport = DdsTransport::new(&ctx, &mut node, &table)?;
 
     let shared = Arc::new(Shared::new(names.len()));
     let (tx, rx) = sync_channel(settings.queue_capacity);
