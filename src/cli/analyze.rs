@@ -393,7 +393,18 @@ fn uniform(source: String, mut rows: Vec<Vec<f64>>, names: Vec<String>) -> anyho
     dts.sort_by(f64::total_cmp);
     let dt = dts[dts.len() / 2];
     let t0 = rows[0][0];
-    let n = ((rows.last().expect("non-empty")[0] - t0) / dt).floor() as usize + 1;
+    let span_s = rows.last().expect("non-empty")[0] - t0;
+    let n = (span_s / dt).floor() as usize + 1;
+    // Gaps are filled, but a grid far larger than the samples read is a
+    // wrong time column (a unit, a stray value), not gaps: refused before
+    // it is allocated (fuzzing found a CSV asking for 7 TB).
+    let most = 10 * rows.len() + 1_000_000;
+    if n > most {
+        bail!(
+            "{source}: the times span {span_s:e} s at a median interval of {dt:e} s: {n} samples on a uniform grid for {} read (at most {most}); check the time column and its unit",
+            rows.len()
+        );
+    }
     let mut grid = vec![vec![0.0; n]; width];
     let mut j = 0;
     for k in 0..n {
@@ -482,4 +493,24 @@ fn plot(points: &[TestPoint], predictions: &[Prediction], model: &[Option<[(f64,
     g.configure_series_labels().position(SeriesLabelPosition::LowerLeft).border_style(BLACK).background_style(WHITE.mix(0.85)).draw()?;
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stray_time_is_refused_before_the_grid_is_allocated() {
+        // 100 samples at 1 ms, then one at 3.6e9 s (a stamp in the wrong unit).
+        let mut rows: Vec<Vec<f64>> = (0..100).map(|k| vec![k as f64 * 1e-3, 50.0, 0.0, (k as f64).sin()]).collect();
+        rows.push(vec![3.6e9, 50.0, 0.0, 0.0]);
+        let Err(e) = uniform("x.csv".into(), rows, vec!["pitch_rad".into()]) else { panic!("a 3.6e9 s span was resampled") };
+        let e = e.to_string();
+        assert!(e.contains("check the time column"), "{e}");
+        // A real gap is filled: 200 samples, 3 s missing in the middle.
+        let rows: Vec<Vec<f64>> = (0..200).map(|k| vec![k as f64 * 1e-3 + if k >= 100 { 3.0 } else { 0.0 }, 50.0, 0.0, 0.0]).collect();
+        let series = uniform("gap.csv".into(), rows, vec!["pitch_rad".into()]).unwrap();
+        assert!((3199..=3200).contains(&series.time_s.len()), "{}", series.time_s.len());
+        assert!(series.repaired > 2900);
+    }
 }

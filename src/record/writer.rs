@@ -124,8 +124,15 @@ fn open_part(dir: &Path, info: &RunInfo, topics: &[TopicSpec], part: u32, settin
         path = dir.join(format!("{stem}-{n}.mcap"));
         n += 1;
     }
-    let io = |source| RecordError::Io { path: path.clone(), source };
-    let file = File::create(&path).map_err(io)?;
+    let file = File::create(&path).map_err(|source| RecordError::Io { path: path.clone(), source })?;
+    // A part whose head cannot be written (a full disk at rotation) is
+    // removed, not left behind as a file no reader can use.
+    write_head(path.clone(), file, info, topics, part, settings, previous).inspect_err(|_| {
+        let _ = std::fs::remove_file(&path);
+    })
+}
+
+fn write_head(path: PathBuf, file: File, info: &RunInfo, topics: &[TopicSpec], part: u32, settings: &RecordSettings, previous: Option<&Path>) -> Result<Part, RecordError> {
     let mc = |source| RecordError::Mcap { path: path.clone(), source };
     let options = mcap::WriteOptions::new()
         .profile("ros2")
