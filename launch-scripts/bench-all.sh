@@ -73,8 +73,8 @@ if [ -n "$quick" ]; then fuzz_cases=64; fuzz_bin=4; fi
 start=$(date +%s.%N)
 FREEPLAY_FUZZ_CASES=$fuzz_cases FREEPLAY_FUZZ_BIN_CASES=$fuzz_bin cargo test --release --quiet --test fuzz -- --nocapture --test-threads 2 > "$tmp/fuzz.log" 2>&1 || { cat "$tmp/fuzz.log"; exit 1; }
 fuzz_s=$(python3 -c "print(f'{$(date +%s.%N) - $start:.0f}')")
-fuzz_replay=$(grep -m1 'fuzz: replay of' "$tmp/fuzz.log" | sed 's/^fuzz: //')
-fuzz_binary=$(grep -m1 'fuzz: the binary on' "$tmp/fuzz.log" | sed 's/^fuzz: //')
+fuzz_replay=$(grep -o -m1 'fuzz: replay of.*' "$tmp/fuzz.log" | sed 's/^fuzz: //')
+fuzz_binary=$(grep -o -m1 'fuzz: the binary on.*' "$tmp/fuzz.log" | sed 's/^fuzz: //')
 echo "bench-all: node (loop timing, DDS latency with the Cyclone peer, capacity, recorder)" >&2
 bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
 # The soak: 100 surfaces for 30 minutes (FREEPLAY_SOAK_MINUTES to change);

@@ -142,6 +142,14 @@ fn write_head(path: PathBuf, file: File, info: &RunInfo, topics: &[TopicSpec], p
         // zstd's default here is a worker thread per physical CPU: they would
         // compete with the real-time thread. Compress in the recorder thread.
         .compression_threads(0)
+        // No message index records: the writer holds every chunk's index
+        // (an offset per channel) in memory until the part ends, for the
+        // summary. At 100 surfaces (400 channels, a chunk per 0.5 s flush)
+        // that grew the node by 1.3 MiB a minute, 84 MiB per hour-long part
+        // (`bench --soak`). They are optional in MCAP; readers (ours, PyPI's
+        // and rosbag2's) scan a chunk without them, and the chunk indexes,
+        // which seeking readers use, are still written.
+        .emit_message_indexes(false)
         .chunk_size(Some(4 << 20));
     let mut writer = options.create(BufWriter::with_capacity(1 << 16, file)).map_err(mc)?;
     let mut metadata = info.metadata.clone();
