@@ -111,7 +111,7 @@ pub fn subscription_named<M: 'static>(node: &mut Node, name: &str, package: &str
 }
 
 /// The DDS QoS of a writer: the table's profile, and a resource limit of
-/// as many samples as its history keeps.
+/// [`WRITER_MAX_SAMPLES`].
 ///
 /// Why: RustDDS 0.15 keeps a reliable writer's samples until every matched
 /// reader has acknowledged them, and with no reader matched it counts none
@@ -121,18 +121,22 @@ pub fn subscription_named<M: 'static>(node: &mut Node, name: &str, package: &str
 /// runs) so keeps up to `DEFAULT_WRITER_MAX_SAMPLES` (8192) samples each:
 /// `freeplay bench --soak` measured the node growing 850 KiB/s with 100
 /// surfaces, towards ~650 MiB, and a late joiner of a latched topic would
-/// be sent the backlog. The resource limit is the backstop that bounds it;
-/// set to the depth, the writer keeps what KEEP_LAST promises and no more.
+/// be sent the backlog. The resource limit is the backstop that bounds it.
 /// ros2-client's `QosProfile` has no resource limits, so the topic is made
 /// on the participant directly, with the same DDS name and type name.
+///
+/// The limit is not the depth itself: RustDDS also refuses a reliable write
+/// ("would block") while that many samples are unacknowledged by a matched
+/// reader, and a reader acknowledges on the writer's heartbeats, so a limit
+/// of 1 failed `replay --publish` at 5× in CI. 256 leaves seconds of slack
+/// at the node's rates and still bounds an unread writer to 256 samples.
 fn writer_qos(qos: Qos) -> rustdds::QosPolicies {
-    let depth = match qos {
-        Qos::Latched => 1,
-        Qos::BestEffort | Qos::Reliable => 10,
-    };
-    let limits = rustdds::policy::ResourceLimits { max_samples: depth, max_instances: 1, max_samples_per_instance: depth };
+    let limits = rustdds::policy::ResourceLimits { max_samples: WRITER_MAX_SAMPLES, max_instances: 1, max_samples_per_instance: WRITER_MAX_SAMPLES };
     rustdds::QosPolicies::from(profile(qos)).modify_by(&rustdds::QosPolicyBuilder::new().resource_limits(limits).build())
 }
+
+/// Samples a writer keeps at most (see [`writer_qos`]).
+pub const WRITER_MAX_SAMPLES: i32 = 256;
 
 /// A writer's topic (see [`writer_qos`]).
 fn writer_topic(ctx: &Context, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<rustdds::Topic, DdsError> {
@@ -177,7 +181,7 @@ mod tests {
             let policies = writer_qos(qos);
             assert_eq!(policies.history(), Some(rustdds::policy::History::KeepLast { depth }), "{qos:?}");
             let limits = policies.resource_limits().expect("a resource limit");
-            assert_eq!((limits.max_samples, limits.max_samples_per_instance), (depth, depth), "{qos:?}");
+            assert_eq!((limits.max_samples, limits.max_samples_per_instance), (WRITER_MAX_SAMPLES, WRITER_MAX_SAMPLES), "{qos:?}");
             // Everything else is the table's profile.
             assert_eq!(policies.reliability(), rustdds::QosPolicies::from(profile(qos)).reliability(), "{qos:?}");
             assert_eq!(policies.durability(), rustdds::QosPolicies::from(profile(qos)).durability(), "{qos:?}");
