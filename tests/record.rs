@@ -21,6 +21,17 @@ fn python() -> PathBuf {
     std::env::var_os("FREEPLAY_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"))
 }
 
+/// The test Python, after checking it imports `modules` (e.g. "cyclonedds, mcap_ros2").
+fn python_with(modules: &str) -> PathBuf {
+    let py = python();
+    assert!(
+        Command::new(&py).args(["-c", &format!("import {modules}")]).output().is_ok_and(|o| o.status.success()),
+        "needs {} able to import {modules} (run launch-scripts/test.sh, or set FREEPLAY_PYTHON)",
+        py.display()
+    );
+    py
+}
+
 fn freeplay(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_freeplay")).args(args).output().expect("freeplay runs")
 }
@@ -287,12 +298,7 @@ fn wait_for_steps(dir: &Path, steps: u64) -> u64 {
 
 #[test]
 fn sigkill_loses_at_most_about_the_last_second() {
-    let py = python();
-    assert!(
-        Command::new(&py).args(["-c", "import mcap_ros2"]).output().is_ok_and(|o| o.status.success()),
-        "needs {} with mcap-ros2-support (run launch-scripts/test.sh, or set FREEPLAY_PYTHON)",
-        py.display()
-    );
+    let py = python_with("mcap_ros2");
     let dir = temp_dir("sigkill");
     let mut node = recording_node(&dir, 77);
     let seen_steps = wait_for_steps(&dir, 3000);
@@ -331,12 +337,7 @@ fn sigkill_loses_at_most_about_the_last_second() {
 
 #[test]
 fn replay_publish_plays_the_recorded_states_over_dds() {
-    let py = python();
-    assert!(
-        Command::new(&py).args(["-c", "import cyclonedds"]).output().is_ok_and(|o| o.status.success()),
-        "needs {} with cyclonedds (run launch-scripts/test.sh, or set FREEPLAY_PYTHON)",
-        py.display()
-    );
+    let py = python_with("cyclonedds");
     let dir = temp_dir("publish");
     let domain = (20 + (std::process::id() + 31) % 150).to_string();
     let loopback = r#"<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>"#;
@@ -555,12 +556,7 @@ fn a_second_sigint_exits_at_once_leaving_a_readable_recording() {
 /// mount namespace (`unshare`; the files are copied out before it goes).
 #[test]
 fn a_full_disk_stops_the_recorder_loudly_seals_the_file_and_the_node_steps_on() {
-    let py = python();
-    assert!(
-        Command::new(&py).args(["-c", "import cyclonedds, mcap_ros2"]).output().is_ok_and(|o| o.status.success()),
-        "needs {} with cyclonedds and mcap-ros2-support (run launch-scripts/test.sh, or set FREEPLAY_PYTHON)",
-        py.display()
-    );
+    let py = python_with("cyclonedds, mcap_ros2");
     let dir = temp_dir("disk-full");
     let (small, out_dir) = (dir.join("small"), dir.join("out"));
     std::fs::create_dir_all(&small).unwrap();

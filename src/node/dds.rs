@@ -92,15 +92,20 @@ pub fn topic(node: &mut Node, spec: &TopicSpec) -> Result<rustdds::Topic, DdsErr
     topic_named(node, &spec.topic, package, type_name, spec.qos)
 }
 
-/// A DDS topic by ROS 2 name and type (`freeplay watch` subscribes to
-/// topics outside the node's table).
-pub fn topic_named(node: &mut Node, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<rustdds::Topic, DdsError> {
+/// A ROS 2 topic name, absolute (`/a/b` or `b`, which is `/b`).
+fn ros_name(name: &str) -> Result<Name, DdsError> {
     let (ns, base) = match name.rsplit_once('/') {
         Some(("", base)) => ("/", base),
         Some((ns, base)) => (ns, base),
         None => ("/", name),
     };
-    let ros_name = Name::new(ns, base).map_err(|source| DdsError::TopicName { topic: name.to_string(), source })?;
+    Name::new(ns, base).map_err(|source| DdsError::TopicName { topic: name.to_string(), source })
+}
+
+/// A DDS topic by ROS 2 name and type (`freeplay watch` subscribes to
+/// topics outside the node's table).
+pub fn topic_named(node: &mut Node, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<rustdds::Topic, DdsError> {
+    let ros_name = ros_name(name)?;
     node.create_topic(&ros_name, MessageTypeName::new(package, type_name), &profile(qos)).map_err(|source| DdsError::Topic { topic: name.to_string(), source })
 }
 
@@ -140,12 +145,7 @@ pub const WRITER_MAX_SAMPLES: i32 = 256;
 
 /// A writer's topic (see [`writer_qos`]).
 fn writer_topic(ctx: &Context, name: &str, package: &str, type_name: &str, qos: Qos) -> Result<rustdds::Topic, DdsError> {
-    let (ns, base) = match name.rsplit_once('/') {
-        Some(("", base)) => ("/", base),
-        Some((ns, base)) => (ns, base),
-        None => ("/", name),
-    };
-    let ros_name = Name::new(ns, base).map_err(|source| DdsError::TopicName { topic: name.to_string(), source })?;
+    let ros_name = ros_name(name)?;
     // The name is absolute, so the node's name plays no part in it.
     let any_node = NodeName::new("/", "freeplay").map_err(|source| DdsError::NodeName { name: "freeplay".into(), source })?;
     ctx.domain_participant()

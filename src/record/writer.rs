@@ -15,9 +15,8 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::io::{Read, Seek, SeekFrom, Write};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError, TrySendError};
 use std::sync::{Arc, OnceLock};
@@ -376,7 +375,7 @@ fn seal(progress: &Progress, reason: &str) -> std::io::Result<()> {
     let entries = [
         ("reason", reason.to_string()),
         ("unix_ns", SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_nanos()).to_string()),
-        ("messages_written_before", progress.report.messages.to_string()),
+        ("messages_handed_over", progress.report.messages.to_string()),
     ];
     let mut map = Vec::new();
     for (k, v) in &entries {
