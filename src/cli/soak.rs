@@ -268,6 +268,8 @@ pub fn run(spec: &SoakSpec) -> anyhow::Result<()> {
         "rss_final_mib": mib(final_rss),
         "rss_growth_after_warm_up_mib": mib(max_after.saturating_sub(at_warm_up)),
         "rss_trend_mib_per_hour": trend,
+        // Every sample, [seconds, MiB]: where growth happens (rotations, warm-up).
+        "rss_series_mib": rss.iter().map(|&(t, b)| [t, mib(b)]).collect::<Vec<_>>(),
         "steps": summary["steps"],
         "overruns": summary["overruns"],
         "worst_lateness_us": summary["worst_lateness_us"],

@@ -179,9 +179,20 @@ fn write_head(path: PathBuf, file: File, info: &RunInfo, topics: &[TopicSpec], p
     Ok(Part { path, writer, channel_ids, opened: Instant::now(), sequence: 0 })
 }
 
-fn finish_part(part: &mut Part) -> Result<u64, RecordError> {
+fn finish_part(mut part: Part) -> Result<u64, RecordError> {
     part.writer.finish().map_err(|source| RecordError::Mcap { path: part.path.clone(), source })?;
     std::fs::metadata(&part.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: part.path.clone(), source })
+}
+
+/// Hands the heap's free pages back to the system (glibc keeps them, and
+/// with a writer's buffers freed at each rotation the node's RSS then only
+/// ever grows; `bench --soak` measures it). Elsewhere a no-op.
+fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks the allocator's own free lists.
+    unsafe {
+        libc::malloc_trim(0);
+    }
 }
 
 /// Space held back for sealing a part after the disk fills (see the module
@@ -254,7 +265,7 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("freeplay-record".into())
             .spawn(move || {
-                let mut progress = Progress { path: part.path.clone(), sealed_len: 0, report: RecordReport { files: vec![part.path.clone()], ..Default::default() } };
+                let mut progress = Progress { path: Some(part.path.clone()), sealed_len: 0, report: RecordReport { files: vec![part.path.clone()], ..Default::default() } };
                 let result = writer_loop(rx, part, settings, info, topics, &mut progress);
                 let error = result.err();
                 if let Some(e) = &error {
@@ -262,11 +273,13 @@ impl Recorder {
                     let reason = stop_reason(e);
                     let _ = failed.set(reason.clone());
                     let _ = std::fs::remove_file(&reserve);
-                    match seal(&progress, &reason) {
-                        Ok(()) => {
-                            progress.report.bytes += std::fs::metadata(&progress.path).map_or(0, |m| m.len());
+                    // No part open (the next one of a rotation could not be
+                    // made): every file written is complete, nothing to seal.
+                    if let Some(path) = progress.path.clone() {
+                        match seal(&path, &progress, &reason) {
+                            Ok(()) => progress.report.bytes += std::fs::metadata(&path).map_or(0, |m| m.len()),
+                            Err(seal_error) => eprintln!("freeplay: error: the recording stopped ({reason}); sealing {} failed too: {seal_error}", path.display()),
                         }
-                        Err(seal_error) => eprintln!("freeplay: error: the recording stopped ({reason}); sealing {} failed too: {seal_error}", progress.path.display()),
                     }
                     progress.report.stopped = Some(reason);
                 }
@@ -353,19 +366,20 @@ impl Drop for Recorder {
 /// last flush (which ends the open chunk, so the file then ends with whole
 /// records), for [`seal`].
 struct Progress {
-    path: PathBuf,
+    /// The part being written (None between the parts of a rotation).
+    path: Option<PathBuf>,
     sealed_len: u64,
     /// What has been written so far (returned whether or not the run ends well).
     report: RecordReport,
 }
 
-/// Ends a part whose writer failed: cuts it back to `sealed_len`, then
+/// Ends `path`, the part whose writer failed: cuts it back to `sealed_len`, then
 /// appends a [`STOPPED_NAME`] metadata record, a data end (with the
 /// data-section CRC) and a footer without a summary, and the magic. The
 /// result is a complete MCAP file that every reader opens; its last
 /// complete chunk's messages are all it holds after the cut.
-fn seal(progress: &Progress, reason: &str) -> std::io::Result<()> {
-    let mut file = std::fs::OpenOptions::new().read(true).write(true).open(&progress.path)?;
+fn seal(path: &Path, progress: &Progress, reason: &str) -> std::io::Result<()> {
+    let mut file = std::fs::OpenOptions::new().read(true).write(true).open(path)?;
     file.set_len(progress.sealed_len)?;
     let mut tail = Vec::with_capacity(512);
     let string = |out: &mut Vec<u8>, s: &str| {
@@ -474,26 +488,24 @@ fn writer_loop(
             let size = std::fs::metadata(&part.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: part.path.clone(), source })?;
             *sealed_len = size;
             if size >= max_bytes || part.opened.elapsed() >= max_age {
+                // The old part is finished and its writer freed before the
+                // next one opens: two writers alive at once (a 4 MiB chunk
+                // buffer and zstd's context each) left the heap a step
+                // higher at every rotation (`bench --soak`).
                 part_index += 1;
-                let next = open_part(&settings.dir, &info, topics.specs(), part_index, &settings, Some(&part.path))?;
-                match finish_part(&mut part) {
-                    Ok(bytes) => report.bytes += bytes,
-                    Err(e) => {
-                        // The old part is the one sealed; the new one, empty, goes.
-                        let empty = next.path.clone();
-                        drop(next);
-                        let _ = std::fs::remove_file(empty);
-                        return Err(e);
-                    }
-                }
-                part = next;
+                let previous = part.path.clone();
+                report.bytes += finish_part(part)?;
+                // Complete: nothing to seal if the next part cannot be opened.
+                *sealed_path = None;
+                release_freed_memory();
+                part = open_part(&settings.dir, &info, topics.specs(), part_index, &settings, Some(&previous))?;
                 report.files.push(part.path.clone());
-                *sealed_path = part.path.clone();
+                *sealed_path = Some(part.path.clone());
                 *sealed_len = std::fs::metadata(&part.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: part.path.clone(), source })?;
             }
         }
     }
-    report.bytes += finish_part(&mut part)?;
+    report.bytes += finish_part(part)?;
     Ok(())
 }
 
