@@ -5,9 +5,12 @@
 # a 1° stick rap on the stabilator at each point); everything is recorded,
 # and the recording is replayed bit for bit at the end.
 #
-#   launch-scripts/flight-test.sh [--quick] [--test-points] [--record-dir DIR]
+#   launch-scripts/flight-test.sh [--quick] [--test-points] [--record-dir DIR] [--real-time-factor F]
 #
 # --quick: 1 s test points into a temporary directory (the CI smoke).
+# --real-time-factor F: the node steps F times faster than the wall clock
+#   (default 10; 1 = real time), in simulated time that the driver follows
+#   on /clock, so every hold and ramp lasts its simulated seconds.
 # --test-points: a flutter clearance instead: the linear-law surface
 #   (launch-scripts/test-points.toml) at 52, 61, 70 and 79 m/s (0.6–0.9 of
 #   its linear flutter airspeed), raps at 2 s and 4 s into each 6 s point;
@@ -20,13 +23,14 @@ cargo build --release --quiet
 bin=target/release/freeplay
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-74}"
-hold=6; accel=2; dir=recordings; cleanup=""; mode=fleet
+hold=6; accel=2; dir=recordings; cleanup=""; mode=fleet; rtf=10
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) hold=1; accel=10; dir=$(mktemp -d); cleanup=$dir ;;
     --test-points) mode=points ;;
     --record-dir) dir=$2; shift ;;
-    *) echo "usage: $0 [--quick] [--test-points] [--record-dir DIR]"; exit 2 ;;
+    --real-time-factor) rtf=$2; shift ;;
+    *) echo "usage: $0 [--quick] [--test-points] [--record-dir DIR] [--real-time-factor F]"; exit 2 ;;
   esac
   shift
 done
@@ -58,13 +62,15 @@ if [ "$mode" = points ]; then
 else
   echo "flight test: test points ${points[*]} m/s, $hold s each; surfaces stabilator 0.3°, elevator 1.0°, rudder 0.05°; recording to $dir"
 fi
-$bin run --config "$config" --record-dir "$dir" --duration "$total" &
-node=$!
-trap 'kill -INT $node 2>/dev/null || true' EXIT
-sleep 1
+# The driver first: it sends the profile's first values, which start the
+# node (--start-on-input), then flies the profile on the node's /clock.
 # shellcheck disable=SC2086
-$bin drive --profile "$profile" --surface stabilator $raps
-wait $node
+$bin drive --use-sim-time true --profile "$profile" --surface stabilator $raps &
+driver=$!
+trap 'kill -INT $driver 2>/dev/null || true' EXIT
+echo "(the node at ${rtf}x real time: $total s of simulated time)"
+$bin run --config "$config" --record-dir "$dir" --duration "$total" --real-time-factor "$rtf" --sim-time --start-on-input
+wait $driver
 trap - EXIT
 new=$(comm -13 <(echo "$before") <(ls "$dir"/*.mcap | sort))
 # shellcheck disable=SC2086

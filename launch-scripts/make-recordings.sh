@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # Regenerates the committed recordings (recordings/*.mcap) with the live node
-# and the flight-test driver, in real time (about 1.5 minutes), then checks
-# each with `freeplay replay --check`.
+# and the flight-test driver, 10 times faster than real time in simulated
+# time that the driver follows on /clock (--real-time-factor F to change;
+# 1 = real time, about 1.5 minutes), then checks each with `freeplay replay
+# --check`.
 #
 # Regenerate ONLY after a deliberate change of the model or of the outputs
 # (and say so in the commit). A failing replay of an unchanged recording is a
 # regression: fix the code, not the recording.
 #
-#   launch-scripts/make-recordings.sh [--out DIR] [NAME…]    (default: all of them, into recordings/)
+#   launch-scripts/make-recordings.sh [--out DIR] [--real-time-factor F] [NAME…]    (default: all of them, into recordings/)
 #
 # DDS stays on loopback, in a private domain.
 set -euo pipefail
@@ -16,8 +18,14 @@ cargo build --release --quiet
 bin=target/release/freeplay
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-77}"
-out=recordings
-if [ "${1:-}" = "--out" ]; then out=$2; shift 2; fi
+out=recordings; rtf=10
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --out) out=$2; shift 2 ;;
+    --real-time-factor) rtf=$2; shift 2 ;;
+    *) break ;;
+  esac
+done
 mkdir -p "$out"
 
 # name | seconds of node time | driver arguments ("" = no driver: the
@@ -38,15 +46,17 @@ for row in "${table[@]}"; do
   fi
   tmp=$(mktemp -d)
   echo "== $name ($seconds s)"
-  $bin run --config "launch-scripts/recordings/$name.toml" --duration "$seconds" --record-dir "$tmp" >"$tmp/node.out" 2>"$tmp/node.err" &
-  node=$!
+  # With a driver: it starts first and sets the node's start
+  # (--start-on-input), then follows the node's /clock.
+  start=()
   if [ -n "$drive" ]; then
-    sleep 1
     # shellcheck disable=SC2086
-    timeout $((seconds + 10)) $bin drive $drive >/dev/null 2>&1 &
+    timeout $((seconds + 30)) $bin drive --use-sim-time true $drive >/dev/null 2>&1 &
     driver=$!
+    start=(--start-on-input)
   fi
-  wait $node || { cat "$tmp/node.err"; exit 1; }
+  $bin run --config "launch-scripts/recordings/$name.toml" --duration "$seconds" --real-time-factor "$rtf" --sim-time "${start[@]}" --record-dir "$tmp" >"$tmp/node.out" 2>"$tmp/node.err" \
+    || { cat "$tmp/node.err"; exit 1; }
   if [ -n "$drive" ]; then kill $driver 2>/dev/null || true; wait $driver 2>/dev/null || true; fi
   files=("$tmp"/*.mcap)
   if [ ${#files[@]} -ne 1 ]; then echo "expected one file, got ${files[*]}"; exit 1; fi

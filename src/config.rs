@@ -57,6 +57,113 @@ pub struct NodeSettings {
     /// CPU the real-time thread runs on (and every other thread of the node
     /// keeps off). `None`: no pinning with "sleep", the last CPU with "spin".
     pub rt_cpu: Option<usize>,
+    /// Steps per wall-clock step: 1 (real time, the default), any other
+    /// factor (faster or slower), or `"max"` (as fast as the host allows).
+    /// See [`RealTimeFactor`].
+    pub real_time_factor: RealTimeFactor,
+    /// Publish simulated time on `/clock` and stamp diagnostics with it even
+    /// at factor 1 (any other factor turns it on). See [`Self::sim_time`].
+    pub sim_time: bool,
+    /// `/clock` messages per second of simulated time (at most the step
+    /// rate; it is published at step boundaries).
+    pub clock_rate_hz: f64,
+    /// Take the first step only once a valid airspeed has arrived: a
+    /// driver then sets the start (`freeplay drive --use-sim-time true`
+    /// with a node far faster than real time).
+    pub start_on_input: bool,
+}
+
+/// How fast the node steps against the wall clock.
+///
+/// At factor 1 the node is a real-time system: a step that finds the queue
+/// out of the real-time thread full drops its event and counts it, never
+/// waits. At any other factor it is a simulation on the host's time: the
+/// step loop waits for the queue instead (nothing is lost, a late step is an
+/// overrun), and the run's time is simulated time, published on `/clock`.
+/// `Max` never sleeps: the I/O thread (publishing, recording) sets the pace.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RealTimeFactor {
+    Times(f64),
+    Max,
+}
+
+impl Default for RealTimeFactor {
+    fn default() -> Self {
+        RealTimeFactor::Times(1.0)
+    }
+}
+
+impl RealTimeFactor {
+    /// Whether the node keeps the wall clock's pace (factor 1).
+    pub fn is_real_time(self) -> bool {
+        self == RealTimeFactor::Times(1.0)
+    }
+
+    /// The wall-clock time between step deadlines for steps of `step_s`
+    /// (None: no deadlines, `Max`).
+    pub fn wall_period_s(self, step_s: f64) -> Option<f64> {
+        match self {
+            RealTimeFactor::Times(f) => Some(step_s / f),
+            RealTimeFactor::Max => None,
+        }
+    }
+
+    fn validate(self) -> Result<(), ConfigError> {
+        match self {
+            RealTimeFactor::Times(f) if f.is_finite() && (1e-3..=1e4).contains(&f) => Ok(()),
+            RealTimeFactor::Times(f) => Err(invalid(format!("real_time_factor {f}: use a factor from 0.001 to 10000, or \"max\""))),
+            RealTimeFactor::Max => Ok(()),
+        }
+    }
+}
+
+impl std::fmt::Display for RealTimeFactor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RealTimeFactor::Times(x) => write!(f, "{x}"),
+            RealTimeFactor::Max => f.write_str("max"),
+        }
+    }
+}
+
+impl std::str::FromStr for RealTimeFactor {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, String> {
+        let factor = match text.trim() {
+            "max" => RealTimeFactor::Max,
+            t => RealTimeFactor::Times(t.parse::<f64>().map_err(|_| format!("`{text}`: a factor (20, 0.5) or `max`"))?),
+        };
+        factor.validate().map_err(|e| e.to_string())?;
+        Ok(factor)
+    }
+}
+
+/// In TOML a number or the string "max".
+#[derive(Serialize, Deserialize)]
+#[serde(untagged)]
+enum FactorRepr {
+    Number(f64),
+    Text(String),
+}
+
+impl Serialize for RealTimeFactor {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        match *self {
+            RealTimeFactor::Times(f) => FactorRepr::Number(f),
+            RealTimeFactor::Max => FactorRepr::Text("max".into()),
+        }
+        .serialize(serializer)
+    }
+}
+
+impl<'de> Deserialize<'de> for RealTimeFactor {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        match FactorRepr::deserialize(deserializer)? {
+            FactorRepr::Number(f) => Ok(RealTimeFactor::Times(f)),
+            FactorRepr::Text(t) if t == "max" => Ok(RealTimeFactor::Max),
+            FactorRepr::Text(t) => Err(serde::de::Error::custom(format!("real_time_factor `{t}`: a number or \"max\""))),
+        }
+    }
 }
 
 /// How the real-time thread waits for its deadlines.
@@ -93,6 +200,10 @@ impl Default for NodeSettings {
             local_samples: true,
             wait: WaitMode::Sleep,
             rt_cpu: None,
+            real_time_factor: RealTimeFactor::default(),
+            sim_time: false,
+            clock_rate_hz: 100.0,
+            start_on_input: false,
         }
     }
 }
@@ -104,7 +215,22 @@ impl NodeSettings {
         ((1.0 / self.status_rate_hz) / step_s).max(1.0).round() as u64
     }
 
+    /// Whether the run's time is simulated time (published on `/clock`):
+    /// asked for, or any factor but 1.
+    pub fn sim_time(&self) -> bool {
+        self.sim_time || !self.real_time_factor.is_real_time()
+    }
+
+    /// Steps between `/clock` messages at step length `step_s`.
+    pub fn clock_every(&self, step_s: f64) -> u64 {
+        ((1.0 / self.clock_rate_hz) / step_s).max(1.0).round() as u64
+    }
+
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.real_time_factor.validate()?;
+        if !(self.clock_rate_hz > 0.0 && self.clock_rate_hz.is_finite()) {
+            return Err(invalid(format!("clock_rate_hz {}: must be positive", self.clock_rate_hz)));
+        }
         if self.state_decimation == 0 || !(self.status_rate_hz > 0.0) || !(self.diagnostics_rate_hz > 0.0) || self.queue_capacity == 0 {
             return Err(invalid("state_decimation, status_rate_hz, diagnostics_rate_hz and queue_capacity must be positive"));
         }
@@ -239,6 +365,39 @@ mod tests {
         let mut config = Config::default();
         config.node.discovery_range = "everywhere".into();
         assert!(config.validate().unwrap_err().to_string().contains("everywhere"));
+    }
+
+    #[test]
+    fn the_real_time_factor_is_a_number_or_max_in_toml_and_on_the_command_line() {
+        let config = Config::from_toml("[node]\nreal_time_factor = 20.0\n").unwrap();
+        assert_eq!(config.node.real_time_factor, RealTimeFactor::Times(20.0));
+        assert!(config.node.sim_time(), "any factor but 1 is simulated time");
+        assert_eq!(config.node.real_time_factor.wall_period_s(1e-3), Some(5e-5));
+        let config = Config::from_toml("[node]\nreal_time_factor = \"max\"\n").unwrap();
+        assert_eq!(config.node.real_time_factor, RealTimeFactor::Max);
+        assert_eq!(config.node.real_time_factor.wall_period_s(1e-3), None);
+        assert_eq!(Config::from_toml(&config.to_toml().unwrap()).unwrap(), config, "max round-trips");
+        assert!(Config::from_toml("[node]\nreal_time_factor = \"fast\"\n").unwrap_err().to_string().contains("fast"));
+        let mut config = Config::default();
+        assert!(!config.node.sim_time(), "real time by default");
+        config.node.real_time_factor = RealTimeFactor::Times(-2.0);
+        assert!(config.validate().unwrap_err().to_string().contains("real_time_factor -2"));
+        config.node.real_time_factor = RealTimeFactor::Times(f64::NAN);
+        assert!(config.validate().is_err());
+        assert_eq!("max".parse::<RealTimeFactor>(), Ok(RealTimeFactor::Max));
+        assert_eq!("0.5".parse::<RealTimeFactor>(), Ok(RealTimeFactor::Times(0.5)));
+        assert!("0".parse::<RealTimeFactor>().unwrap_err().contains("0.001 to 10000"));
+        assert!("inf".parse::<RealTimeFactor>().is_err());
+    }
+
+    #[test]
+    fn the_clock_goes_out_on_whole_steps() {
+        let mut settings = NodeSettings::default();
+        assert_eq!(settings.clock_every(1e-3), 10, "100 Hz of simulated time at 1 kHz");
+        settings.clock_rate_hz = 1e6;
+        assert_eq!(settings.clock_every(1e-3), 1, "never more than every step");
+        settings.clock_rate_hz = 0.0;
+        assert!(settings.validate().unwrap_err().to_string().contains("clock_rate_hz"));
     }
 
     #[test]

@@ -131,6 +131,13 @@ pub struct DiagnosticArray {
     pub status: Vec<DiagnosticStatus>,
 }
 
+/// `rosgraph_msgs/Clock`: simulated time, on `/clock` (the `use_sim_time`
+/// convention).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Clock {
+    pub clock: Time,
+}
+
 /// `std_msgs/Float64`: a measured signal, for `freeplay watch` and `analyze`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Float64 {
@@ -177,6 +184,7 @@ pub const DEFINITIONS: &[(&str, &str)] = &[
     ("builtin_interfaces/msg/Time", "int32 sec\nuint32 nanosec\n"),
     ("std_msgs/msg/Bool", "bool data\n"),
     ("std_msgs/msg/Float64", "float64 data\n"),
+    ("rosgraph_msgs/msg/Clock", "builtin_interfaces/Time clock\n"),
     ("geometry_msgs/msg/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"),
     ("geometry_msgs/msg/Vector3", "float64 x\nfloat64 y\nfloat64 z\n"),
     (

@@ -9,6 +9,8 @@
 
 /// The record-only topic of inputs as they took effect.
 pub const INPUT_EVENTS_TOPIC: &str = "/freeplay/input_events";
+/// Simulated time (`rosgraph_msgs/msg/Clock`), published with sim time on.
+pub const CLOCK_TOPIC: &str = "/clock";
 /// The ROS 2 diagnostics topic.
 pub const DIAGNOSTICS_TOPIC: &str = "/diagnostics";
 
@@ -21,6 +23,9 @@ pub enum Qos {
     Latched,
     /// Reliable, volatile, keep last 10 (diagnostics, input events).
     Reliable,
+    /// Best effort, volatile, keep last 1: rclcpp's `ClockQoS`, which
+    /// `use_sim_time` nodes subscribe to `/clock` with (and rosbag2 plays it).
+    Clock,
 }
 
 impl Qos {
@@ -32,6 +37,7 @@ impl Qos {
             Qos::BestEffort => (2, 2, 10),
             Qos::Latched => (1, 1, 1),
             Qos::Reliable => (1, 2, 10),
+            Qos::Clock => (2, 2, 1),
         };
         let infinite = "\n    sec: 2147483647\n    nsec: 4294967295";
         format!(

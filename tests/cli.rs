@@ -300,3 +300,41 @@ fn simulate_flies_command_excitations() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("pulse:T_S:WIDTH_S:DEG"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// `--real-time-factor max` (issue 17 §1): no deadlines, and a simulation
+/// loses nothing: with a queue far too small for the run, every state is
+/// recorded (the step loop waits for the I/O thread instead of dropping),
+/// the recording replays bit for bit, and its stamps start at 0.
+#[test]
+fn as_fast_as_possible_loses_nothing_and_replays() {
+    let dir = std::env::temp_dir().join(format!("freeplay-max-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("max.toml");
+    // Three surfaces, a 64-event queue: the step loop, unpaced, fills it in
+    // microseconds, far faster than the I/O thread publishes and records.
+    std::fs::write(&config, "[node]\nlocal_samples = false\nqueue_capacity = 64\nreal_time_factor = \"max\"\n\n[[fleet.surfaces]]\nname = \"a\"\n\n[[fleet.surfaces]]\nname = \"b\"\nstiffness = \"freeplay:1.0\"\ntheta0_deg = 1.0\n\n[[fleet.surfaces]]\nname = \"c\"\n").unwrap();
+    let summary = dir.join("summary.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--duration", "20", "--config", config.to_str().unwrap(), "--record-dir", dir.join("rec").to_str().unwrap(), "--summary-json", summary.to_str().unwrap()])
+        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 83) % 150).to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("as fast as the host allows"), "{err}");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["steps"], 20_000);
+    assert_eq!(s["queue_drops"], 0, "{s}");
+    assert_eq!(s["overruns"], 0, "no deadlines, no overruns: {s}");
+    assert_eq!(s["recording"]["drops"], 0, "{s}");
+    let file = std::fs::read_dir(dir.join("rec")).unwrap().next().unwrap().unwrap().path();
+    let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&file).output().unwrap();
+    let text = String::from_utf8_lossy(&replay.stdout);
+    assert!(replay.status.success() && text.contains("identical") && text.contains("20000 steps of 3 surface(s)"), "{text}");
+    let summary = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--summary"]).arg(&file).output().unwrap();
+    let text = String::from_utf8_lossy(&summary.stdout);
+    assert!(text.contains("real_time_factor = \"max\""), "the configuration says how it ran: {text}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -375,3 +375,106 @@ fn wrong_layout_payloads_are_counted_and_change_nothing() {
     assert!(states.iter().all(|s| s["airspeed"].as_f64() == Some(30.0) && s["pitch"].as_f64().is_some_and(f64::is_finite)), "{states:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Simulated time (issue 17 §1): a node at 10× real time, started by its
+/// driver (`--start-on-input`), publishes `/clock`; `freeplay drive
+/// --use-sim-time true` follows it, so the profile's times are simulated
+/// seconds; a Cyclone DDS reader sees the clock and the states in it; the
+/// recording's publish times are simulated time, its log times the host's;
+/// and it replays bit for bit.
+#[test]
+fn simulated_time_runs_faster_than_real_time_and_the_driver_follows_the_clock() {
+    let py = python();
+    let domain = (20 + (std::process::id() + 7) % 150).to_string();
+    let dir = std::env::temp_dir().join(format!("freeplay-simtime-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let env = |c: &mut Command| {
+        c.env("ROS_DOMAIN_ID", &domain).env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST").env("CYCLONEDDS_URI", LOOPBACK);
+    };
+    let mut peer = Command::new(&py);
+    peer.arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/cyclone_peer.py"))
+        .args(["--domain", &domain, "--listen", "60", "--until-quiet", "2", "--out"])
+        .arg(dir.join("peer.json"))
+        .stdout(log("peer.out"))
+        .stderr(log("peer.err"));
+    env(&mut peer);
+    let mut peer = Guard(peer.spawn().expect("the peer starts"));
+    // The profile, in simulated seconds: 40 m/s for 1 s, up at 10 m/s² to
+    // 60, held; a stick rap at 2 s.
+    let mut drive = Command::new(env!("CARGO_BIN_EXE_freeplay"));
+    drive.args(["drive", "--use-sim-time", "true", "--profile", "hold:40:1,ramp:40:60:10,hold:60:4", "--command", "pulse:2:0.05:1"]).stdout(log("drive.out")).stderr(log("drive.err"));
+    env(&mut drive);
+    let mut drive = Guard(drive.spawn().expect("the driver starts"));
+    let sim_s = 6.0;
+    let mut node = Command::new(env!("CARGO_BIN_EXE_freeplay"));
+    node.args(["run", "--real-time-factor", "10", "--start-on-input", "--duration", &sim_s.to_string(), "--record-dir"])
+        .arg(dir.join("rec"))
+        .stdout(log("node.out"))
+        .stderr(log("node.err"));
+    env(&mut node);
+    let mut node = Guard(node.spawn().expect("the node starts"));
+    let status = wait_bounded(&mut node.0, Duration::from_secs(60), "the node");
+    let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
+    assert!(status.success(), "node: {node_err}");
+    assert!(node_err.contains("simulated time on /clock, 10x real time"), "{node_err}");
+    let status = wait_bounded(&mut drive.0, Duration::from_secs(30), "the driver");
+    let drive_err = std::fs::read_to_string(dir.join("drive.err")).unwrap_or_default();
+    assert!(status.success(), "driver: {drive_err}");
+    assert!(drive_err.contains("following /clock (simulated time)"), "{drive_err}");
+    let status = wait_bounded(&mut peer.0, Duration::from_secs(60), "the peer");
+    assert!(status.success(), "peer: {}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default());
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("peer.json")).unwrap()).unwrap();
+
+    // The states' stamps are simulated time: the run's zero plus sim_time_s, one zero for all.
+    let states = report["states"].as_array().unwrap();
+    assert!(states.len() > 1000, "{} states", states.len());
+    let zero = |s: &serde_json::Value| s["stamp_ns"].as_i64().unwrap() - (s["sim_time_s"].as_f64().unwrap() * 1e9).round() as i64;
+    let start_ns = zero(&states[0]);
+    assert_eq!(start_ns, 0, "simulated time starts at 0");
+    assert!(states.iter().all(|s| zero(s) == start_ns), "every state stamped sim_time_s");
+    // /clock: increasing, on the 100 Hz grid of simulated time, up to the run's end.
+    let clocks: Vec<i64> = report["clocks"].as_array().unwrap().iter().map(|c| c.as_i64().unwrap()).collect();
+    assert!(clocks.len() > 300, "{} /clock messages of about 600", clocks.len());
+    assert!(clocks.windows(2).all(|w| w[1] > w[0]), "/clock goes forward");
+    assert!(clocks.iter().all(|c| (c - start_ns) % 10_000_000 == 0), "/clock every 10 ms of simulated time, on the steps");
+    let last_s = (clocks.last().unwrap() - start_ns) as f64 * 1e-9;
+    assert!(last_s > sim_s - 0.1 && last_s <= sim_s, "/clock reaches {last_s} s of {sim_s}");
+
+    // The driver flew the profile in simulated seconds: 40 m/s before 1 s,
+    // 60 from 3 s (plus the way through DDS), the rap at 2 s.
+    let at = |t: f64| {
+        states.iter().filter(|s| s["sim_time_s"].as_f64().unwrap() <= t).max_by(|a, b| a["sim_time_s"].as_f64().partial_cmp(&b["sim_time_s"].as_f64()).unwrap()).map(|s| s["airspeed"].as_f64().unwrap())
+    };
+    assert_eq!(at(0.9), Some(40.0), "the hold at 40 m/s");
+    assert_eq!(at(5.5), Some(60.0), "60 m/s by the end of the ramp");
+    let ramp: Vec<f64> = states.iter().filter(|s| (1.5..2.5).contains(&s["sim_time_s"].as_f64().unwrap())).map(|s| s["airspeed"].as_f64().unwrap()).collect();
+    assert!(ramp.iter().any(|&u| u > 44.0 && u < 56.0), "mid-ramp airspeeds at 1.5–2.5 s (a wall-clock driver would still be at 40): {:?}", &ramp[..ramp.len().min(5)]);
+    let rap: Vec<f64> = states.iter().filter(|s| s["command"].as_f64().unwrap() != 0.0).map(|s| s["sim_time_s"].as_f64().unwrap()).collect();
+    assert!(!rap.is_empty() && rap[0] >= 2.0 && rap[0] < 2.2, "the rap starts at 2 s of simulated time: {:?}", rap.first());
+
+    // The recording: publish times simulated, log times the host's (the
+    // run took well under its simulated duration), and it replays bit for bit.
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let mcap_report = dir.join("mcap.json");
+    let status = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py"))
+        .args(["decode", files[0].to_str().unwrap(), "--out", mcap_report.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&mcap_report).unwrap()).unwrap();
+    let recorded = rec["states"].as_array().unwrap();
+    let span = |key: &str| {
+        let v: Vec<i64> = recorded.iter().map(|s| s[key].as_i64().unwrap()).collect();
+        (v.iter().max().unwrap() - v.iter().min().unwrap()) as f64 * 1e-9
+    };
+    let (publish_s, log_s) = (span("publish_time"), span("log_time"));
+    assert!((publish_s - (sim_s - 1e-3)).abs() < 1e-6, "publish times span the simulated {publish_s} s");
+    assert!(log_s < publish_s / 2.0, "log times are the host's: {log_s} s of wall time for {publish_s} s simulated");
+    let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
+    assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

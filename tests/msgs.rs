@@ -125,6 +125,7 @@ fn every_message_matches_its_msg_file() {
         &InputEvent { header: header(), step: 99, kind: InputEvent::COMMAND, true_airspeed_m_s: 0.5, air_density_kg_m3: 1.1, deflection_rad: 0.02 },
     );
     check("std_msgs/msg/Bool", &Bool { data: true });
+    check("rosgraph_msgs/msg/Clock", &Clock { clock: Time { sec: 12, nanosec: 345_000_000 } });
     check(
         "diagnostic_msgs/msg/DiagnosticArray",
         &DiagnosticArray {

@@ -9,11 +9,11 @@ use anyhow::Context as _;
 use clap::Args;
 
 use super::UsageError;
-use freeplay::config::NodeSettings;
+use freeplay::config::{NodeSettings, RealTimeFactor};
 use freeplay::excitation::Excitation;
-use freeplay::msgs::{Airspeed, Header, SurfaceCommand, Time};
+use freeplay::msgs::{Airspeed, Clock, Header, SurfaceCommand, Time};
 use freeplay::node::dds;
-use freeplay::topics::{Role, TopicTable};
+use freeplay::topics::{Qos, Role, TopicTable, CLOCK_TOPIC};
 
 /// SIGINT/SIGTERM set the returned flag (signal-hook's async-signal-safe
 /// handler stores to it directly); the node and the tools poll it.
@@ -53,6 +53,21 @@ pub struct RunArgs {
     /// Stop after this much simulated time, seconds (default: until SIGINT/SIGTERM).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Step this many times faster than the wall clock (0.5 is slow
+    /// motion), or `max`: as fast as the host allows. Any factor but 1
+    /// turns simulated time on. Overrides `[node] real_time_factor`.
+    #[arg(long, value_name = "F|max")]
+    pub real_time_factor: Option<RealTimeFactor>,
+    /// Simulated time even at factor 1: `/clock` (rosgraph_msgs/Clock, every
+    /// 1/`[node] clock_rate_hz` s of it) and every stamp in it; the
+    /// recording's log times stay the host's. Drivers with `use_sim_time`
+    /// (`freeplay drive`) follow `/clock`.
+    #[arg(long)]
+    pub sim_time: bool,
+    /// Take the first step when the first valid airspeed arrives (not at
+    /// once): the driver sets the start. Also `[node] start_on_input`.
+    #[arg(long)]
+    pub start_on_input: bool,
     /// Record to MCAP in this directory (default: `[record] dir` of the config, `recordings/`).
     #[arg(long, value_name = "DIR", conflicts_with = "no_record")]
     pub record_dir: Option<PathBuf>,
@@ -81,10 +96,21 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.record_dir {
         config.record.dir = dir.clone();
     }
+    if let Some(factor) = args.real_time_factor {
+        config.node.real_time_factor = factor;
+    }
+    config.node.sim_time |= args.sim_time;
+    config.node.start_on_input |= args.start_on_input;
     let stop = stop_flag();
     let surfaces = config.fleet.surface_names();
     let listed = if surfaces.len() > 5 { format!("{}, … ({} more)", surfaces[..5].join(", "), surfaces.len() - 5) } else { surfaces.join(", ") };
-    eprintln!("freeplay: node `{}` stepping {} surface(s) at {} Hz: {listed}", config.node.name, surfaces.len(), config.fleet.step_rate_hz);
+    let pace = match config.node.real_time_factor {
+        f if f.is_real_time() && config.node.sim_time() => " (simulated time on /clock, real-time pace)".to_string(),
+        f if f.is_real_time() => String::new(),
+        RealTimeFactor::Max => " (simulated time on /clock, as fast as the host allows)".to_string(),
+        f => format!(" (simulated time on /clock, {f}x real time)"),
+    };
+    eprintln!("freeplay: node `{}` stepping {} surface(s) at {} Hz{pace}: {listed}", config.node.name, surfaces.len(), config.fleet.step_rate_hz);
     let summary = freeplay::node::run(config, args.duration, stop, !args.no_record).map_err(|e| match e {
         freeplay::node::NodeError::Config(e) => anyhow::Error::from(UsageError(e.to_string())),
         other => anyhow::Error::from(other),
@@ -187,6 +213,79 @@ pub struct DriveArgs {
     /// Discovery range: localhost (default) or subnet.
     #[arg(long, default_value = "localhost")]
     pub discovery_range: String,
+    /// Whose time the profile runs on (the `use_sim_time` convention).
+    /// `auto`: the wall clock until a `/clock` message arrives, then
+    /// simulated time from where the profile had got to. `true`: profile
+    /// time is simulated time (freeplay's starts at 0 with the node's first
+    /// step; a clock on the Unix epoch counts from its first tick); until
+    /// the first `/clock` the profile's first values go out, which starts a
+    /// node run with `--start-on-input`. `false`: the wall clock.
+    #[arg(long, value_name = "auto|true|false", default_value = "auto")]
+    pub use_sim_time: SimTimeUse,
+}
+
+/// `freeplay drive --use-sim-time`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SimTimeUse {
+    Auto,
+    True,
+    False,
+}
+
+/// A `/clock` past a day is on the Unix epoch (a bag's), not a simulation's.
+const EPOCH_CLOCK_NS: i64 = 86_400 * 1_000_000_000;
+
+/// How long the driver waits for a `/clock` that has stopped before it
+/// takes the node for gone.
+const CLOCK_GONE: Duration = Duration::from_secs(3);
+
+/// The driver's time base: the wall clock, or simulated time from `/clock`.
+struct ProfileClock {
+    wall_start: Instant,
+    /// Simulated time at which the profile was at `at_s` (once `/clock` is followed).
+    sim: Option<(i64, f64)>,
+    latest_ns: Option<i64>,
+    last_tick: Instant,
+    mode: SimTimeUse,
+}
+
+impl ProfileClock {
+    /// Profile time now, s; None while `--use-sim-time true` waits for its first `/clock`.
+    fn now_s(&mut self, clock: Option<&ros2_client::Subscription<Clock>>) -> Option<f64> {
+        if let Some(sub) = clock {
+            while let Ok(Some((m, _))) = sub.take() {
+                self.latest_ns = Some(m.clock.to_nanos());
+                self.last_tick = Instant::now();
+            }
+        }
+        let wall_s = self.wall_start.elapsed().as_secs_f64();
+        match (self.sim, self.latest_ns) {
+            (Some((origin_ns, at_s)), Some(now_ns)) => Some(at_s + (now_ns - origin_ns) as f64 * 1e-9),
+            (None, Some(now_ns)) => {
+                // The first /clock: from here on the profile runs on it.
+                // `true`: profile time is simulated time (freeplay's starts
+                // at 0 with the first step, so a driver that met the clock
+                // late still flies each segment at its time), or, for a
+                // clock on the Unix epoch (rosbag2's), time since the first
+                // tick. `auto`: it goes on from where the wall clock had got.
+                let at_s = match self.mode {
+                    SimTimeUse::True if now_ns < EPOCH_CLOCK_NS => now_ns as f64 * 1e-9,
+                    SimTimeUse::True => 0.0,
+                    _ => wall_s,
+                };
+                self.sim = Some((now_ns, at_s));
+                eprintln!("freeplay drive: following /clock (simulated time) from profile t = {at_s:.2} s");
+                Some(at_s)
+            }
+            (_, None) if self.mode == SimTimeUse::True => None,
+            (_, None) => Some(wall_s),
+        }
+    }
+
+    /// Whether the followed clock has stopped (the node ended).
+    fn stalled(&self) -> bool {
+        self.sim.is_some() && self.last_tick.elapsed() > CLOCK_GONE
+    }
 }
 
 pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
@@ -203,49 +302,104 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     let table = TopicTable::new(std::slice::from_ref(&args.surface), &settings.airspeed_topic);
     let air = dds::publisher::<Airspeed>(&ctx, &mut node, table.spec(Role::AirData))?;
     let command = dds::publisher::<SurfaceCommand>(&ctx, &mut node, table.spec(Role::Command(0)))?;
+    let clock = match args.use_sim_time {
+        SimTimeUse::False => None,
+        _ => Some(dds::subscription_named::<Clock>(&mut node, CLOCK_TOPIC, "rosgraph_msgs", "Clock", Qos::Clock)?),
+    };
     let total: f64 = profile.iter().map(|s| s.seconds()).sum();
     let stop = stop_flag();
     eprintln!("freeplay drive: {} s profile at {} Hz{}", total, args.rate, if excitations.is_empty() { String::new() } else { format!(", {} excitation(s) on {}", excitations.len(), args.surface) });
-    let start = Instant::now();
+    if args.use_sim_time == SimTimeUse::True {
+        eprintln!("freeplay drive: waiting for /clock (sending the profile's first values meanwhile)");
+    }
+    let mut time = ProfileClock { wall_start: Instant::now(), sim: None, latest_ns: None, last_tick: Instant::now(), mode: args.use_sim_time };
+    // Messages go out at profile times k / rate; the loop polls the time
+    // base (a fraction of a period on the wall clock; simulated time may
+    // run faster, so it polls at least every half millisecond).
     let period = Duration::from_secs_f64(1.0 / args.rate);
+    let poll = period.min(Duration::from_micros(500));
     let mut k = 0u64;
     let mut last_print = -1.0;
+    let mut next_hold = Instant::now();
     while !stop.load(Ordering::SeqCst) {
-        let t = k as f64 / args.rate;
+        let t = match time.now_s(clock.as_ref()) {
+            Some(t) => t,
+            None => {
+                // Waiting for /clock: the first values, at the rate, on the wall clock.
+                if Instant::now() >= next_hold {
+                    next_hold += period;
+                    send(&air, &command, &profile, &excitations, args.density, 0.0, None);
+                }
+                std::thread::sleep(poll);
+                continue;
+            }
+        };
+        if time.stalled() {
+            eprintln!("freeplay drive: /clock stopped at profile t = {t:.2} s (the node ended?); stopping");
+            break;
+        }
         if t > total {
             break;
         }
-        let (mut offset, mut airspeed) = (0.0, 0.0);
-        for s in &profile {
-            if t <= offset + s.seconds() {
-                airspeed = s.at(t - offset);
-                break;
+        let due = k as f64 / args.rate;
+        if t + 1e-9 >= due {
+            let stamp = time.latest_ns.filter(|_| time.sim.is_some());
+            let airspeed = send(&air, &command, &profile, &excitations, args.density, due, stamp);
+            if due - last_print >= 5.0 {
+                last_print = due;
+                eprintln!("freeplay drive: t = {due:6.1} s  airspeed {airspeed:6.2} m/s");
             }
-            offset += s.seconds();
-            airspeed = s.at(s.seconds());
+            // A time base that jumped (simulated time far faster than the
+            // rate) sends the current values once, not every missed one.
+            k = ((t * args.rate).floor() as u64 + 1).max(k + 1);
+            continue;
         }
-        let now_ns = freeplay::node::io::unix_now_ns();
-        let header = Header { stamp: Time::from_nanos(now_ns), frame_id: "air_data".into() };
-        if let Err(e) = air.publish(Airspeed { header: header.clone(), true_airspeed_m_s: airspeed, air_density_kg_m3: args.density }) {
-            eprintln!("freeplay drive: warning: {e}");
-        }
-        if !excitations.is_empty() {
-            let deflection: f64 = excitations.iter().map(|e| e.deflection_rad(t)).sum();
-            if let Err(e) = command.publish(SurfaceCommand { header, deflection_rad: deflection }) {
-                eprintln!("freeplay drive: warning: {e}");
+        match time.sim {
+            Some(_) => std::thread::sleep(poll),
+            None => {
+                let deadline = time.wall_start + Duration::from_secs_f64(due);
+                if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait.min(poll.max(Duration::from_millis(5))));
+                }
             }
-        }
-        if t - last_print >= 5.0 {
-            last_print = t;
-            eprintln!("freeplay drive: t = {t:6.1} s  airspeed {airspeed:6.2} m/s");
-        }
-        k += 1;
-        let deadline = start + period * k as u32;
-        if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
-            std::thread::sleep(wait);
         }
     }
     Ok(())
+}
+
+/// Sends the profile's airspeed (and the summed excitations, if any) at
+/// profile time `t`, stamped with simulated time when following `/clock`,
+/// else the host's time. Returns the airspeed sent.
+fn send(
+    air: &ros2_client::Publisher<Airspeed>,
+    command: &ros2_client::Publisher<SurfaceCommand>,
+    profile: &[Segment],
+    excitations: &[Excitation],
+    density: f64,
+    t: f64,
+    sim_stamp_ns: Option<i64>,
+) -> f64 {
+    let (mut offset, mut airspeed) = (0.0, 0.0);
+    for s in profile {
+        if t <= offset + s.seconds() {
+            airspeed = s.at(t - offset);
+            break;
+        }
+        offset += s.seconds();
+        airspeed = s.at(s.seconds());
+    }
+    let now_ns = sim_stamp_ns.unwrap_or_else(freeplay::node::io::unix_now_ns);
+    let header = Header { stamp: Time::from_nanos(now_ns), frame_id: "air_data".into() };
+    if let Err(e) = air.publish(Airspeed { header: header.clone(), true_airspeed_m_s: airspeed, air_density_kg_m3: density }) {
+        eprintln!("freeplay drive: warning: {e}");
+    }
+    if !excitations.is_empty() {
+        let deflection: f64 = excitations.iter().map(|e| e.deflection_rad(t)).sum();
+        if let Err(e) = command.publish(SurfaceCommand { header, deflection_rad: deflection }) {
+            eprintln!("freeplay drive: warning: {e}");
+        }
+    }
+    airspeed
 }
 
 /// "stabilator STABLE" for a few surfaces; counts per state, with the

@@ -19,13 +19,13 @@ use rustdds::dds::CreateError as DdsCreateError;
 use thiserror::Error;
 
 use crate::config::NodeSettings;
-use crate::msgs::{AeroelasticState, Airspeed, Bool, DiagnosticArray, Float64, FlutterStatus, Imu, InputEvent, SurfaceCommand};
+use crate::msgs::{AeroelasticState, Airspeed, Bool, Clock, DiagnosticArray, Float64, FlutterStatus, Imu, InputEvent, SurfaceCommand};
 use crate::topics::{Qos, TopicSpec};
 
 macro_rules! ros_message {
     ($($t:ty),*) => { $(impl ros2_client::Message for $t {})* };
 }
-ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, DiagnosticArray, Float64, Imu);
+ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, Clock, DiagnosticArray, Float64, Imu);
 
 /// What DDS refused, with ros2-client's or RustDDS's own error as the source.
 #[derive(Debug, Error)]
@@ -83,6 +83,7 @@ pub fn profile(qos: Qos) -> QosProfile {
         Qos::BestEffort => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(History::KeepLast { depth: 10 }),
         Qos::Latched => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 }),
         Qos::Reliable => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::Volatile).history(History::KeepLast { depth: 10 }),
+        Qos::Clock => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(History::KeepLast { depth: 1 }),
     }
 }
 

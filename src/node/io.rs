@@ -62,6 +62,18 @@ pub trait Transport {
     /// Publishes one output (input events are recorded only, never sent).
     fn publish(&mut self, output: Output) -> Result<(), String>;
     fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String>;
+    /// Publishes simulated time on `/clock` (transports without one ignore it).
+    fn publish_clock(&mut self, _time: Time) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+/// Simulated time: the run's start (the zero of every stamp) and how often
+/// `/clock` goes out, in steps.
+#[derive(Debug, Clone, Copy)]
+pub struct SimTime {
+    pub start_unix_ns: i64,
+    pub clock_every: u64,
 }
 
 /// What the I/O loop reports at its end.
@@ -90,6 +102,8 @@ pub struct IoLoop<C: Clock, T: Transport> {
     print_changes: bool,
     /// The recorder's stop has been logged (once).
     recorder_stop_logged: bool,
+    /// With simulated time: `/clock`, and diagnostics stamped in it.
+    sim_time: Option<SimTime>,
 }
 
 /// Most events taken in one pass before inputs and diagnostics get a turn.
@@ -103,6 +117,7 @@ struct NodeSink<'a, C: Clock, T: Transport> {
     last_states: &'a mut [&'static str],
     latest: &'a mut [Option<Sample>],
     print_changes: bool,
+    sim_time: Option<SimTime>,
 }
 
 fn ns(t: Time) -> u64 {
@@ -133,6 +148,13 @@ impl<C: Clock, T: Transport> Sink for NodeSink<'_, C, T> {
             println!("{line}");
         }
         self.latest[sample.surface] = Some(*sample);
+        if let Some(sim) = self.sim_time {
+            if sample.surface == 0 && sample.step % sim.clock_every == 0 {
+                if let Err(e) = self.transport.publish_clock(crate::step::stamp(sim.start_unix_ns, sample.sim_time_s)) {
+                    eprintln!("freeplay: warning: publishing /clock: {e}");
+                }
+            }
+        }
     }
 }
 
@@ -167,7 +189,15 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
             diagnostics_period: Duration::from_secs_f64(1.0 / diagnostics_rate_hz),
             print_changes: true,
             recorder_stop_logged: false,
+            sim_time: None,
         }
+    }
+
+    /// The run's time is simulated time: publish it on `/clock` and stamp
+    /// diagnostics with it (the host's time stays the recording's log time).
+    pub fn with_sim_time(mut self, sim_time: SimTime) -> Self {
+        self.sim_time = Some(sim_time);
+        self
     }
 
     /// No status lines on stdout (tests, benchmarks).
@@ -264,6 +294,7 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
             last_states: &mut self.last_states,
             latest: &mut self.latest,
             print_changes: self.print_changes,
+            sim_time: self.sim_time,
         };
         let mut received = 0;
         // Polled, never blocked on: a blocked receiver turns every try_send
@@ -297,6 +328,15 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         }
     }
 
+    /// The host's time, or with simulated time the latest step's.
+    fn diagnostics_stamp(&self) -> Time {
+        match (self.sim_time, self.latest.first().copied().flatten()) {
+            (Some(sim), Some(sample)) => crate::step::stamp(sim.start_unix_ns, sample.sim_time_s),
+            (Some(sim), None) => Time::from_nanos(sim.start_unix_ns),
+            (None, _) => Time::from_nanos(self.clock.unix_ns()),
+        }
+    }
+
     /// Publishes `/diagnostics` when due.
     fn diagnostics(&mut self) {
         self.note_recorder_stop();
@@ -319,7 +359,7 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
             record_drops,
             &self.latest,
             &self.last_states,
-            Time::from_nanos(self.clock.unix_ns()),
+            self.diagnostics_stamp(),
         );
         if self.recorder.is_some() {
             self.record(Payload::Diagnostics(array.clone()), array.header.stamp);

@@ -30,12 +30,12 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::config::{Config, ConfigError, WaitMode};
-use crate::msgs::{AeroelasticState, Airspeed, Bool, DiagnosticArray, FlutterStatus, SurfaceCommand};
+use crate::msgs::{AeroelasticState, Airspeed, Bool, Clock, DiagnosticArray, FlutterStatus, SurfaceCommand};
 use crate::record::{RecordReport, Recorder, RunInfo};
 use crate::step::{Output, OutputRouter, StepDriver};
-use crate::topics::{Role, TopicTable};
+use crate::topics::{Qos, Role, TopicTable, CLOCK_TOPIC};
 pub use dds::{context, DdsError};
-use io::{unix_now_ns, IoLoop, SystemClock, Transport};
+use io::{unix_now_ns, IoLoop, SimTime, SystemClock, Transport};
 pub use os::{default_rt_cpu, pin_current_thread, process_cpu_s};
 use rt::{rt_loop, RtSetup, Shared};
 
@@ -94,10 +94,12 @@ struct DdsTransport {
     commands: Vec<Subscription<SurfaceCommand>>,
     outputs: Vec<SurfacePublishers>,
     diagnostics: Publisher<DiagnosticArray>,
+    /// `/clock`, with simulated time on.
+    clock: Option<Publisher<Clock>>,
 }
 
 impl DdsTransport {
-    fn new(ctx: &ros2_client::Context, node: &mut ros2_client::Node, table: &TopicTable) -> Result<Self, DdsError> {
+    fn new(ctx: &ros2_client::Context, node: &mut ros2_client::Node, table: &TopicTable, sim_time: bool) -> Result<Self, DdsError> {
         let surfaces = table.surfaces();
         Ok(Self {
             air: dds::subscription(node, table.spec(Role::AirData))?,
@@ -112,6 +114,7 @@ impl DdsTransport {
                 })
                 .collect::<Result<_, DdsError>>()?,
             diagnostics: dds::publisher(ctx, node, table.spec(Role::Diagnostics))?,
+            clock: if sim_time { Some(dds::publisher_named(ctx, node, CLOCK_TOPIC, "rosgraph_msgs", "Clock", Qos::Clock)?) } else { None },
         })
     }
 }
@@ -148,6 +151,12 @@ impl Transport for DdsTransport {
     fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String> {
         self.diagnostics.publish(array).map_err(|e| e.to_string())
     }
+    fn publish_clock(&mut self, time: crate::msgs::Time) -> Result<(), String> {
+        match &self.clock {
+            Some(clock) => clock.publish(Clock { clock: time }).map_err(|e| e.to_string()),
+            None => Ok(()),
+        }
+    }
 }
 
 /// Runs the node until `stop` is set or `duration_s` of simulated time has
@@ -164,12 +173,24 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
 
     let ctx = context(&settings)?;
     let mut node = dds::node(&ctx, &settings.name, true)?;
-    let transport = DdsTransport::new(&ctx, &mut node, &table)?;
+    let sim_time = settings.sim_time();
+    let transport = DdsTransport::new(&ctx, &mut node, &table, sim_time)?;
 
     let shared = Arc::new(Shared::new(names.len()));
     let (tx, rx) = sync_channel(settings.queue_capacity);
-    let start_ns = unix_now_ns();
-    let metadata = if record { Some(config.run_metadata(&fleet)?) } else { None };
+    // The zero of every stamp: the host's time now, or with simulated time
+    // 0, as a simulator's clock starts (the host's start goes in the metadata).
+    let host_start_ns = unix_now_ns();
+    let start_ns = if sim_time { 0 } else { host_start_ns };
+    let metadata = match record {
+        true => {
+            let mut m = config.run_metadata(&fleet)?;
+            m.insert("time".into(), if sim_time { "simulated" } else { "host" }.into());
+            m.insert("host_start_unix_ns".into(), host_start_ns.to_string());
+            Some(m)
+        }
+        false => None,
+    };
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let cpus = os::cpu_count();
     let rt_cpu = match (settings.rt_cpu, settings.wait) {
@@ -188,6 +209,8 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         stop: stop.clone(),
         local_surfaces: settings.local_samples.then(|| (dds::domain_id(&settings), names.clone())),
         wait: settings.wait,
+        pace: settings.real_time_factor,
+        start_on_input: settings.start_on_input,
         rt_cpu,
         ready: ready_tx,
     };
@@ -219,6 +242,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     };
     let router = OutputRouter::new(names, start_ns, step_s, settings.state_decimation as u64, settings.status_every(step_s));
     let io = IoLoop::new(SystemClock::default(), transport, shared.clone(), rx, router, recorder, validator, settings.name.clone(), settings.diagnostics_rate_hz);
+    let io = if sim_time { io.with_sim_time(SimTime { start_unix_ns: start_ns, clock_every: settings.clock_every(step_s) }) } else { io };
     let (recorder, report) = io.run();
     rt.join().map_err(|_| NodeError::RealTime("panicked"))?;
     // Finish the file (summary, index). A recorder that stopped during the

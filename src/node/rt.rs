@@ -5,14 +5,17 @@
 //! publishes on the local iceoryx2 path itself (see `crate::local`). Timing
 //! statistics live in histograms allocated before the loop and leave
 //! through atomics. Nothing here allocates, locks, logs or does I/O once
-//! the loop runs.
+//! the loop runs. In simulated time at a factor other than 1 (see
+//! [`RealTimeFactor`]) the loop is a simulation, not a real-time system: its
+//! deadlines are Δt / F apart (none at `max`) and it waits for a full queue
+//! rather than drop.
 
 use std::sync::atomic::{fence, AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::config::WaitMode;
+use crate::config::{RealTimeFactor, WaitMode};
 use crate::local::{monotonic_ns, LocalError, LocalPublisher, LocalSample};
 use crate::node::os;
 use crate::stats::p50_p99_max;
@@ -113,6 +116,10 @@ pub struct RtSetup {
     /// The ROS domain and the surfaces to publish on the local path (None: off).
     pub local_surfaces: Option<(u16, Vec<String>)>,
     pub wait: WaitMode,
+    /// Steps per wall-clock step (see [`RealTimeFactor`]).
+    pub pace: RealTimeFactor,
+    /// Wait for the first valid airspeed before the first step.
+    pub start_on_input: bool,
     pub rt_cpu: Option<usize>,
     /// The thread's id once it is ready, or why it could not start.
     pub ready: std::sync::mpsc::Sender<Result<i32, LocalError>>,
@@ -120,7 +127,11 @@ pub struct RtSetup {
 
 /// The loop. Returns when `stop` is set or `max_steps` are done.
 pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
-    let RtSetup { shared, queue, step_s, max_steps, stop, local_surfaces, wait, rt_cpu, ready } = setup;
+    let RtSetup { shared, queue, step_s, max_steps, stop, local_surfaces, wait, pace, start_on_input, rt_cpu, ready } = setup;
+    // Deadlines are `wall_period_s` apart (none at "max"); a real-time run
+    // drops what the queue cannot take, a simulation waits for it.
+    let wall_period_s = pace.wall_period_s(step_s);
+    let real_time = pace.is_real_time();
     let tid = os::current_tid();
     if let Some(cpu) = rt_cpu {
         if let Err(reason) = os::pin_current_thread(cpu) {
@@ -150,7 +161,7 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
     });
     let mut local = local;
     let _ = ready.send(Ok(tid));
-    if wait == WaitMode::Sleep {
+    if wait == WaitMode::Sleep && wall_period_s.is_some() {
         if let Err(reason) = os::request_realtime_priority(50) {
             eprintln!("freeplay: note: no real-time priority for the step loop ({reason}); timing will jitter under load");
         }
@@ -166,24 +177,41 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
     let mut whole_count = 0u64;
     let mut seen_air = 0u64;
     let mut seen_commands = vec![0u64; shared.commands.len()];
+    // Before the loop: waiting here is not on the real-time path.
+    while start_on_input && !stop.load(Ordering::Relaxed) && shared.air.get().map_or(true, |(version, ..)| version == 0) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let start = Instant::now();
     let mut previous = start;
     let mut window_count = 0u64;
     let mut k: u64 = 0;
     let send = |event: StepEvent| {
-        if let Err(TrySendError::Full(_)) = queue.try_send(event) {
-            shared.queue_drops.fetch_add(1, Ordering::Relaxed);
+        if real_time {
+            if let Err(TrySendError::Full(_)) = queue.try_send(event) {
+                shared.queue_drops.fetch_add(1, Ordering::Relaxed);
+            }
+        } else {
+            // A simulation loses nothing: it waits for the I/O thread. The
+            // receiver outlives the loop, so this fails only if it panicked.
+            let _ = queue.send(event);
         }
     };
+    let period_s = wall_period_s.unwrap_or(step_s);
     while !stop.load(Ordering::Relaxed) && max_steps.map_or(true, |m| k < m) {
-        let deadline = start + Duration::from_secs_f64(k as f64 * step_s);
-        let now = Instant::now();
-        if wait == WaitMode::Sleep && deadline > now + SPIN {
-            std::thread::sleep(deadline - now - SPIN);
-        }
-        while Instant::now() < deadline {
-            std::hint::spin_loop();
-        }
+        let deadline = match wall_period_s {
+            Some(p) => {
+                let deadline = start + Duration::from_secs_f64(k as f64 * p);
+                let now = Instant::now();
+                if wait == WaitMode::Sleep && deadline > now + SPIN {
+                    std::thread::sleep(deadline - now - SPIN);
+                }
+                while Instant::now() < deadline {
+                    std::hint::spin_loop();
+                }
+                deadline
+            }
+            None => Instant::now(),
+        };
         let woke = Instant::now();
         let lateness_us = woke.saturating_duration_since(deadline).as_micros() as u64;
         shared.worst_lateness_us.fetch_max(lateness_us, Ordering::Relaxed);
@@ -193,7 +221,7 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
             whole_run[period_us] += 1;
             window_count += 1;
             whole_count += 1;
-            if lateness_us as f64 > step_s * 1e6 {
+            if wall_period_s.is_some() && lateness_us as f64 > period_s * 1e6 {
                 shared.overruns.fetch_add(1, Ordering::Relaxed);
             }
         }
@@ -224,7 +252,7 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
         if let Some(local) = &mut local {
             shared.local_drops.store(local.drops, Ordering::Relaxed);
             // Five times a second: who is watching (no allocation, no lock).
-            if k % ((0.2 / step_s).max(1.0) as u64) == 0 {
+            if k % ((0.2 / period_s).max(1.0) as u64) == 0 {
                 local.refresh_listeners();
             }
         }
@@ -234,7 +262,7 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
         k += 1;
         shared.steps.store(k, Ordering::Relaxed);
         // Percentiles once a second from the histogram (no allocation).
-        if window_count >= (1.0 / step_s) as u64 {
+        if window_count >= (1.0 / period_s) as u64 {
             let (p50, p99, max) = p50_p99_max(&histogram, window_count);
             shared.period_p50_us.store(p50, Ordering::Relaxed);
             shared.period_p99_us.store(p99, Ordering::Relaxed);

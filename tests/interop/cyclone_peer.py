@@ -96,6 +96,12 @@ class Bool(IdlStruct, typename="std_msgs::msg::dds_::Bool_"):
 
 @dataclass
 @annotate.final
+class Clock(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
+    clock: Time
+
+
+@dataclass
+@annotate.final
 class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
     key: str
     value: str
@@ -143,10 +149,13 @@ def main():
     status_reader = DataReader(dp, Topic(dp, f"rt/{s}/flutter_status", FlutterStatus), qos=latched)
     flag_reader = DataReader(dp, Topic(dp, f"rt/{s}/lco_flag", Bool), qos=latched)
     diag_reader = DataReader(dp, Topic(dp, "rt/diagnostics", DiagnosticArray), qos=reliable)
+    # rclcpp's ClockQoS: best effort, keep last 1 (a deeper cache here so
+    # that a slow poll keeps every tick).
+    clock_reader = DataReader(dp, Topic(dp, "rt/clock", Clock), qos=best_effort)
     air_writer = DataWriter(dp, Topic(dp, "rt/air_data/airspeed", Airspeed), qos=reliable)
     command_writer = DataWriter(dp, Topic(dp, f"rt/{s}/command", SurfaceCommand), qos=reliable)
 
-    states, statuses, flags, diagnostics = [], [], [], []
+    states, statuses, flags, diagnostics, clocks = [], [], [], [], []
     sent = []
 
     def drain():
@@ -162,6 +171,9 @@ def main():
                              "vf": m.linear_flutter_airspeed_m_s})
         for m in real(flag_reader.take(N=1000)):
             flags.append(m.data)
+        for m in clock_reader.take(N=10000):
+            if hasattr(m, "clock"):
+                clocks.append(m.clock.sec * 10**9 + m.clock.nanosec)
         for m in real(diag_reader.take(N=100)):
             for st in m.status:
                 diagnostics.append({"name": st.name, "level": st.level, "values": {kv.key: kv.value for kv in st.values}})
@@ -206,7 +218,7 @@ def main():
             elif args.until_quiet and states and time.monotonic() - last_change >= args.until_quiet:
                 break
         with open(args.out, "w") as f:
-            json.dump({"states": states, "statuses": statuses, "flags": flags, "diagnostics": diagnostics, "sent": sent}, f)
+            json.dump({"states": states, "statuses": statuses, "flags": flags, "diagnostics": diagnostics, "clocks": clocks, "sent": sent}, f)
         return
 
     # Discovery: wait for the node's states, then a little more for the
@@ -228,7 +240,7 @@ def main():
     air(70.0)
     wait(1.5)
     with open(args.out, "w") as f:
-        json.dump({"states": states, "statuses": statuses, "flags": flags, "diagnostics": diagnostics, "sent": sent}, f)
+        json.dump({"states": states, "statuses": statuses, "flags": flags, "diagnostics": diagnostics, "clocks": clocks, "sent": sent}, f)
 
 
 if __name__ == "__main__":
