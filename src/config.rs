@@ -260,11 +260,14 @@ pub struct RecordSettings {
     pub queue_capacity: usize,
     /// zstd level (1 fast … 19 small).
     pub zstd_level: u32,
+    /// Record into a rosbag2 bag directory (`<bag>/<bag>_<n>.mcap` and a
+    /// `metadata.yaml`) instead of loose `.mcap` files.
+    pub bag_directory: bool,
 }
 
 impl Default for RecordSettings {
     fn default() -> Self {
-        Self { dir: PathBuf::from("recordings"), max_file_mib: 512.0, max_file_s: 3600.0, flush_interval_s: 0.5, queue_capacity: 1 << 17, zstd_level: 3 }
+        Self { dir: PathBuf::from("recordings"), max_file_mib: 512.0, max_file_s: 3600.0, flush_interval_s: 0.5, queue_capacity: 1 << 17, zstd_level: 3, bag_directory: false }
     }
 }
 

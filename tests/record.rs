@@ -425,6 +425,83 @@ fn rotated_parts_replay_together_and_not_alone() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `[record] bag_directory = true` (issue 17 §6): a rotated run is a
+/// rosbag2 bag directory (`<bag>/<bag>_<n>.mcap` and a version-5
+/// metadata.yaml), which `rosbags` (PyPI, an independent rosbag2 reader)
+/// opens: every topic with its type, QoS and count, every message, the
+/// states decoded with the freeplay_msgs types. Each part carries the
+/// `rosbag2` record rosbag2's MCAP plugin reads, naming that part and its
+/// count. `replay --check` takes the directory as the run.
+#[test]
+fn a_bag_directory_is_read_by_an_independent_rosbag2_reader_and_replays() {
+    let py = python_with("rosbags, mcap, ruamel.yaml");
+    let dir = temp_dir("bag");
+    let config = dir.join("bag.toml");
+    std::fs::write(&config, format!("[node]\nlocal_samples = false\nreal_time_factor = 2.0\n[record]\ndir = {:?}\nmax_file_s = 0.4\nbag_directory = true\n", dir.join("rec").to_str().unwrap())).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--duration", "5", "--config", config.to_str().unwrap()])
+        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 59) % 150).to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bags: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(bags.len(), 1, "one bag directory: {bags:?}");
+    let bag = &bags[0];
+    assert!(bag.is_dir() && bag.join("metadata.yaml").is_file(), "{bag:?}");
+    let name = bag.file_name().unwrap().to_string_lossy().into_owned();
+    let parts = freeplay::record::rosbag2::bag_parts(bag).unwrap();
+    assert!(parts.len() >= 3, "rotation every 0.4 s of wall time (at the 0.5 s flushes) in a 2.5 s run: {parts:?}");
+    for (n, p) in parts.iter().enumerate() {
+        assert_eq!(p.file_name().unwrap().to_string_lossy(), format!("{name}_{n}.mcap"), "rosbag2's naming");
+    }
+
+    let report_path = dir.join("rosbags.json");
+    let status = Command::new(&py)
+        .arg(root().join("tests/interop/rosbag2_reader.py"))
+        .arg(bag)
+        .args(["--msgs", root().join("msgs/msg").to_str().unwrap(), "--out", report_path.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success(), "rosbags reads the bag");
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    assert_eq!(report["version"], 5, "the layout Humble reads");
+    assert_eq!(report["files"].as_array().unwrap().len(), parts.len(), "every part listed");
+    let connections = report["connections"].as_object().unwrap();
+    for (topic, ty) in [
+        ("/stabilator/state", "freeplay_msgs/msg/AeroelasticState"),
+        ("/stabilator/flutter_status", "freeplay_msgs/msg/FlutterStatus"),
+        ("/stabilator/lco_flag", "std_msgs/msg/Bool"),
+        ("/air_data/airspeed", "freeplay_msgs/msg/Airspeed"),
+        ("/freeplay/input_events", "freeplay_msgs/msg/InputEvent"),
+        ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+    ] {
+        assert_eq!(connections[topic]["type"], ty, "{topic}");
+        assert_eq!(connections[topic]["qos_profiles"], 1, "{topic}: its offered QoS, parsed");
+        assert_eq!(connections[topic]["count"], report["read"][topic].as_u64().unwrap_or(0), "{topic}: metadata.yaml's count is what the files hold");
+    }
+    assert_eq!(connections["/stabilator/state"]["count"], 5000, "every state");
+    // rosbag2's enums: reliability 1 reliable, 2 best effort; durability 1 transient local.
+    assert_eq!(connections["/stabilator/state"]["reliability"], 2, "states: best effort");
+    assert_eq!((connections["/stabilator/flutter_status"]["reliability"].as_u64(), connections["/stabilator/flutter_status"]["durability"].as_u64()), (Some(1), Some(1)), "flutter status: reliable, transient local");
+    let steps: Vec<u64> = report["steps"].as_array().unwrap().iter().map(|s| s.as_u64().unwrap()).collect();
+    assert_eq!(steps, (0..5000).collect::<Vec<_>>(), "the states decode, in order, across the parts");
+    assert_eq!(report["pitch_finite"], true);
+    let total: u64 = report["read"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(report["message_count"].as_u64().unwrap(), total);
+    for (file, record) in report["records"].as_object().unwrap() {
+        assert_eq!(record["count"], 1, "{file}: one rosbag2 record");
+        assert_eq!(record["relative_file_paths"], serde_json::json!([file]), "{file}");
+        assert_eq!(record["message_count"], record["summary_message_count"], "{file}: the record counts the file's messages");
+    }
+
+    let out = freeplay(&["replay", "--check", "--json", bag.to_str().unwrap()]);
+    let check = json(&out);
+    assert!(out.status.success(), "{check}");
+    assert_eq!(check["steps"], 5000);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Replays a copy of `file` with bit `bit` of byte `at` flipped.
 fn check_flipped(file: &Path, dir: &Path, at: usize, bit: u8) -> Output {
     let mut bytes = std::fs::read(file).unwrap();

@@ -12,10 +12,11 @@ use freeplay::record::replay::{check, summarize, Recording};
 
 #[derive(Debug, Args)]
 #[command(after_help = "Exit status of --check: 0 identical, 1 a difference (the first is named: topic, step, field), 2 an unreadable, foreign or corrupt file (a CRC mismatch, named by record and byte offset). Every file is checked either way; 2 wins over 1.\n\
-Examples:\n  freeplay replay --check recordings/*.mcap      (each file on its own; parts of a rotated run are given together with --parts)\n  freeplay replay --check --junit report.xml recordings/*.mcap   (a JUnit XML report for CI dashboards)\n  freeplay replay --summary recordings/stabilator-20261212T094512Z.mcap\n  freeplay replay --publish --rate 2 FILE        (twice real time over DDS, on loopback)")]
+Examples:\n  freeplay replay --check recordings/*.mcap      (each file on its own; parts of a rotated run are given together with --parts)\n  freeplay replay --check --junit report.xml recordings/*.mcap   (a JUnit XML report for CI dashboards)\n  freeplay replay --summary recordings/stabilator-20261212T094512Z.mcap\n  freeplay replay --check recordings/stabilator-20261212T094512Z/   (a bag directory: its parts, as one run)\n  freeplay replay --publish --rate 2 FILE        (twice real time over DDS, on loopback)")]
 pub struct ReplayArgs {
     /// Recording(s). With --parts, the parts of one rotated run (any order);
-    /// otherwise each file is a recording of its own.
+    /// otherwise each file is a recording of its own. A directory is a
+    /// rosbag2 bag (`[record] bag_directory`): its parts, as one run.
     #[arg(required = true, value_name = "FILE")]
     pub files: Vec<PathBuf>,
     /// Re-simulate from the recorded configuration and inputs and compare every recorded output bit for bit.
@@ -51,7 +52,24 @@ fn open(files: &[PathBuf], from_start: bool) -> anyhow::Result<Recording> {
 }
 
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
-    let groups: Vec<Vec<PathBuf>> = if args.parts { vec![args.files.clone()] } else { args.files.iter().map(|f| vec![f.clone()]).collect() };
+    // A bag directory stands for its parts, in part order.
+    let bag = |f: &PathBuf| -> anyhow::Result<Vec<PathBuf>> {
+        match f.is_dir() {
+            true => {
+                let parts = freeplay::record::rosbag2::bag_parts(f).map_err(|e| UsageError(format!("{}: {e}", f.display())))?;
+                if parts.is_empty() {
+                    return Err(UsageError(format!("{}: a directory without .mcap files (a bag directory holds its parts)", f.display())).into());
+                }
+                Ok(parts)
+            }
+            false => Ok(vec![f.clone()]),
+        }
+    };
+    let groups: Vec<Vec<PathBuf>> = if args.parts {
+        vec![args.files.iter().map(bag).collect::<anyhow::Result<Vec<_>>>()?.concat()]
+    } else {
+        args.files.iter().map(bag).collect::<anyhow::Result<_>>()?
+    };
     if args.publish {
         if groups.len() != 1 {
             return Err(UsageError("--publish plays one recording (use --parts for the parts of one run)".into()).into());

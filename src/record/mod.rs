@@ -21,12 +21,18 @@
 //!   at most that much); rotation to a new part by size or duration;
 //!   `finish()` on stop, its error returned, never dropped.
 //!
+//! - a `rosbag2` metadata record per file, and with `[record]
+//!   bag_directory` a rosbag2 bag directory with its metadata.yaml
+//!   ([`rosbag2`]).
+//!
 //! Files: [`format`] (constants, CDR, errors), [`writer`] (the recorder),
-//! [`synth`] (synthesis), [`replay`] (reading, summary, check).
+//! [`rosbag2`] (rosbag2's metadata), [`synth`] (synthesis), [`replay`]
+//! (reading, summary, check).
 
 pub mod foreign;
 pub mod format;
 pub mod replay;
+pub mod rosbag2;
 pub mod synth;
 pub mod writer;
 

@@ -28,6 +28,7 @@ use serde::Serialize;
 use crate::config::RecordSettings;
 use crate::msgs::{self, Airspeed, DiagnosticArray, SurfaceCommand};
 use crate::record::format::{encode, RecordError, FORMAT, METADATA_NAME, STOPPED_NAME};
+use crate::record::rosbag2::{self, FileStats};
 use crate::step::Output;
 use crate::topics::{Role, TopicSpec, TopicTable};
 
@@ -99,6 +100,9 @@ pub struct RecordReport {
     /// Why the recorder stopped before the end of the run (a full disk),
     /// if it did; the last file is sealed there and says so.
     pub stopped: Option<String>,
+    /// The bag directory (`[record] bag_directory`), holding `files` and
+    /// their metadata.yaml.
+    pub bag: Option<PathBuf>,
 }
 
 /// `2026-12-12T09:45:12Z` → `20261212T094512Z`, for file names.
@@ -113,22 +117,44 @@ struct Part {
     channel_ids: Vec<u16>,
     opened: Instant,
     sequence: u32,
+    /// rosbag2's view of the file (its `rosbag2` record, the bag's metadata.yaml).
+    stats: FileStats,
 }
 
 fn open_part(dir: &Path, info: &RunInfo, topics: &[TopicSpec], part: u32, settings: &RecordSettings, previous: Option<&Path>) -> Result<Part, RecordError> {
+    let io = |path: &Path, source| RecordError::Io { path: path.to_path_buf(), source };
     let stem = format!("{}-{}", info.run_name, utc_compact(SystemTime::now()));
-    let mut path = dir.join(format!("{stem}.mcap"));
-    let mut n = 1;
-    while path.exists() {
-        path = dir.join(format!("{stem}-{n}.mcap"));
-        n += 1;
-    }
-    let file = File::create(&path).map_err(|source| RecordError::Io { path: path.clone(), source })?;
+    let path = match (settings.bag_directory, previous.and_then(Path::parent)) {
+        // A bag directory, as rosbag2 makes one: `<bag>/<bag>_<n>.mcap`.
+        (true, Some(bag)) => {
+            let name = bag.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            bag.join(format!("{name}_{part}.mcap"))
+        }
+        (true, None) => {
+            let bag = unique(dir, &stem, "");
+            std::fs::create_dir_all(&bag).map_err(|e| io(&bag, e))?;
+            let name = bag.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            bag.join(format!("{name}_{part}.mcap"))
+        }
+        (false, _) => unique(dir, &stem, ".mcap"),
+    };
+    let file = File::create(&path).map_err(|e| io(&path, e))?;
     // A part whose head cannot be written (a full disk at rotation) is
     // removed, not left behind as a file no reader can use.
     write_head(path.clone(), file, info, topics, part, settings, previous).inspect_err(|_| {
         let _ = std::fs::remove_file(&path);
     })
+}
+
+/// `dir/<stem><ext>`, or `dir/<stem>-<n><ext>` if that is taken.
+fn unique(dir: &Path, stem: &str, ext: &str) -> PathBuf {
+    let mut path = dir.join(format!("{stem}{ext}"));
+    let mut n = 1;
+    while path.exists() {
+        path = dir.join(format!("{stem}-{n}{ext}"));
+        n += 1;
+    }
+    path
 }
 
 fn write_head(path: PathBuf, file: File, info: &RunInfo, topics: &[TopicSpec], part: u32, settings: &RecordSettings, previous: Option<&Path>) -> Result<Part, RecordError> {
@@ -147,8 +173,9 @@ fn write_head(path: PathBuf, file: File, info: &RunInfo, topics: &[TopicSpec], p
         // that grew the node by 1.3 MiB a minute, 84 MiB per hour-long part
         // (`bench --soak`). They are optional in MCAP; readers (ours, PyPI's
         // and rosbag2's) scan a chunk without them, and the chunk indexes,
-        // which seeking readers use, are still written.
-        .emit_message_indexes(false)
+        // which seeking readers use, are still written. A bag directory
+        // has them: rosbags (PyPI) finds a chunk's messages only by them.
+        .emit_message_indexes(settings.bag_directory)
         .chunk_size(Some(4 << 20));
     let mut writer = options.create(BufWriter::with_capacity(1 << 16, file)).map_err(mc)?;
     let mut metadata = info.metadata.clone();
@@ -176,12 +203,29 @@ fn write_head(path: PathBuf, file: File, info: &RunInfo, topics: &[TopicSpec], p
         channel_ids.push(writer.add_channel(schema, &t.topic, "cdr", &meta).map_err(mc)?);
     }
     writer.flush().map_err(mc)?;
-    Ok(Part { path, writer, channel_ids, opened: Instant::now(), sequence: 0 })
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    Ok(Part { path, writer, channel_ids, opened: Instant::now(), sequence: 0, stats: FileStats::new(name, topics.len()) })
 }
 
-fn finish_part(mut part: Part) -> Result<u64, RecordError> {
-    part.writer.finish().map_err(|source| RecordError::Mcap { path: part.path.clone(), source })?;
-    std::fs::metadata(&part.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: part.path.clone(), source })
+/// Ends a part: its `rosbag2` record (what rosbag2's storage plugin writes
+/// on closing a file), then the summary. Returns its size and its stats.
+fn finish_part(mut part: Part, topics: &[TopicSpec]) -> Result<(u64, FileStats), RecordError> {
+    let mc = |source| RecordError::Mcap { path: part.path.clone(), source };
+    let record = BTreeMap::from([(rosbag2::RECORD_KEY.to_string(), rosbag2::serialized_metadata(topics, &part.stats))]);
+    part.writer.write_metadata(&mcap::records::Metadata { name: rosbag2::RECORD_NAME.into(), metadata: record }).map_err(mc)?;
+    part.writer.finish().map_err(mc)?;
+    let bytes = std::fs::metadata(&part.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: part.path.clone(), source })?;
+    Ok((bytes, part.stats))
+}
+
+/// Rewrites the bag directory's metadata.yaml over the parts finished so
+/// far (written beside, then renamed: a reader never sees half a file).
+fn write_bag_metadata(bag: &Path, topics: &[TopicSpec], finished: &[FileStats]) -> Result<(), RecordError> {
+    let path = bag.join(rosbag2::METADATA_FILE);
+    let partial = bag.join(format!(".{}.partial", rosbag2::METADATA_FILE));
+    std::fs::write(&partial, rosbag2::metadata_yaml(topics, finished))
+        .and_then(|()| std::fs::rename(&partial, &path))
+        .map_err(|source| RecordError::Io { path, source })
 }
 
 /// Hands the heap's free pages back to the system (glibc keeps them, and
@@ -265,7 +309,8 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("freeplay-record".into())
             .spawn(move || {
-                let mut progress = Progress { path: Some(part.path.clone()), sealed_len: 0, report: RecordReport { files: vec![part.path.clone()], ..Default::default() } };
+                let bag = settings.bag_directory.then(|| part.path.parent().map(Path::to_path_buf)).flatten();
+                let mut progress = Progress { path: Some(part.path.clone()), sealed_len: 0, report: RecordReport { files: vec![part.path.clone()], bag, ..Default::default() } };
                 let result = writer_loop(rx, part, settings, info, topics, &mut progress);
                 let error = result.err();
                 if let Some(e) = &error {
@@ -444,6 +489,8 @@ fn writer_loop(
     *sealed_len = std::fs::metadata(&first.path).map(|m| m.len()).map_err(|source| RecordError::Io { path: first.path.clone(), source })?;
     let mut part = first;
     let mut part_index = 0u32;
+    // The parts finished, for a bag directory's metadata.yaml.
+    let mut finished: Vec<FileStats> = Vec::new();
     let mut buffer = Vec::with_capacity(1024);
     let flush_every = Duration::from_secs_f64(settings.flush_interval_s);
     let max_bytes = (settings.max_file_mib * 1024.0 * 1024.0) as u64;
@@ -478,6 +525,7 @@ fn writer_loop(
             };
             part.sequence = part.sequence.wrapping_add(1);
             part.writer.write_to_known_channel(&header, &buffer).map_err(|e| mc(&part.path, e))?;
+            part.stats.count(topics.index(entry.payload.role()), entry.log_time_ns);
             report.messages += 1;
             written_since_flush = true;
         }
@@ -494,9 +542,14 @@ fn writer_loop(
                 // higher at every rotation (`bench --soak`).
                 part_index += 1;
                 let previous = part.path.clone();
-                report.bytes += finish_part(part)?;
+                let (bytes, stats) = finish_part(part, topics.specs())?;
+                report.bytes += bytes;
                 // Complete: nothing to seal if the next part cannot be opened.
                 *sealed_path = None;
+                finished.push(stats);
+                if let Some(bag) = &report.bag {
+                    write_bag_metadata(bag, topics.specs(), &finished)?;
+                }
                 release_freed_memory();
                 part = open_part(&settings.dir, &info, topics.specs(), part_index, &settings, Some(&previous))?;
                 report.files.push(part.path.clone());
@@ -505,7 +558,12 @@ fn writer_loop(
             }
         }
     }
-    report.bytes += finish_part(part)?;
+    let (bytes, stats) = finish_part(part, topics.specs())?;
+    report.bytes += bytes;
+    finished.push(stats);
+    if let Some(bag) = &report.bag {
+        write_bag_metadata(bag, topics.specs(), &finished)?;
+    }
     Ok(())
 }
 
