@@ -35,6 +35,21 @@ fn python() -> PathBuf {
 mod common;
 use common::{wait_bounded, Guard};
 
+/// A recording decoded by the independent Python reader
+/// (tests/interop/mcap_reader.py: PyPI `mcap` + `mcap-ros2-support`).
+fn python_decode(py: &std::path::Path, file: &std::path::Path, report: &std::path::Path) -> serde_json::Value {
+    let status = Command::new(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py"))
+        .arg("decode")
+        .arg(file)
+        .arg("--out")
+        .arg(report)
+        .status()
+        .unwrap();
+    assert!(status.success(), "the Python reader reads {}", file.display());
+    serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap()
+}
+
 fn interrupt(child: &Child) {
     // SAFETY: sending a signal to our own child process.
     unsafe {
@@ -173,14 +188,7 @@ fn node_interoperates_with_cyclone_dds() {
     // Cyclone received from the node, field by field.
     let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(files.len(), 1, "one recording: {files:?}");
-    let mcap_report = dir.join("mcap.json");
-    let status = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py"))
-        .args(["decode", files[0].to_str().unwrap(), "--out", mcap_report.to_str().unwrap()])
-        .status()
-        .unwrap();
-    assert!(status.success(), "the Python reader reads the recording");
-    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&mcap_report).unwrap()).unwrap();
+    let rec = python_decode(&py, &files[0], &dir.join("mcap.json"));
     assert_eq!(rec["profile"], "ros2");
     let summary = &rec["summary"];
     assert!(!summary.is_null(), "SIGINT leaves a summary");
@@ -458,14 +466,7 @@ fn simulated_time_runs_faster_than_real_time_and_the_driver_follows_the_clock() 
     // run took well under its simulated duration), and it replays bit for bit.
     let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(files.len(), 1, "{files:?}");
-    let mcap_report = dir.join("mcap.json");
-    let status = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py"))
-        .args(["decode", files[0].to_str().unwrap(), "--out", mcap_report.to_str().unwrap()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&mcap_report).unwrap()).unwrap();
+    let rec = python_decode(&py, &files[0], &dir.join("mcap.json"));
     let recorded = rec["states"].as_array().unwrap();
     let span = |key: &str| {
         let v: Vec<i64> = recorded.iter().map(|s| s[key].as_i64().unwrap()).collect();

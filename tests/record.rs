@@ -392,19 +392,25 @@ fn replay_publish_plays_the_recorded_states_over_dds() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `freeplay run --config CONFIG --duration SECONDS` on loopback in a
+/// domain of its own (`salt`), which must succeed.
+fn run_to_end(config: &Path, seconds: &str, salt: u32) {
+    let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--duration", seconds, "--config", config.to_str().unwrap()])
+        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + salt) % 150).to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
 #[test]
 fn rotated_parts_replay_together_and_not_alone() {
     let dir = temp_dir("rotate");
     let config = dir.join("rotate.toml");
     // No iceoryx2 samples: the SIGKILL test runs a node with the same surface name in parallel.
     std::fs::write(&config, format!("[node]\nlocal_samples = false\n[record]\ndir = {:?}\nmax_file_s = 1.2\n", dir.join("rec").to_str().unwrap())).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
-        .args(["run", "--duration", "4", "--config", config.to_str().unwrap()])
-        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 53) % 150).to_string())
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    run_to_end(&config, "4", 53);
     let mut parts: Vec<String> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path().to_string_lossy().into_owned()).collect();
     parts.sort();
     assert!(parts.len() >= 3, "rotation every 1.2 s of a 4 s run: {parts:?}");
@@ -438,13 +444,7 @@ fn a_bag_directory_is_read_by_an_independent_rosbag2_reader_and_replays() {
     let dir = temp_dir("bag");
     let config = dir.join("bag.toml");
     std::fs::write(&config, format!("[node]\nlocal_samples = false\nreal_time_factor = 2.0\n[record]\ndir = {:?}\nmax_file_s = 0.4\nbag_directory = true\n", dir.join("rec").to_str().unwrap())).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_freeplay"))
-        .args(["run", "--duration", "5", "--config", config.to_str().unwrap()])
-        .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 59) % 150).to_string())
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    run_to_end(&config, "5", 59);
     let bags: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(bags.len(), 1, "one bag directory: {bags:?}");
     let bag = &bags[0];
