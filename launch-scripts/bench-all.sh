@@ -39,6 +39,9 @@ start=$(date +%s.%N); $bin sweep --stiffness cubic:0.01,50 --speeds $speeds --du
 echo "bench-all: detector against the offline classifier" >&2
 # shellcheck disable=SC2086
 $bin detector-eval --json $eval_args > "$tmp/eval.json"
+held_args=""; if [ -n "$quick" ]; then held_args="--duration 3000"; fi
+# shellcheck disable=SC2086
+$bin detector-eval --set held-out --json $held_args > "$tmp/eval_held.json"
 echo "bench-all: flutter clearance from measured data (the live node through 4 test points, then analyze, clean and with sensor noise)" >&2
 mkdir -p "$tmp/points"
 bash launch-scripts/flight-test.sh --test-points --record-dir "$tmp/points" > "$tmp/points.log" 2>&1 || { cat "$tmp/points.log"; exit 1; }
@@ -114,6 +117,7 @@ ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-95} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $bin 
   echo "| LCO flag latency after the oscillation settles | $(j "$tmp/eval.json" "f\"median {d['latency_cycles_median']:.1f}, worst {d['latency_cycles_max']:.1f} cycles\"") | ≤ 5 cycles |"
   echo "| the LCO state itself (its period named) after settling | $(j "$tmp/eval.json" "f\"median {d['lco_state_latency_cycles_median']:.1f}, worst {d['lco_state_latency_cycles_max']:.1f} cycles\"") | |"
   echo "| flags on stable cases during the transient only; state changes in all | $(j "$tmp/eval.json" "f\"{d['transient_flags']}; {sum(c['state_changes'] for c in d['cases'])}\"") | |"
+  echo "| held-out cases (\`detector-eval --set held-out\`: dead bands of 0.5° and 2°, another best-fit cubic, releases from −1.5° and +4°, other raps, 3e-4 rad sensor noise), $(j "$tmp/eval_held.json" "len(d['cases'])") cases | $(j "$tmp/eval_held.json" "f\"{100 * d['agreement']:.1f} % agreement, {d['false_alarms']} false alarms on {d['stable_cases']} stable cases ({d['rap_false_alarms']} on {d['rap_cases']} rap cases); LCO flagged median {d['latency_cycles_median']:.1f}, worst {d['latency_cycles_max']:.1f} cycles after settling\"") | ≥ 95 %, 0 false alarms, ≤ 5 cycles |"
   echo
   echo "## Fuzzed decoders (\`tests/fuzz.rs\`)"
   echo

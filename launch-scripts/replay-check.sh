@@ -13,9 +13,9 @@ bin=${FREEPLAY_BIN:-target/release/freeplay}
 shopt -s nullglob
 files=("$dir"/*.mcap)
 if [ ${#files[@]} -eq 0 ]; then echo "replay-check: no .mcap files in $dir"; exit 2; fi
-# Group the files by run (the start time in their metadata), parts in order.
+# Group the files by run (its run_id: the host's start time), parts in order.
 groups=$(for f in "${files[@]}"; do
-  "$bin" replay --summary --json "$f" | python3 -c "import json,sys; d=json.load(sys.stdin); print(d['start_unix_ns'], d['metadata']['part'], sys.argv[1])" "$f" || echo "unreadable 0 $f"
+  "$bin" replay --summary --json "$f" | python3 -c "import json,sys; d=json.load(sys.stdin); print(d['run_id'], d['metadata']['part'], sys.argv[1])" "$f" || echo "unreadable 0 $f"
 done | sort -k1,1 -k2,2n | awk '{ if ($1 != run) { if (line) print line; line = $3; run = $1 } else line = line " " $3 } END { print line }')
 status=0; n=0; bad=0
 while read -r run; do

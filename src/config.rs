@@ -368,6 +368,15 @@ mod tests {
         let mut config = Config::default();
         config.node.discovery_range = "everywhere".into();
         assert!(config.validate().unwrap_err().to_string().contains("everywhere"));
+        // Detector thresholds: each refused with its name.
+        let surface = "[[fleet.surfaces]]\nname = \"s\"\n[fleet.surfaces.detector]\n";
+        for (key, value) in [("hysteresis_rad", "-1e-4"), ("noise_floor_rad", "nan"), ("max_period", "40"), ("confirm_cycles", "0"), ("noise_floor_sigmas", "-2")] {
+            let config = Config::from_toml(&format!("{surface}{key} = {value}\n")).unwrap();
+            let e = config.validate().unwrap_err();
+            let chain = format!("{e}: {}", std::error::Error::source(&e).map(|s| s.to_string()).unwrap_or_default());
+            assert!(chain.contains(key), "{key} = {value}: {chain}");
+        }
+        assert!(Config::from_toml(&format!("{surface}noise_hysteresis_sigmas = 0\n")).unwrap().validate().is_ok(), "0: fixed thresholds");
     }
 
     #[test]

@@ -74,7 +74,8 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
     let ctx = dds::context(settings)?;
     let mut node = dds::node(&ctx, "freeplay_replay", false)?;
     let mut publishers: HashMap<String, AnyPublisher> = HashMap::new();
-    for spec in TopicTable::new(&names, &recording.config.node.airspeed_topic).specs() {
+    let table = TopicTable::new(&names, &recording.config.node.airspeed_topic);
+    for spec in table.specs() {
         if spec.role.is_input() && !with_inputs {
             continue;
         }
@@ -93,6 +94,12 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
     std::thread::sleep(Duration::from_millis(500));
     let mut report = PlaybackReport::default();
     let start = Instant::now();
+    // The spacing kept is the run's: log_time for a run on the host's time;
+    // for a simulated run (recorded at any pace), the node's own stamps
+    // (publish_time of its outputs). Inputs, stamped by their senders'
+    // clocks, go out when they were logged among those outputs.
+    let simulated = recording.simulated_time();
+    let mut pace_ns: u64 = 0;
     let mut first_log: Option<u64> = None;
     let mut failure = None;
     recording.for_each_message(|m| {
@@ -103,8 +110,15 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
             report.skipped_inputs += 1;
             return true;
         };
-        let t0 = *first_log.get_or_insert(m.log_time_ns);
-        let due = start + Duration::from_secs_f64(m.log_time_ns.saturating_sub(t0) as f64 * 1e-9 / rate);
+        let node_output = !matches!(table.role_of(&m.topic), Some(Role::AirData | Role::Command(_)));
+        let key = match (simulated, node_output) {
+            (false, _) => m.log_time_ns,
+            (true, true) => m.publish_time_ns.max(pace_ns),
+            (true, false) => pace_ns,
+        };
+        pace_ns = pace_ns.max(key);
+        let t0 = *first_log.get_or_insert(key);
+        let due = start + Duration::from_secs_f64(key.saturating_sub(t0) as f64 * 1e-9 / rate);
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
         }

@@ -344,6 +344,7 @@ impl Fleet {
             if spec.surfaces[..i].iter().any(|o| o.name == s.name) {
                 return Err(Error::InvalidParameter { name: "surface name", value: i as f64, reason: "surface names must be unique" });
             }
+            s.detector.validate()?;
         }
         let basis = Arc::new(ModalBasis::new(&PetersInflow::new(spec.section.inflow_states)?)?);
         let mut tables: Vec<(f64, Arc<FlutterTable>)> = Vec::new();

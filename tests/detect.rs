@@ -4,7 +4,7 @@
 use std::f64::consts::PI;
 
 use freeplay::analysis::classify::ResponseClass;
-use freeplay::analysis::evaluate::{evaluate, labelled_set};
+use freeplay::analysis::evaluate::{evaluate, held_out_set, labelled_set};
 use freeplay::analysis::history::{simulate_dyn, SimulationSpec};
 use freeplay::analysis::sweep::{nonlinear_flutter_speed, sweep, SweepInit};
 use freeplay::detect::{Detector, DetectorConfig, FlutterState};
@@ -283,14 +283,92 @@ fn fast_detector_evaluation_meets_the_targets() {
     assert_eq!(raps.len(), report.rap_cases);
     assert!(raps.len() >= 40, "{} rap cases", raps.len());
     assert!(raps.iter().all(|r| r.class == freeplay::analysis::classify::ResponseClass::Rest), "every rap case dies out");
-    // The flag within 5.5 cycles of the LCO settling, the period-4 orbit
-    // included. The target is 5; the decay hold that removed the false
-    // alarms costs a few cases a quarter of a cycle (5.09-5.26 in the full
-    // detector-eval run).
+    // The flag within 5 cycles of the LCO settling, the period-4 orbit
+    // (flagged IRREGULAR first, named later) and the V = 1.3 orbit that
+    // settles with a beat included.
     let period_four = report.cases.iter().find(|r| r.case.speed == 2.9 && r.period == 4).expect("V = 2.9 is period 4");
-    assert!(period_four.latency_cycles.is_some_and(|c| c <= 5.5), "{period_four:#?}");
+    assert!(period_four.latency_cycles.is_some_and(|c| c <= 5.0), "{period_four:#?}");
+    let beating = report.cases.iter().find(|r| r.case.speed == 1.3 && r.case.law.to_string().starts_with("cubic")).expect("V = 1.3");
+    assert!(beating.latency_cycles.is_some_and(|c| c <= 5.0), "{beating:#?}");
     let worst = report.latency_cycles_max.expect("LCO cases");
-    assert!(worst <= 5.5, "LCO flagged {worst:.2} cycles after settling");
+    assert!(worst <= 5.0, "LCO flagged {worst:.2} cycles after settling");
+}
+
+/// The same targets on cases the defaults were not tuned on: dead bands of
+/// 0.5° and 2°, another best-fit cubic, release pitches of −1.5° and +4°,
+/// other raps, and three times the sensor noise the thresholds were sized
+/// for (the detector raises them from the noise it measures).
+#[test]
+fn held_out_detector_evaluation_meets_the_targets() {
+    let cases = held_out_set().unwrap();
+    assert!(cases.iter().any(|c| c.sensor_noise_rad >= 3e-4) && cases.iter().any(|c| !c.commands.is_empty()));
+    let report = evaluate(&cases, 2e4, &|| {}).unwrap();
+    let alarms: Vec<_> = report.cases.iter().filter(|r| r.false_alarm).map(|r| (&r.case.law, r.case.speed, r.case.sensor_noise_rad, r.case.theta0_deg, &r.case.commands)).collect();
+    assert_eq!(report.false_alarms, 0, "{alarms:?}");
+    assert!(report.stable_cases >= 30 && report.rap_cases >= 20, "{} stable, {} rap cases", report.stable_cases, report.rap_cases);
+    assert!(report.agreement >= 0.95, "agreement {:.3}: {:#?}", report.agreement, report.cases.iter().filter(|r| !r.agrees).collect::<Vec<_>>());
+    let worst = report.latency_cycles_max.expect("LCO cases");
+    assert!(worst <= 5.0, "LCO flagged {worst:.2} cycles after settling");
+}
+
+/// The noise the detector measures is the sensor's, not the oscillation's:
+/// white noise of σ under LCOs of 0.01 to 0.2 rad at 1 kHz and 200 Hz,
+/// within 10 %; and no noise reads none.
+#[test]
+fn the_detector_measures_the_sensor_noise_under_an_oscillation() {
+    for (sigma, amplitude, rate_hz, seed) in [(1e-4f64, 0.05, 1000.0, 1), (3e-4, 0.2, 1000.0, 2), (1e-3, 0.01, 200.0, 3), (2e-4, 0.1, 200.0, 4), (0.0, 0.1, 1000.0, 5)] {
+        let mut detector = Detector::new(DetectorConfig::default());
+        let mut n = noise(sigma.max(1e-300), seed);
+        for k in 0..20_000 {
+            let t = k as f64 / rate_hz;
+            detector.update(t, amplitude * (2.0 * PI * 1.7 * t).sin() + if sigma > 0.0 { n() } else { 0.0 });
+        }
+        let measured = detector.noise_rad();
+        if sigma > 0.0 {
+            assert!((measured / sigma - 1.0).abs() < 0.1, "σ {sigma} under {amplitude} rad at {rate_hz} Hz: measured {measured:e}");
+        } else {
+            assert!(measured < 1e-6, "a clean sine reads {measured:e}");
+        }
+        let (h, floor) = detector.thresholds_rad();
+        assert!(h >= 5.0 * measured * 0.999 && floor >= 10.0 * measured * 0.999 && h >= 5e-4 && floor >= 1e-3);
+    }
+}
+
+/// At rest, or ringing down after raps, with sensor noise up to ten times
+/// what the defaults were sized for: no flag. And an LCO under that noise
+/// is still flagged.
+#[test]
+fn noise_well_above_the_defaults_raises_no_flag_and_hides_no_lco() {
+    for (sigma, seed) in [(3e-4, 11), (6e-4, 12), (1e-3, 13)] {
+        let mut n = noise(sigma, seed);
+        let mut d = Detector::new(DetectorConfig::default());
+        for k in 0..30_000 {
+            let s = d.update(k as f64 * DT, 0.012 + n());
+            assert!(!s.flag, "σ {sigma}: flag at rest at {} s ({:?})", k as f64 * DT, s.state);
+        }
+        let raps = [(0.5, 0.03), (1.4, -0.05), (2.3, 0.04)];
+        let mut d = Detector::new(DetectorConfig::default());
+        let mut next = 0;
+        for k in 0..8000 {
+            let t = k as f64 * DT;
+            if next < raps.len() && t >= raps[next].0 {
+                d.excite();
+                next += 1;
+            }
+            let s = d.update(t, rap_train(t, &raps, 0.05) + n());
+            assert!(!s.flag, "σ {sigma}: flag after raps at {t:.3} s ({:?})", s.state);
+        }
+        let mut d = Detector::new(DetectorConfig::default());
+        let mut first = None;
+        for k in 0..10_000 {
+            let t = k as f64 * DT;
+            if d.update(t, 0.04 * (2.0 * PI * 3.0 * t).sin() + n()).flag && first.is_none() {
+                first = Some(t);
+            }
+        }
+        assert_eq!((d.status().state, d.status().period), (FlutterState::Lco, 1), "σ {sigma}");
+        assert!(first.is_some_and(|t| t * 3.0 <= 8.0), "σ {sigma}: flagged at {first:?}");
+    }
 }
 
 /// The damping trend extrapolates the measured decays to zero damping, and

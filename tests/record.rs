@@ -244,6 +244,10 @@ fn summary_lists_channels_surfaces_and_configuration() {
         assert!(topics.contains(&t), "{t} in {topics:?}");
     }
     assert!(s["duration_s"].as_f64().unwrap() > 13.0);
+    // Recorded 10 times faster than real time (make-recordings.sh): the
+    // duration is the run's simulated time, the host's is the log's span.
+    assert_eq!(s["time"], "simulated");
+    assert!(s["log_duration_s"].as_f64().unwrap() < 0.5 * s["duration_s"].as_f64().unwrap(), "{s}");
     assert!(s["metadata"]["config"].as_str().unwrap().contains("name = \"right\""));
     let human = freeplay(&["replay", "--summary", file.to_str().unwrap()]);
     assert!(human.status.success());

@@ -83,6 +83,53 @@ pub fn labelled_set(cubic_speeds: &[f64]) -> Result<Vec<Case>> {
     Ok(cases)
 }
 
+/// A held-out set: cases the detector was not tuned on, to show that its
+/// figures are not the labelled set's alone. Other cubic airspeeds, dead
+/// bands of 0.5° and 2°, a best-fit cubic not in Table 4.3's list, release
+/// pitches of −1.5° and +4°, three times the sensor noise the defaults are
+/// sized for (3e-4 rad), and other raps (a doublet, a 3° tap, a long 2°
+/// pulse, a −0.5° step) at stable airspeeds of each law.
+pub fn held_out_set() -> Result<Vec<Case>> {
+    let cubic: StiffnessLaw = "cubic:0.01,50".parse()?;
+    let params = SectionParams::default();
+    let mut laws_speeds: Vec<(StiffnessLaw, f64)> = [0.75, 1.25, 1.45, 2.05, 2.45, 3.35, 3.95].iter().map(|&v| (cubic, v)).collect();
+    for delta in [0.5, 2.0] {
+        for v in [1.1, 1.4, 2.0, 2.5] {
+            laws_speeds.push((StiffnessLaw::FreePlay { delta_deg: delta }, v));
+        }
+    }
+    let (c1, _) = best_fit_cubic(0.15, 3.0)?;
+    let onset = crate::analysis::flutter_analysis(&params, c1, &Default::default())?
+        .flutter_speed
+        .ok_or_else(|| Error::Numerical { what: "no onset for bestfit:0.15".into() })?;
+    for dv in [-0.15, 0.15, 0.4] {
+        laws_speeds.push((StiffnessLaw::BestFit { delta_deg: 0.15, range_deg: 3.0 }, onset + dv));
+    }
+    let parse = |list: &[&str]| list.iter().map(|e| e.parse().expect("valid")).collect::<Vec<Excitation>>();
+    let raps = [
+        parse(&["pulse:0.5:0.05:1.5", "pulse:0.55:0.05:-1.5"]),
+        parse(&["pulse:2:0.02:3"]),
+        parse(&["pulse:1:0.3:2", "step:4:-0.5"]),
+    ];
+    let rap_laws = [
+        (cubic, 0.95),
+        (StiffnessLaw::Linear, 2.3),
+        (StiffnessLaw::FreePlay { delta_deg: 0.5 }, 1.05),
+        (StiffnessLaw::FreePlay { delta_deg: 2.0 }, 0.9),
+        (StiffnessLaw::BestFit { delta_deg: 0.15, range_deg: 3.0 }, onset - 0.3),
+    ];
+    let mut cases = Vec::new();
+    for noise in [0.0, 3e-4] {
+        for theta0_deg in [-1.5, 4.0] {
+            cases.extend(laws_speeds.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg, commands: Vec::new() }));
+        }
+        for commands in &raps {
+            cases.extend(rap_laws.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg: 0.0, commands: commands.clone() }));
+        }
+    }
+    Ok(cases)
+}
+
 fn params_linear_flutter() -> f64 {
     2.78297
 }

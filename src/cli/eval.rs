@@ -5,7 +5,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 
 use super::{print_json, UsageError};
-use freeplay::analysis::evaluate::{evaluate, labelled_set};
+use freeplay::analysis::evaluate::{evaluate, held_out_set, labelled_set};
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -15,12 +15,23 @@ pub struct EvalArgs {
     /// Cubic-section speeds as START:END:STEP.
     #[arg(long, default_value = "0.5:4.2:0.05")]
     pub speeds: String,
+    /// Which cases: `labelled` (what the defaults were tuned on) or
+    /// `held-out` (other free plays, release pitches, raps, and three times
+    /// the sensor noise; `--speeds` does not apply).
+    #[arg(long, value_enum, default_value_t = CaseSet::Labelled)]
+    pub set: CaseSet,
     /// Print one JSON object instead of the report.
     #[arg(long)]
     pub json: bool,
     /// List every case, not only the disagreements.
     #[arg(long)]
     pub all: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CaseSet {
+    Labelled,
+    HeldOut,
 }
 
 /// Parses START:END:STEP into the grid (END included within half a step).
@@ -40,7 +51,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if !(args.duration > 100.0) {
         return Err(UsageError("--duration must exceed 100".into()).into());
     }
-    let cases = labelled_set(&speeds)?;
+    let cases = match args.set {
+        CaseSet::Labelled => labelled_set(&speeds)?,
+        CaseSet::HeldOut => held_out_set()?,
+    };
     let bar = if !args.json && std::io::stderr().is_terminal() {
         let bar = ProgressBar::new(cases.len() as u64);
         bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} cases, {eta} left").expect("valid template"));
@@ -53,7 +67,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if args.json {
         return print_json(&serde_json::to_value(&report)?);
     }
-    println!("Online detector vs offline classifier: {} cases (τ = {} each; half with 1e-4 rad sensor noise)", report.cases.len(), report.duration_tau);
+    let noise = if args.set == CaseSet::Labelled { "1e-4" } else { "3e-4" };
+    println!("Online detector vs offline classifier: {} {} cases (τ = {} each; half with {noise} rad sensor noise)",
+        report.cases.len(), if args.set == CaseSet::Labelled { "labelled" } else { "held-out" }, report.duration_tau);
     println!("  agreement {:.1} %   false alarms (any rise of the flag on a case that comes to rest) {} of {} stable cases",
         100.0 * report.agreement, report.false_alarms, report.stable_cases);
     println!("    of which on rap and step cases {} of {}; by the former figure (raised after the first half) {}",

@@ -25,7 +25,8 @@ pub struct ReplayArgs {
     /// List channels, counts, duration, surfaces and the configuration.
     #[arg(long, group = "mode")]
     pub summary: bool,
-    /// Re-publish the recorded outputs over DDS with their original spacing.
+    /// Re-publish the recorded outputs over DDS with their original spacing
+    /// (in the run's time: a simulated run's stamps, not the host's pace).
     #[arg(long, group = "mode")]
     pub publish: bool,
     /// Playback speed for --publish (2 = twice real time).
@@ -103,7 +104,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
                 continue;
             }
             println!("{name}");
-            println!("  {} ({}), {} messages over {:.3} s, {} steps at {} Hz", s.software_version, if s.truncated.is_some() { "TRUNCATED" } else { "complete" }, s.messages, s.duration_s, s.steps, s.step_rate_hz);
+            let time = if s.time == "simulated" { format!(" of simulated time (recorded in {:.3} s)", s.log_duration_s) } else { String::new() };
+            println!("  {} ({}), {} messages over {:.3} s{time}, {} steps at {} Hz", s.software_version, if s.truncated.is_some() { "TRUNCATED" } else { "complete" }, s.messages, s.duration_s, s.steps, s.step_rate_hz);
             if let Some(t) = &s.truncated {
                 println!("  {t}");
             }

@@ -10,7 +10,10 @@
 //!    cycle-lengths (a moved mean), or, before the first cycle, one the
 //!    motion has turned back from at a top and at a bottom without crossing
 //!    (the release pitch), is replaced by the middle of the range seen. Sensor noise smaller than that makes no
-//!    cycle. A static offset (rest at a non-zero pitch) is only a centre, and
+//!    cycle. The detector measures the noise in the signal itself
+//!    ([`NoiseEstimate`]) and raises the hysteresis and the noise floor to
+//!    `noise_hysteresis_sigmas` and `noise_floor_sigmas` times its σ when
+//!    that is more than configured: a noisier sensor needs no retuning. A static offset (rest at a non-zero pitch) is only a centre, and
 //!    secondary wiggles within a cycle only move its max and min.
 //! 2. **Estimates.** Each closed cycle gives its max, min and period, kept in
 //!    a fixed ring. Amplitude is (max − min)/2 of the last cycle, and
@@ -29,8 +32,11 @@
 //!    by a decay, nor by a pause in the crossings while the motion spans the
 //!    noise band; a quiet timeout otherwise forgets the cycles. With
 //!    maxima and minima that repeat every n cycles (n ≤ `max_period`) over
-//!    two repetitions, and an amplitude that has drifted by less than 0.25 %
-//!    a cycle between cycles of the same phase at least
+//!    two repetitions (within `periodicity_tolerance` of the amplitude; twice
+//!    that for n = 1, since extrema within ±1 % of an orbit differ by up to
+//!    2 % and no period-n orbit is tested there), and an amplitude that has
+//!    drifted by less than 0.25 % a cycle (0.5 % while still growing into
+//!    the orbit) between cycles of the same phase at least
 //!    `steady_lever_cycles` apart, it is LCO(n).
 //!    Decaying monotonically over 3 cycles is STABLE; growing monotonically
 //!    over `divergent_cycles` cycles, or any |θ| past `amplitude_limit_rad`,
@@ -166,9 +172,18 @@ pub struct DetectorConfig {
     /// flat within this much per cycle at `decay_sigmas` standard errors.
     pub steady_bound_per_cycle: f64,
     /// Cycles an IRREGULAR candidate must hold out of STABLE while its
-    /// envelope is lower than 4 to 8 cycles before (otherwise
+    /// envelope is lower than 3 to 8 cycles before (otherwise
     /// `confirm_cycles`).
     pub irregular_confirm_cycles: u32,
+    /// The hysteresis is at least this many times the sensor noise the
+    /// detector measures in the signal (its σ, from the third differences
+    /// of the samples: see [`NoiseEstimate`]); 0 keeps `hysteresis_rad`
+    /// fixed. The defaults were sized for 1e-4 rad (`hysteresis_rad` 5σ,
+    /// `noise_floor_rad` 10σ); a noisier sensor raises both, so noise makes
+    /// no cycles and no flag.
+    pub noise_hysteresis_sigmas: f64,
+    /// The same for the noise floor.
+    pub noise_floor_sigmas: f64,
 }
 
 impl Default for DetectorConfig {
@@ -194,6 +209,115 @@ impl Default for DetectorConfig {
             jitter_sigmas: 3.0,
             steady_bound_per_cycle: 0.03,
             irregular_confirm_cycles: 8,
+            noise_hysteresis_sigmas: 5.0,
+            noise_floor_sigmas: 10.0,
+        }
+    }
+}
+
+impl DetectorConfig {
+    /// What a configuration file or a parameter set may not hold: each
+    /// threshold finite and of its sign, counts at least 1 where a count
+    /// of 0 would disable a test, `max_period` within the ring.
+    pub fn validate(&self) -> Result<(), crate::error::Error> {
+        let invalid = |name: &'static str, value: f64, reason: &'static str| Err(crate::error::Error::InvalidParameter { name, value, reason });
+        let positive = [
+            ("detector.hysteresis_rad", self.hysteresis_rad),
+            ("detector.noise_floor_rad", self.noise_floor_rad),
+            ("detector.amplitude_limit_rad", self.amplitude_limit_rad),
+            ("detector.periodicity_tolerance", self.periodicity_tolerance),
+            ("detector.growth_tolerance_per_cycle", self.growth_tolerance_per_cycle),
+            ("detector.decay_min_per_cycle", self.decay_min_per_cycle),
+            ("detector.steady_bound_per_cycle", self.steady_bound_per_cycle),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return invalid(name, value, "must be finite and > 0");
+            }
+        }
+        let non_negative = [
+            ("detector.quiet_periods", self.quiet_periods),
+            ("detector.quiet_time", self.quiet_time),
+            ("detector.decay_sigmas", self.decay_sigmas),
+            ("detector.jitter_sigmas", self.jitter_sigmas),
+            ("detector.noise_hysteresis_sigmas", self.noise_hysteresis_sigmas),
+            ("detector.noise_floor_sigmas", self.noise_floor_sigmas),
+        ];
+        for (name, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return invalid(name, value, "must be finite and >= 0");
+            }
+        }
+        if self.noise_floor_rad >= self.amplitude_limit_rad {
+            return invalid("detector.noise_floor_rad", self.noise_floor_rad, "must be below amplitude_limit_rad");
+        }
+        if self.periodicity_tolerance >= 0.5 {
+            return invalid("detector.periodicity_tolerance", self.periodicity_tolerance, "must be below 0.5 (a share of the amplitude)");
+        }
+        if !(1..=(RING as u32 / 3)).contains(&self.max_period) {
+            return invalid("detector.max_period", self.max_period as f64, "must be from 1 to 10 (three repetitions fit the ring)");
+        }
+        let counts = [
+            ("detector.confirm_cycles", self.confirm_cycles),
+            ("detector.lco_confirm_cycles", self.lco_confirm_cycles),
+            ("detector.divergent_cycles", self.divergent_cycles),
+            ("detector.irregular_cycles", self.irregular_cycles),
+            ("detector.steady_lever_cycles", self.steady_lever_cycles),
+            ("detector.decay_window_cycles", self.decay_window_cycles),
+            ("detector.irregular_confirm_cycles", self.irregular_confirm_cycles),
+        ];
+        for (name, value) in counts {
+            if !(1..=RING as u32).contains(&value) {
+                return invalid(name, value as f64, "must be from 1 to 32 cycles");
+            }
+        }
+        if self.quiet_samples == 0 {
+            return invalid("detector.quiet_samples", 0.0, "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// The sensor noise in a signal, measured as it arrives: the mean absolute
+/// third difference of the samples, averaged over about 1000 samples.
+///
+/// Why third differences: they remove the oscillation itself (a sinusoid of
+/// amplitude A sampled every Δt leaves A(ωΔt)³, 5e-6 A for 1.2 Hz at
+/// 200 Hz), while white noise of σ leaves σ√20. The mean absolute value of a
+/// normal variable is its σ√(2/π). Coloured (low-passed) noise reads low,
+/// which errs toward the configured thresholds. A step or a spike in the
+/// signal lifts the estimate for about a thousand samples, then it recovers.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoiseEstimate {
+    last: [f64; 3],
+    seen: u32,
+    mean_abs: f64,
+}
+
+impl NoiseEstimate {
+    /// Samples averaged over, once warm.
+    const SPAN: f64 = 1024.0;
+    /// E|Δ³n| = σ √20 √(2/π).
+    const SCALE: f64 = 3.568_248_232_305_542;
+
+    /// Feeds one (finite) sample.
+    #[inline]
+    pub fn update(&mut self, x: f64) {
+        if self.seen >= 3 {
+            let d3 = (x - 3.0 * self.last[0] + 3.0 * self.last[1] - self.last[2]).abs();
+            let n = (self.seen - 2) as f64;
+            self.mean_abs += (d3 - self.mean_abs) / n.min(Self::SPAN);
+        }
+        self.last = [x, self.last[0], self.last[1]];
+        self.seen = self.seen.saturating_add(1);
+    }
+
+    /// σ of the noise; 0 until 64 differences are in.
+    pub fn sigma(&self) -> f64 {
+        if self.seen < 67 {
+            0.0
+        } else {
+            self.mean_abs / Self::SCALE
         }
     }
 }
@@ -290,6 +414,10 @@ pub struct Detector {
     // excitation: the estimates (amplitude, frequency, growth) read every
     // cycle in the ring, the verdict only those since.
     evidence_from: usize,
+    noise: NoiseEstimate,
+    // The thresholds in force: the configured ones, raised by the noise.
+    hysteresis_rad: f64,
+    noise_floor_rad: f64,
 }
 
 impl Detector {
@@ -320,7 +448,21 @@ impl Detector {
             samples_rejected: 0,
             excited: false,
             evidence_from: 0,
+            noise: NoiseEstimate::default(),
+            hysteresis_rad: config.hysteresis_rad,
+            noise_floor_rad: config.noise_floor_rad,
         }
+    }
+
+    /// The sensor noise σ measured in the signal so far (rad).
+    pub fn noise_rad(&self) -> f64 {
+        self.noise.sigma()
+    }
+
+    /// The hysteresis and noise floor in force (the configured ones, or
+    /// more on a noisy signal).
+    pub fn thresholds_rad(&self) -> (f64, f64) {
+        (self.hysteresis_rad, self.noise_floor_rad)
     }
 
     pub fn config(&self) -> &DetectorConfig {
@@ -377,6 +519,10 @@ impl Detector {
             self.take(FlutterState::Divergent, 0);
             return &self.status;
         }
+        self.noise.update(pitch_rad);
+        let sigma = self.noise.sigma();
+        self.hysteresis_rad = self.config.hysteresis_rad.max(self.config.noise_hysteresis_sigmas * sigma);
+        self.noise_floor_rad = self.config.noise_floor_rad.max(self.config.noise_floor_sigmas * sigma);
         if !self.started {
             self.started = true;
             self.center = pitch_rad;
@@ -390,7 +536,7 @@ impl Detector {
         self.cycle_max = self.cycle_max.max(pitch_rad);
         self.cycle_min = self.cycle_min.min(pitch_rad);
         self.samples_in_cycle = self.samples_in_cycle.saturating_add(1);
-        let h = self.config.hysteresis_rad;
+        let h = self.hysteresis_rad;
         // The motion has left the centre behind (it started from a pitch the
         // oscillation never returns to, or the mean moved): with no crossing
         // either way for two cycle-lengths, re-centre on the range seen.
@@ -467,7 +613,7 @@ impl Detector {
             // the verdict stands. Otherwise the oscillation has stopped: the
             // cycles so far describe a response that is over, so they are
             // forgotten (a second rap starts its own evidence).
-            let moving = self.cycle_max - self.cycle_min > 2.0 * self.config.noise_floor_rad;
+            let moving = self.cycle_max - self.cycle_min > 2.0 * self.noise_floor_rad;
             self.samples_in_cycle = 0;
             self.above = false;
             self.cycle_open = false;
@@ -548,7 +694,7 @@ impl Detector {
         let evidence_growth = if cycles == all { growth } else { self.growth_over(cycles.min(8)) };
         let growth_per_cycle = evidence_growth * mean_period;
         // Noise widens what counts as a steady amplitude.
-        let steady_tolerance = self.config.growth_tolerance_per_cycle.max(0.5 * self.config.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
+        let steady_tolerance = self.config.growth_tolerance_per_cycle.max(0.5 * self.hysteresis_rad / amplitude.max(f64::MIN_POSITIVE));
         let monotone = |len: usize, rising: bool| {
             cycles > len && (0..len).all(|k| (self.cycle(k).amplitude() > self.cycle(k + 1).amplitude()) == rising)
         };
@@ -556,7 +702,7 @@ impl Detector {
         let irregular = self.config.irregular_cycles.max(3) as usize;
         let flagged = self.status.state.flag();
         let window = self.config.decay_window_cycles as usize;
-        let (candidate, period) = if amplitude < self.config.noise_floor_rad {
+        let (candidate, period) = if amplitude < self.noise_floor_rad {
             (FlutterState::Stable, 0)
         } else if !flagged && self.decaying_measurably(cycles, window, true) {
             // The response to an excitation dying out is evidence of
@@ -591,7 +737,7 @@ impl Detector {
         // Above the noise-widened tolerance the LCO evidence is sharp enough
         // for `lco_confirm_cycles`; a small orbit near the floor must hold
         // for the full `confirm_cycles`.
-        let sharp = amplitude * self.config.periodicity_tolerance >= 0.5 * self.config.hysteresis_rad;
+        let sharp = amplitude * self.config.periodicity_tolerance >= 0.5 * self.hysteresis_rad;
         self.consider(candidate, period, sharp);
     }
 
@@ -649,7 +795,7 @@ impl Detector {
         let tolerance = self.config.periodicity_tolerance * c;
         // Two overlapping extrapolations must agree: noise makes them scatter.
         match (limit(0), limit(1)) {
-            (Some(now), Some(before)) => now > self.config.noise_floor_rad && c - now <= tolerance && (now - before).abs() <= tolerance,
+            (Some(now), Some(before)) => now > self.noise_floor_rad && c - now <= tolerance && (now - before).abs() <= tolerance,
             _ => false,
         }
     }
@@ -668,21 +814,25 @@ impl Detector {
         self.envelope_ratio(8).is_some_and(|r| r.ln() < -8.0 * self.config.decay_min_per_cycle)
     }
 
-    /// Lower than 4 to 8 cycles ago by more than the repetition tolerance
+    /// Lower than 3 to 8 cycles ago by more than the repetition tolerance
     /// (or too few cycles to tell).
     fn envelope_shrinking(&self) -> bool {
         let lag = self.evidence().saturating_sub(4).min(8);
-        lag < 4 || self.envelope_ratio(lag).map_or(true, |r| r < 1.0 - self.config.periodicity_tolerance)
+        lag < 3 || self.envelope_ratio(lag).map_or(true, |r| r < 1.0 - self.config.periodicity_tolerance)
     }
 
     /// The smallest n ≤ max_period such that the cycle maxima and minima
     /// repeat every n cycles over two repetitions.
     fn period_of_cycles(&self, amplitude: f64, cycles: usize) -> Option<u32> {
-        let tolerance = (self.config.periodicity_tolerance * amplitude).max(self.config.hysteresis_rad);
         'periods: for n in 1..=self.config.max_period as usize {
             if cycles < 3 * n {
                 return None;
             }
+            // Period 1: extrema within ±tolerance of the orbit differ by up
+            // to twice it; a period-n orbit's loops differ by more than that
+            // or they would be period 1 already.
+            let widen = if n == 1 { 2.0 } else { 1.0 };
+            let tolerance = (widen * self.config.periodicity_tolerance * amplitude).max(self.hysteresis_rad);
             for back in 0..2 * n {
                 let (a, b) = (self.cycle(back), self.cycle(back + n));
                 if (a.max - b.max).abs() > tolerance || (a.min - b.min).abs() > tolerance {
@@ -717,6 +867,10 @@ impl Detector {
         // jitter can hide a decay of a few per cent a cycle.
         let recent = cycles.min(4);
         let (slope, se, jitter) = if recent >= 3 { self.ln_amplitude_fit(recent) } else { (0.0, f64::INFINITY, f64::INFINITY) };
+        // An orbit grown into from below may still be closing the last of its
+        // gap over the arm: a growing response is no sign of stability, so
+        // growth is allowed twice the drift a decay is.
+        let drift = if amplitude > older { 2.0 * drift } else { drift };
         let tolerance = drift.max(self.config.jitter_sigmas * jitter);
         // (A period-n orbit's loops differ by design: its repetition over
         // same-phase cycles is the test.)

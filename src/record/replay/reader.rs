@@ -52,6 +52,22 @@ pub struct Recording {
     pub metadata: BTreeMap<String, String>,
 }
 
+/// What tells one run's parts from another's: the host's start time (a
+/// simulated run's `start_unix_ns` is 0, whichever run it is), or, in
+/// recordings made before simulated time, the start time.
+pub fn run_id(metadata: &BTreeMap<String, String>) -> String {
+    metadata.get("host_start_unix_ns").or_else(|| metadata.get("start_unix_ns")).cloned().unwrap_or_default()
+}
+
+impl Recording {
+    /// Whether the run's time is simulated time (`run --real-time-factor`,
+    /// `--sim-time`): its stamps and `publish_time`s then count from 0 at the
+    /// first step and `log_time` is the host's, at whatever pace it ran.
+    pub fn simulated_time(&self) -> bool {
+        self.metadata.get("time").map(String::as_str) == Some("simulated")
+    }
+}
+
 pub(crate) fn unreadable(path: &Path, reason: impl ToString) -> ReplayError {
     ReplayError::Unreadable { path: path.to_path_buf(), reason: reason.to_string() }
 }
@@ -113,6 +129,7 @@ impl Recording {
         parts.sort_by_key(|p| p.part);
         let first = parts.first().ok_or_else(|| ReplayError::Parts("no file given".into()))?;
         let start = first.metadata.get("start_unix_ns").cloned().unwrap_or_default();
+        let run = run_id(&first.metadata);
         for (i, p) in parts.iter().enumerate() {
             if from_start && p.part != i as u32 {
                 return Err(ReplayError::Parts(format!(
@@ -121,7 +138,7 @@ impl Recording {
                     p.part
                 )));
             }
-            if p.metadata.get("start_unix_ns") != Some(&start) {
+            if p.metadata.get("start_unix_ns") != Some(&start) || run_id(&p.metadata) != run {
                 return Err(ReplayError::Parts(format!("{}: belongs to another run than {}", p.path.display(), first.path.display())));
             }
         }

@@ -23,10 +23,19 @@ pub struct RecordingSummary {
     pub surfaces: Vec<String>,
     pub channels: Vec<ChannelSummary>,
     pub messages: u64,
+    /// The run's length in its own time: simulated time for a simulated
+    /// run (from the states' stamps), the host's otherwise.
     pub duration_s: f64,
+    /// `simulated` or `host`.
+    pub time: &'static str,
+    /// The host time the recording took (its `log_time` span).
+    pub log_duration_s: f64,
     pub steps: u64,
     pub step_rate_hz: f64,
     pub start_unix_ns: i64,
+    /// Shared by the parts of one run, and by no other run's
+    /// ([`crate::record::replay::reader::run_id`]).
+    pub run_id: String,
     pub software_version: String,
     pub truncated: Option<String>,
     pub metadata: BTreeMap<String, String>,
@@ -37,7 +46,7 @@ pub fn summarize(recording: &Recording) -> Result<RecordingSummary, ReplayError>
     let mut channels: BTreeMap<String, ChannelSummary> = BTreeMap::new();
     let mut messages = 0;
     let (mut first, mut last) = (u64::MAX, 0);
-    let mut last_state_stamp = 0u64;
+    let (mut first_state_stamp, mut last_state_stamp) = (u64::MAX, 0u64);
     let truncated = recording.for_each_message(|m| {
         let log_time = m.log_time_ns;
         messages += 1;
@@ -45,6 +54,7 @@ pub fn summarize(recording: &Recording) -> Result<RecordingSummary, ReplayError>
         last = last.max(log_time);
         if m.topic.ends_with("/state") {
             last_state_stamp = last_state_stamp.max(m.publish_time_ns);
+            first_state_stamp = first_state_stamp.min(m.publish_time_ns);
         }
         let c = channels.entry(m.topic.to_string()).or_insert(ChannelSummary {
             topic: m.topic.to_string(),
@@ -57,6 +67,7 @@ pub fn summarize(recording: &Recording) -> Result<RecordingSummary, ReplayError>
         c.last_log_time_ns = c.last_log_time_ns.max(log_time);
         true
     })?;
+    let log_duration_s = if messages > 0 { (last - first) as f64 * 1e-9 } else { 0.0 };
     let rate = recording.config.fleet.step_rate_hz;
     let steps = if last_state_stamp > 0 { step_of(last_state_stamp, recording.start_unix_ns, rate) + 1 } else { 0 };
     Ok(RecordingSummary {
@@ -64,10 +75,17 @@ pub fn summarize(recording: &Recording) -> Result<RecordingSummary, ReplayError>
         surfaces: recording.config.fleet.surfaces.iter().map(|s| s.name.clone()).collect(),
         channels: channels.into_values().collect(),
         messages,
-        duration_s: if messages > 0 { (last - first) as f64 * 1e-9 } else { 0.0 },
+        duration_s: match (recording.simulated_time(), messages > 0, last_state_stamp >= first_state_stamp) {
+            (true, _, true) => (last_state_stamp - first_state_stamp) as f64 * 1e-9,
+            (_, true, _) => log_duration_s,
+            _ => 0.0,
+        },
+        time: if recording.simulated_time() { "simulated" } else { "host" },
+        log_duration_s,
         steps,
         step_rate_hz: rate,
         start_unix_ns: recording.start_unix_ns,
+        run_id: crate::record::replay::reader::run_id(&recording.metadata),
         software_version: recording.metadata.get("software_version").cloned().unwrap_or_default(),
         truncated,
         metadata: recording.metadata.clone(),
