@@ -7,7 +7,9 @@
 #     with `[node] wait = "spin"` (pinned busy-wait) and the default "sleep";
 #  2. latency from an airspeed published by an Eclipse Cyclone DDS peer to
 #     the first state reflecting it, received by the peer (1000 samples), in
-#     both wait modes;
+#     both wait modes, the peer blocking on a WaitSet (as a user's peer
+#     would); then, in spin mode, the same peer polling every 200 µs (its
+#     former way), to show the peer's own share;
 #  3. capacity at 1 kHz (spin mode, state decimated to 1 Hz), over 10 s each:
 #     overruns and the work per step (p99), up to the open-file limit (about
 #     ten descriptors a surface, mostly RustDDS sockets);
@@ -43,12 +45,13 @@ field() { python3 -c "import json,sys; print(json.load(open('$1'))['$2'])"; }
 $bin bench --stall-probe "$timing_s" > "$tmp/probe.json"
 $bin run --no-record --config "$tmp/spin.toml" --duration "$timing_s" --summary-json "$tmp/timing_spin.json" > /dev/null 2>&1
 $bin run --no-record --duration "$timing_s" --summary-json "$tmp/timing.json" > /dev/null 2>&1
-# 2. Latency, both wait modes.
-for mode in spin sleep; do
-  if [ "$mode" = spin ]; then cfg=(--config "$tmp/spin.toml"); else cfg=(); fi
+# 2. Latency, both wait modes (a WaitSet peer), then spin with a polling peer.
+for mode in spin sleep spin_poll; do
+  if [ "$mode" = sleep ]; then cfg=(); else cfg=(--config "$tmp/spin.toml"); fi
+  if [ "$mode" = spin_poll ]; then peer=(--poll-us 200); else peer=(); fi
   $bin run --no-record "${cfg[@]}" --duration $((samples / 100 + 15)) > /dev/null 2>&1 &
   node=$!
-  "$py" launch-scripts/latency_peer.py --domain "$ROS_DOMAIN_ID" --samples "$samples" > "$tmp/latency_$mode.json"
+  "$py" launch-scripts/latency_peer.py --domain "$ROS_DOMAIN_ID" --samples "$samples" "${peer[@]}" > "$tmp/latency_$mode.json"
   kill -INT "$node" 2>/dev/null || true
   wait "$node" || true
 done
@@ -130,8 +133,9 @@ echo "|---|---|---|"
 echo "| the machine: a bare spin loop on the loop's CPU, ${timing_s} s (\`freeplay bench --stall-probe\`) | $(field "$tmp/probe.json" gaps_over_1ms) gaps over 1 ms, $(field "$tmp/probe.json" gaps_over_100us) over 100 µs, worst $(field "$tmp/probe.json" worst_gap_us) µs | (the floor under the rows below) |"
 echo "| loop at 1 kHz, ${timing_s} s idle, \`wait = \"spin\"\`: step period p50 / p99 / max | $(field "$tmp/timing_spin.json" period_p50_us) / $(field "$tmp/timing_spin.json" period_p99_us) / $(field "$tmp/timing_spin.json" period_max_us) µs, $(field "$tmp/timing_spin.json" overruns) overruns, worst lateness $(field "$tmp/timing_spin.json" worst_lateness_us) µs | p99 ≤ 100 µs error, no overrun |"
 echo "| same, default \`wait = \"sleep\"\` | $(field "$tmp/timing.json" period_p50_us) / $(field "$tmp/timing.json" period_p99_us) / $(field "$tmp/timing.json" period_max_us) µs, $(field "$tmp/timing.json" overruns) overruns, worst lateness $(field "$tmp/timing.json" worst_lateness_us) µs | |"
-echo "| airspeed (Cyclone peer) → first state reflecting it (peer), spin, $(field "$tmp/latency_spin.json" measured) of $samples samples | p50 $(field "$tmp/latency_spin.json" p50_ms) ms, p99 $(field "$tmp/latency_spin.json" p99_ms) ms | p99 ≤ 3 ms |"
-echo "| same, sleep, $(field "$tmp/latency_sleep.json" measured) of $samples samples | p50 $(field "$tmp/latency_sleep.json" p50_ms) ms, p99 $(field "$tmp/latency_sleep.json" p99_ms) ms | |"
+echo "| airspeed (Cyclone peer on a WaitSet) → first state reflecting it, spin, $(field "$tmp/latency_spin.json" measured) of $samples samples | p50 $(field "$tmp/latency_spin.json" p50_ms) ms, p99 $(field "$tmp/latency_spin.json" p99_ms) ms, max $(field "$tmp/latency_spin.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| same, sleep, $(field "$tmp/latency_sleep.json" measured) of $samples samples | p50 $(field "$tmp/latency_sleep.json" p50_ms) ms, p99 $(field "$tmp/latency_sleep.json" p99_ms) ms, max $(field "$tmp/latency_sleep.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| same, spin, the peer polling every 200 µs instead, $(field "$tmp/latency_spin_poll.json" measured) of $samples samples | p50 $(field "$tmp/latency_spin_poll.json" p50_ms) ms, p99 $(field "$tmp/latency_spin_poll.json" p99_ms) ms, max $(field "$tmp/latency_spin_poll.json" max_ms) ms | (the peer's own share) |"
 echo "| capacity at 1 kHz (spin, no iceoryx2; work per step p99 under 500 µs; ${capacity_s} s each) | $best surfaces (open-file limit $(ulimit -Hn): about 1900 surfaces) | ≥ 1000 (aim 10,000) |"
 echo "| recorder overhead, 1 surface, ${record_s} s, median of 3 pairs: node CPU without / with recording | $cpu_off s / $cpu_on s ($overhead; all pairs $all_overheads) | ≤ +5 % |"
 echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"

@@ -66,6 +66,11 @@ pub trait Transport {
     fn publish_clock(&mut self, _time: Time) -> Result<(), String> {
         Ok(())
     }
+    /// Waits up to `timeout` for an input to arrive (the DDS transport wakes
+    /// on the first sample; others just sleep).
+    fn wait_for_input(&mut self, timeout: Duration) {
+        std::thread::sleep(timeout);
+    }
 }
 
 /// Simulated time: the run's start (the zero of every stamp) and how often
@@ -299,7 +304,7 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         let mut received = 0;
         // Polled, never blocked on: a blocked receiver turns every try_send
         // of the real-time thread into a futex wake-up (a system call on the
-        // real-time path). The loop sleeps 200 µs when idle.
+        // real-time path). The loop waits when idle: see `idle_wait`.
         while received < EVENTS_PER_PASS {
             match self.events.try_recv() {
                 Ok(event) => {
@@ -377,6 +382,25 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         received
     }
 
+    /// How long the loop may wait, idle, for an input: until just after the
+    /// real-time thread's next deadline, when that step's events will be in
+    /// the queue (its work per step, p99, plus 50 µs), at most 2 ms. An input
+    /// ends the wait at once (see [`Transport::wait_for_input`]). With no
+    /// deadline known (`max`, or before the first step) or one already
+    /// passed (the step is still under way), 100-200 µs, as a poll.
+    fn idle_wait(&self) -> Duration {
+        let next = self.shared.next_deadline_ns.load(Ordering::Relaxed);
+        if next == 0 {
+            return Duration::from_micros(200);
+        }
+        let slack_ns = self.shared.busy_p99_us.load(Ordering::Relaxed).min(2_000) * 1_000 + 50_000;
+        let now = crate::local::monotonic_ns();
+        match (next + slack_ns).checked_sub(now) {
+            Some(ns) if ns > 0 => Duration::from_nanos(ns.min(2_000_000)),
+            _ => Duration::from_micros(100),
+        }
+    }
+
     /// Polls until the real-time thread is done and its queue is empty.
     /// Returns the recorder (to be finished by the caller) and the report.
     pub fn run(mut self) -> (Option<Recorder>, IoReport) {
@@ -386,7 +410,8 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
                 break;
             }
             if received == 0 {
-                std::thread::sleep(Duration::from_micros(200));
+                let wait = self.idle_wait();
+                self.transport.wait_for_input(wait);
             }
         }
         let names = self.router.names().to_vec();

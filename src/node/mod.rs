@@ -96,6 +96,9 @@ struct DdsTransport {
     diagnostics: Publisher<DiagnosticArray>,
     /// `/clock`, with simulated time on.
     clock: Option<Publisher<Clock>>,
+    /// The input subscriptions, registered for readiness: the I/O thread
+    /// wakes when a sample arrives instead of polling.
+    poll: Option<(rustdds::mio1::Poll, rustdds::mio1::Events)>,
 }
 
 impl DdsTransport {
@@ -115,7 +118,27 @@ impl DdsTransport {
                 .collect::<Result<_, DdsError>>()?,
             diagnostics: dds::publisher(ctx, node, table.spec(Role::Diagnostics))?,
             clock: if sim_time { Some(dds::publisher_named(ctx, node, CLOCK_TOPIC, "rosgraph_msgs", "Clock", Qos::Clock)?) } else { None },
-        })
+            poll: None,
+        }
+        .with_readiness())
+    }
+
+    /// Registers the input subscriptions with a poll of their own. Without
+    /// one (the OS refused an epoll instance) the loop polls on a timer.
+    fn with_readiness(mut self) -> Self {
+        use rustdds::mio1::{Events, Interest, Poll, Token};
+        let registered = Poll::new().and_then(|poll| {
+            poll.registry().register(&mut self.air, Token(0), Interest::READABLE)?;
+            for (i, c) in self.commands.iter_mut().enumerate() {
+                poll.registry().register(c, Token(i + 1), Interest::READABLE)?;
+            }
+            Ok(poll)
+        });
+        match registered {
+            Ok(poll) => self.poll = Some((poll, Events::with_capacity(64))),
+            Err(e) => eprintln!("freeplay: note: inputs are polled every 100-200 µs, not waited for ({e})"),
+        }
+        self
     }
 }
 
@@ -155,6 +178,17 @@ impl Transport for DdsTransport {
         match &self.clock {
             Some(clock) => clock.publish(Clock { clock: time }).map_err(|e| e.to_string()),
             None => Ok(()),
+        }
+    }
+    fn wait_for_input(&mut self, timeout: std::time::Duration) {
+        match &mut self.poll {
+            // Readiness only wakes the loop; `take` drains every sample
+            // (and RustDDS's notifications) on the next pass. An error
+            // (EINTR) is a wake-up like any other.
+            Some((poll, events)) => {
+                let _ = poll.poll(events, Some(timeout));
+            }
+            None => std::thread::sleep(timeout),
         }
     }
 }

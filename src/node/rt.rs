@@ -91,6 +91,11 @@ pub struct Shared {
     // apart from how late the machine woke the thread.
     pub busy_p99_us: AtomicU64,
     pub busy_max_us: AtomicU64,
+    /// The monotonic time (`crate::local::monotonic_ns`) of the deadline the
+    /// loop waits for next; 0 while there is none (before the first step,
+    /// at `max`). The I/O thread sleeps until just after it, when the step's
+    /// events are in the queue: a plain store, no wake-up of anyone.
+    pub next_deadline_ns: AtomicU64,
     pub run_busy_p50_us: AtomicU64,
     pub run_busy_p99_us: AtomicU64,
     pub run_busy_max_us: AtomicU64,
@@ -182,6 +187,7 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
         std::thread::sleep(Duration::from_millis(1));
     }
     let start = Instant::now();
+    let start_ns = monotonic_ns();
     let mut previous = start;
     let mut window_count = 0u64;
     let mut k: u64 = 0;
@@ -201,6 +207,7 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
         let deadline = match wall_period_s {
             Some(p) => {
                 let deadline = start + Duration::from_secs_f64(k as f64 * p);
+                shared.next_deadline_ns.store(start_ns + (k as f64 * p * 1e9) as u64, Ordering::Relaxed);
                 let now = Instant::now();
                 if wait == WaitMode::Sleep && deadline > now + SPIN {
                     std::thread::sleep(deadline - now - SPIN);
