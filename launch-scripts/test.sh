@@ -21,6 +21,13 @@ if ! command -v tmux >/dev/null; then
 fi
 tmux -V
 
+log "iproute2 and util-linux (tests/two_hosts.rs makes network namespaces)"
+if ! command -v ip >/dev/null || ! command -v nsenter >/dev/null || ! command -v unshare >/dev/null; then
+  sudo=""; [ "$(id -u)" -eq 0 ] || sudo=sudo
+  $sudo apt-get update -qq && $sudo apt-get install -y -qq iproute2 util-linux
+fi
+ip -V
+
 log "build"
 cargo build --release --all-targets
 
@@ -31,7 +38,7 @@ log "cargo test"
 # The tests that start nodes (DDS, iceoryx2, real-time threads) run one at
 # a time: on a 2-core machine they would compete for the CPUs they measure.
 # Every other test runs in parallel.
-node_tests="interop record cli monitor"
+node_tests="interop record cli monitor two_hosts"
 parallel=()
 for f in tests/*.rs; do
   name=$(basename "$f" .rs)
