@@ -11,7 +11,7 @@
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use crate::msgs::{Airspeed, DiagnosticArray, SurfaceCommand, Time};
 use crate::node::diagnostics::{diagnostic_array, InputCounters, RecorderHealth};
@@ -20,38 +20,7 @@ use crate::record::{Entry, Payload, Recorder};
 use crate::step::{Output, OutputRouter, Sink, StepEvent};
 use crate::surface::{InputError, Sample, Validator};
 
-/// The I/O thread's time: a monotonic clock for its own timers and the
-/// host's Unix time for recording log times.
-pub trait Clock {
-    fn monotonic(&self) -> Duration;
-    fn unix_ns(&self) -> i64;
-}
-
-/// The real clocks.
-#[derive(Debug, Clone, Copy)]
-pub struct SystemClock {
-    start: Instant,
-}
-
-impl Default for SystemClock {
-    fn default() -> Self {
-        Self { start: Instant::now() }
-    }
-}
-
-/// Nanoseconds since the Unix epoch now.
-pub fn unix_now_ns() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
-}
-
-impl Clock for SystemClock {
-    fn monotonic(&self) -> Duration {
-        self.start.elapsed()
-    }
-    fn unix_ns(&self) -> i64 {
-        unix_now_ns()
-    }
-}
+pub use crate::node::clock::{unix_now_ns, Clock, SystemClock};
 
 /// What the I/O thread speaks through: inputs in, outputs out.
 pub trait Transport {

@@ -15,6 +15,7 @@
 //! queue; what it cannot hand over is counted (`queue_drops`), never waited
 //! for.
 
+pub mod clock;
 pub mod dds;
 pub mod diagnostics;
 pub mod io;
