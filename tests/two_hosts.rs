@@ -151,6 +151,35 @@ fn interrupt(child: &Child) {
     }
 }
 
+/// `freeplay run` on `host` with the surfaces given, logging to `<name>.out/.err`.
+fn spawn_node(host: &Host, dir: &Path, name: &str, surfaces: &[&str], domain: &str) -> Guard {
+    let config = node_config(dir, name, surfaces);
+    let child = freeplay_in(host)
+        .args(["run", "--no-record", "--config"])
+        .arg(&config)
+        .env("ROS_DOMAIN_ID", domain)
+        .stdout(log(dir, &format!("{name}.out")))
+        .stderr(log(dir, &format!("{name}.err")))
+        .spawn()
+        .unwrap();
+    Guard(child)
+}
+
+/// A Python peer (`tests/interop/<script>`) on `host`, its report to `<name>.json`.
+fn spawn_peer(host: &Host, py: &Path, script: &str, args: &[&str], dir: &Path, name: &str) -> Guard {
+    let child = host
+        .command(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop").join(script))
+        .args(args)
+        .arg("--out")
+        .arg(dir.join(format!("{name}.json")))
+        .stdout(log(dir, &format!("{name}.out")))
+        .stderr(log(dir, &format!("{name}.err")))
+        .spawn()
+        .unwrap();
+    Guard(child)
+}
+
 fn check_python(py: &Path) {
     let check = Command::new(py).args(["-c", "import cyclonedds"]).output();
     assert!(matches!(&check, Ok(o) if o.status.success()), "the Cyclone DDS peer needs {} with `cyclonedds` (launch-scripts/test.sh)", py.display());
@@ -164,31 +193,13 @@ fn the_node_and_a_cyclone_peer_on_two_hosts_talk_both_ways() {
     let dir = std::env::temp_dir().join(format!("freeplay-two-hosts-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let domain = (30 + std::process::id() % 150).to_string();
-    let config = node_config(&dir, "freeplay", &["stabilator"]);
-    let node = freeplay_in(&net.hosts[0])
-        .args(["run", "--no-record", "--config"])
-        .arg(&config)
-        .env("ROS_DOMAIN_ID", &domain)
-        .stdout(log(&dir, "node.out"))
-        .stderr(log(&dir, "node.err"))
-        .spawn()
-        .unwrap();
-    let mut node = Guard(node);
-    let peer = net.hosts[1]
-        .command(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/cyclone_peer.py"))
-        .args(["--domain", &domain, "--surface", "stabilator", "--out"])
-        .arg(dir.join("peer.json"))
-        .stdout(log(&dir, "peer.out"))
-        .stderr(log(&dir, "peer.err"))
-        .spawn()
-        .unwrap();
-    let mut peer = Guard(peer);
+    let mut node = spawn_node(&net.hosts[0], &dir, "freeplay", &["stabilator"], &domain);
+    let mut peer = spawn_peer(&net.hosts[1], &py, "cyclone_peer.py", &["--domain", &domain, "--surface", "stabilator"], &dir, "peer");
     let status = wait_bounded(&mut peer.0, Duration::from_secs(90), "the peer on host B");
-    assert!(status.success(), "peer: {}\nnode: {}", read(&dir, "peer.err"), read(&dir, "node.err"));
+    assert!(status.success(), "peer: {}\nnode: {}", read(&dir, "peer.err"), read(&dir, "freeplay.err"));
     interrupt(&node.0);
     let node_status = wait_bounded(&mut node.0, Duration::from_secs(20), "the node on host A, after SIGINT,");
-    assert!(node_status.success(), "node: {}", read(&dir, "node.err"));
+    assert!(node_status.success(), "node: {}", read(&dir, "freeplay.err"));
     let report: serde_json::Value = serde_json::from_str(&read(&dir, "peer.json")).unwrap();
     let states = report["states"].as_array().unwrap();
     // Host A to host B: the node's states.
@@ -221,19 +232,7 @@ fn a_fleet_sharded_across_two_hosts_is_seen_whole_and_monitored_per_host() {
     std::fs::create_dir_all(&dir).unwrap();
     let domain = (30 + (std::process::id() + 71) % 150).to_string();
     let shards = [("freeplay_a", vec!["left", "left_outboard"]), ("freeplay_b", vec!["right"])];
-    let mut nodes = Vec::new();
-    for ((name, surfaces), host) in shards.iter().zip(&net.hosts) {
-        let config = node_config(&dir, name, surfaces);
-        let child = freeplay_in(host)
-            .args(["run", "--no-record", "--config"])
-            .arg(&config)
-            .env("ROS_DOMAIN_ID", &domain)
-            .stdout(log(&dir, &format!("{name}.out")))
-            .stderr(log(&dir, &format!("{name}.err")))
-            .spawn()
-            .unwrap();
-        nodes.push(Guard(child));
-    }
+    let mut nodes: Vec<Guard> = shards.iter().zip(&net.hosts).map(|((name, surfaces), host)| spawn_node(host, &dir, name, surfaces, &domain)).collect();
     // Each host's monitor (iceoryx2, shared memory: the host's own) shows
     // its own surfaces only.
     for ((name, surfaces), host) in shards.iter().zip(&net.hosts) {
@@ -248,16 +247,8 @@ fn a_fleet_sharded_across_two_hosts_is_seen_whole_and_monitored_per_host() {
     }
     // One peer on host B sees every surface of both nodes and flies them all.
     let all: Vec<&str> = shards.iter().flat_map(|(_, s)| s.iter().copied()).collect();
-    let peer = net.hosts[1]
-        .command(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/fleet_peer.py"))
-        .args(["--domain", &domain, "--surfaces", &all.join(","), "--airspeed", "55.5", "--hold", "2", "--out"])
-        .arg(dir.join("fleet.json"))
-        .stdout(log(&dir, "fleet.out"))
-        .stderr(log(&dir, "fleet.err"))
-        .spawn()
-        .unwrap();
-    let mut peer = Guard(peer);
+    let surfaces = all.join(",");
+    let mut peer = spawn_peer(&net.hosts[1], &py, "fleet_peer.py", &["--domain", &domain, "--surfaces", &surfaces, "--airspeed", "55.5", "--hold", "2"], &dir, "fleet");
     let status = wait_bounded(&mut peer.0, Duration::from_secs(90), "the fleet peer on host B");
     assert!(status.success(), "peer: {}\na: {}\nb: {}", read(&dir, "fleet.err"), read(&dir, "freeplay_a.err"), read(&dir, "freeplay_b.err"));
     for node in &mut nodes {

@@ -73,14 +73,22 @@ pub fn labelled_set(cubic_speeds: &[f64]) -> Result<Vec<Case>> {
     for (law, speed) in laws_speeds.iter().filter(|(l, _)| matches!(l, StiffnessLaw::BestFit { delta_deg, .. } if [0.1, 0.5].contains(delta_deg))).step_by(2) {
         rap_laws.push((*law, *speed));
     }
+    Ok(assemble(&[0.0, 1e-4], &[-3.0], &laws_speeds, &rap_excitations(), &rap_laws))
+}
+
+/// Every combination, per sensor noise: each (law, speed) released from each
+/// pitch, then each excitation at each stable (law, speed), from rest.
+fn assemble(noises: &[f64], releases_deg: &[f64], laws_speeds: &[(StiffnessLaw, f64)], excitations: &[Vec<Excitation>], rap_laws: &[(StiffnessLaw, f64)]) -> Vec<Case> {
     let mut cases = Vec::new();
-    for noise in [0.0, 1e-4] {
-        cases.extend(laws_speeds.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg: -3.0, commands: Vec::new() }));
-        for commands in rap_excitations() {
+    for &noise in noises {
+        for &theta0_deg in releases_deg {
+            cases.extend(laws_speeds.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg, commands: Vec::new() }));
+        }
+        for commands in excitations {
             cases.extend(rap_laws.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg: 0.0, commands: commands.clone() }));
         }
     }
-    Ok(cases)
+    cases
 }
 
 /// A held-out set: cases the detector was not tuned on, to show that its
@@ -118,16 +126,7 @@ pub fn held_out_set() -> Result<Vec<Case>> {
         (StiffnessLaw::FreePlay { delta_deg: 2.0 }, 0.9),
         (StiffnessLaw::BestFit { delta_deg: 0.15, range_deg: 3.0 }, onset - 0.3),
     ];
-    let mut cases = Vec::new();
-    for noise in [0.0, 3e-4] {
-        for theta0_deg in [-1.5, 4.0] {
-            cases.extend(laws_speeds.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg, commands: Vec::new() }));
-        }
-        for commands in &raps {
-            cases.extend(rap_laws.iter().map(|&(law, speed)| Case { law, speed, sensor_noise_rad: noise, theta0_deg: 0.0, commands: commands.clone() }));
-        }
-    }
-    Ok(cases)
+    Ok(assemble(&[0.0, 3e-4], &[-1.5, 4.0], &laws_speeds, &raps, &rap_laws))
 }
 
 fn params_linear_flutter() -> f64 {

@@ -67,8 +67,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if args.json {
         return print_json(&serde_json::to_value(&report)?);
     }
-    let noise = if args.set == CaseSet::Labelled { "1e-4" } else { "3e-4" };
-    println!("Online detector vs offline classifier: {} {} cases (τ = {} each; half with {noise} rad sensor noise)",
+    let noise = report.cases.iter().map(|r| r.case.sensor_noise_rad).fold(0.0, f64::max);
+    println!("Online detector vs offline classifier: {} {} cases (τ = {} each; half with {noise:e} rad sensor noise)",
         report.cases.len(), if args.set == CaseSet::Labelled { "labelled" } else { "held-out" }, report.duration_tau);
     println!("  agreement {:.1} %   false alarms (any rise of the flag on a case that comes to rest) {} of {} stable cases",
         100.0 * report.agreement, report.false_alarms, report.stable_cases);

@@ -221,56 +221,56 @@ impl DetectorConfig {
     /// of 0 would disable a test, `max_period` within the ring.
     pub fn validate(&self) -> Result<(), crate::error::Error> {
         let invalid = |name: &'static str, value: f64, reason: &'static str| Err(crate::error::Error::InvalidParameter { name, value, reason });
-        let positive = [
-            ("detector.hysteresis_rad", self.hysteresis_rad),
-            ("detector.noise_floor_rad", self.noise_floor_rad),
-            ("detector.amplitude_limit_rad", self.amplitude_limit_rad),
-            ("detector.periodicity_tolerance", self.periodicity_tolerance),
-            ("detector.growth_tolerance_per_cycle", self.growth_tolerance_per_cycle),
-            ("detector.decay_min_per_cycle", self.decay_min_per_cycle),
-            ("detector.steady_bound_per_cycle", self.steady_bound_per_cycle),
-        ];
-        for (name, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return invalid(name, value, "must be finite and > 0");
-            }
-        }
-        let non_negative = [
-            ("detector.quiet_periods", self.quiet_periods),
-            ("detector.quiet_time", self.quiet_time),
-            ("detector.decay_sigmas", self.decay_sigmas),
-            ("detector.jitter_sigmas", self.jitter_sigmas),
-            ("detector.noise_hysteresis_sigmas", self.noise_hysteresis_sigmas),
-            ("detector.noise_floor_sigmas", self.noise_floor_sigmas),
-        ];
-        for (name, value) in non_negative {
-            if !(value.is_finite() && value >= 0.0) {
-                return invalid(name, value, "must be finite and >= 0");
-            }
-        }
+        // The first entry of `list` that fails `ok`, refused with `reason`.
+        let check = |list: &[(&'static str, f64)], ok: &dyn Fn(f64) -> bool, reason| match list.iter().find(|(_, v)| !ok(*v)) {
+            Some(&(name, value)) => invalid(name, value, reason),
+            None => Ok(()),
+        };
+        check(
+            &[
+                ("detector.hysteresis_rad", self.hysteresis_rad),
+                ("detector.noise_floor_rad", self.noise_floor_rad),
+                ("detector.amplitude_limit_rad", self.amplitude_limit_rad),
+                ("detector.periodicity_tolerance", self.periodicity_tolerance),
+                ("detector.growth_tolerance_per_cycle", self.growth_tolerance_per_cycle),
+                ("detector.decay_min_per_cycle", self.decay_min_per_cycle),
+                ("detector.steady_bound_per_cycle", self.steady_bound_per_cycle),
+            ],
+            &|v| v.is_finite() && v > 0.0,
+            "must be finite and > 0",
+        )?;
+        check(
+            &[
+                ("detector.quiet_periods", self.quiet_periods),
+                ("detector.quiet_time", self.quiet_time),
+                ("detector.decay_sigmas", self.decay_sigmas),
+                ("detector.jitter_sigmas", self.jitter_sigmas),
+                ("detector.noise_hysteresis_sigmas", self.noise_hysteresis_sigmas),
+                ("detector.noise_floor_sigmas", self.noise_floor_sigmas),
+            ],
+            &|v| v.is_finite() && v >= 0.0,
+            "must be finite and >= 0",
+        )?;
         if self.noise_floor_rad >= self.amplitude_limit_rad {
             return invalid("detector.noise_floor_rad", self.noise_floor_rad, "must be below amplitude_limit_rad");
         }
         if self.periodicity_tolerance >= 0.5 {
             return invalid("detector.periodicity_tolerance", self.periodicity_tolerance, "must be below 0.5 (a share of the amplitude)");
         }
-        if !(1..=(RING as u32 / 3)).contains(&self.max_period) {
-            return invalid("detector.max_period", self.max_period as f64, "must be from 1 to 10 (three repetitions fit the ring)");
-        }
-        let counts = [
-            ("detector.confirm_cycles", self.confirm_cycles),
-            ("detector.lco_confirm_cycles", self.lco_confirm_cycles),
-            ("detector.divergent_cycles", self.divergent_cycles),
-            ("detector.irregular_cycles", self.irregular_cycles),
-            ("detector.steady_lever_cycles", self.steady_lever_cycles),
-            ("detector.decay_window_cycles", self.decay_window_cycles),
-            ("detector.irregular_confirm_cycles", self.irregular_confirm_cycles),
-        ];
-        for (name, value) in counts {
-            if !(1..=RING as u32).contains(&value) {
-                return invalid(name, value as f64, "must be from 1 to 32 cycles");
-            }
-        }
+        check(&[("detector.max_period", self.max_period as f64)], &|v| (1.0..=(RING / 3) as f64).contains(&v), "must be from 1 to 10 (three repetitions fit the ring)")?;
+        check(
+            &[
+                ("detector.confirm_cycles", self.confirm_cycles as f64),
+                ("detector.lco_confirm_cycles", self.lco_confirm_cycles as f64),
+                ("detector.divergent_cycles", self.divergent_cycles as f64),
+                ("detector.irregular_cycles", self.irregular_cycles as f64),
+                ("detector.steady_lever_cycles", self.steady_lever_cycles as f64),
+                ("detector.decay_window_cycles", self.decay_window_cycles as f64),
+                ("detector.irregular_confirm_cycles", self.irregular_confirm_cycles as f64),
+            ],
+            &|v| (1.0..=RING as f64).contains(&v),
+            "must be from 1 to 32 cycles",
+        )?;
         if self.quiet_samples == 0 {
             return invalid("detector.quiet_samples", 0.0, "must be at least 1");
         }

@@ -40,6 +40,12 @@ pub trait Transport {
     fn wait_for_input(&mut self, timeout: Duration) {
         std::thread::sleep(timeout);
     }
+    /// Whether [`Self::wait_for_input`] ends when an input arrives. If not,
+    /// the loop's waits stay short polls (an input must not wait for the
+    /// next step's events).
+    fn wakes_on_input(&self) -> bool {
+        false
+    }
 }
 
 /// Simulated time: the run's start (the zero of every stamp) and how often
@@ -355,11 +361,12 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
     /// real-time thread's next deadline, when that step's events will be in
     /// the queue (its work per step, p99, plus 50 µs), at most 2 ms. An input
     /// ends the wait at once (see [`Transport::wait_for_input`]). With no
-    /// deadline known (`max`, or before the first step) or one already
-    /// passed (the step is still under way), 100-200 µs, as a poll.
+    /// deadline known (`max`, or before the first step), a transport that
+    /// cannot wake on input, or a deadline already passed (the step is
+    /// still under way), 100-200 µs, as a poll.
     fn idle_wait(&self) -> Duration {
         let next = self.shared.next_deadline_ns.load(Ordering::Relaxed);
-        if next == 0 {
+        if next == 0 || !self.transport.wakes_on_input() {
             return Duration::from_micros(200);
         }
         let slack_ns = self.shared.busy_p99_us.load(Ordering::Relaxed).min(2_000) * 1_000 + 50_000;

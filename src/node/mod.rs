@@ -137,7 +137,7 @@ impl DdsTransport {
         });
         match registered {
             Ok(poll) => self.poll = Some((poll, Events::with_capacity(64))),
-            Err(e) => eprintln!("freeplay: note: inputs are polled every 100-200 µs, not waited for ({e})"),
+            Err(e) => eprintln!("freeplay: note: inputs are polled every 200 µs, not waited for ({e})"),
         }
         self
     }
@@ -191,6 +191,9 @@ impl Transport for DdsTransport {
             }
             None => std::thread::sleep(timeout),
         }
+    }
+    fn wakes_on_input(&self) -> bool {
+        self.poll.is_some()
     }
 }
 

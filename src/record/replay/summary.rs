@@ -75,10 +75,10 @@ pub fn summarize(recording: &Recording) -> Result<RecordingSummary, ReplayError>
         surfaces: recording.config.fleet.surfaces.iter().map(|s| s.name.clone()).collect(),
         channels: channels.into_values().collect(),
         messages,
-        duration_s: match (recording.simulated_time(), messages > 0, last_state_stamp >= first_state_stamp) {
-            (true, _, true) => (last_state_stamp - first_state_stamp) as f64 * 1e-9,
-            (_, true, _) => log_duration_s,
-            _ => 0.0,
+        duration_s: if recording.simulated_time() && last_state_stamp >= first_state_stamp {
+            (last_state_stamp - first_state_stamp) as f64 * 1e-9
+        } else {
+            log_duration_s
         },
         time: if recording.simulated_time() { "simulated" } else { "host" },
         log_duration_s,
