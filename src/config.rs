@@ -212,7 +212,7 @@ impl NodeSettings {
     /// Steps between periodic flutter-status messages at step length `step_s`.
     /// The one formula: the node, synthesis and replay all call it.
     pub fn status_every(&self, step_s: f64) -> u64 {
-        ((1.0 / self.status_rate_hz) / step_s).max(1.0).round() as u64
+        crate::step::status_every(self.status_rate_hz, step_s)
     }
 
     /// Whether the run's time is simulated time (published on `/clock`):
@@ -303,6 +303,12 @@ impl Config {
 
     pub fn to_toml(&self) -> Result<String, ConfigError> {
         Ok(toml::to_string(self)?)
+    }
+
+    /// The run-time settings of a run of this configuration on `fleet`
+    /// (see [`crate::step::Tunables`]).
+    pub fn tunables(&self, fleet: &Fleet, use_sim_time: bool) -> crate::step::Tunables {
+        crate::step::Tunables::new(&fleet.spec, fleet.max_airspeed_m_s(), self.node.state_decimation as u64, self.node.status_rate_hz, use_sim_time)
     }
 
     /// The one validation of everything a run needs: node and record

@@ -93,11 +93,18 @@ pub struct InputEvent {
     pub true_airspeed_m_s: f64,
     pub air_density_kg_m3: f64,
     pub deflection_rad: f64,
+    /// SETTING: the parameter's name (relative to the surface in
+    /// `frame_id`, or the node's when that is empty); "" otherwise.
+    pub parameter: String,
+    /// SETTING: the value set (an integer or a bool as a float64).
+    pub value: f64,
 }
 
 impl InputEvent {
     pub const AIR_DATA: u8 = 0;
     pub const COMMAND: u8 = 1;
+    pub const RESET: u8 = 2;
+    pub const SETTING: u8 = 3;
 }
 
 /// `std_msgs/Bool`.

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::model::{flutter_speed, FlutterSearch};
-use crate::detect::{DampingTrend, Detector, DetectorConfig, FlutterState, Status};
+use crate::detect::{DampingTrend, Detector, DetectorConfig, FlutterState, Status, DETECTOR_FIELDS};
 use crate::error::{Error, Result};
 use crate::integrate::SemiLinearRk4;
 use crate::model::{ModalBasis, PetersInflow, PhysicalScaling, Section, SectionParams, State, Stiffness, StiffnessLaw};
@@ -76,6 +76,72 @@ impl Default for InputLimits {
     fn default() -> Self {
         Self { max_airspeed_m_s: None, min_density_kg_m3: 0.01, max_density_kg_m3: 3.0, max_deflection_deg: 30.0 }
     }
+}
+
+/// `divergence_limit_rad`: finite and > 0 (the configuration and the
+/// parameter share these checks, so both refuse the same values).
+pub fn check_divergence_limit(v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter { name: "divergence_limit_rad", value: v, reason: "must be finite and > 0" })
+    }
+}
+
+/// `limits.max_airspeed_m_s`: finite and > 0.
+pub fn check_max_airspeed(v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter { name: "limits.max_airspeed_m_s", value: v, reason: "must be finite and > 0" })
+    }
+}
+
+/// `limits.max_deflection_deg`: in (0, 90].
+pub fn check_max_deflection(v: f64) -> Result<()> {
+    if v > 0.0 && v <= 90.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter { name: "limits.max_deflection_deg", value: v, reason: "must be in (0, 90] degrees" })
+    }
+}
+
+impl InputLimits {
+    fn validate(&self) -> Result<()> {
+        if let Some(v) = self.max_airspeed_m_s {
+            check_max_airspeed(v)?;
+        }
+        check_max_deflection(self.max_deflection_deg)?;
+        if !(self.min_density_kg_m3.is_finite() && self.min_density_kg_m3 > 0.0 && self.max_density_kg_m3.is_finite() && self.max_density_kg_m3 > self.min_density_kg_m3) {
+            return Err(Error::InvalidParameter { name: "limits.min_density_kg_m3", value: self.min_density_kg_m3, reason: "densities must be finite, with 0 < min < max" });
+        }
+        Ok(())
+    }
+}
+
+/// A run-time change as it takes effect (validated before, by
+/// `crate::step::Tunables`). Plain data: it travels in the real-time
+/// thread's inputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Change {
+    /// A detector threshold: `field` indexes [`crate::detect::DETECTOR_FIELDS`].
+    Detector {
+        surface: usize,
+        field: u8,
+        value: f64,
+    },
+    /// The surface's law, compiled (compiling allocates; the step must not).
+    Stiffness {
+        surface: usize,
+        stiffness: Stiffness,
+    },
+    DivergenceLimit(f64),
+    StateDecimation(u64),
+    StatusRate(f64),
+    /// Input limits: checked by the adapter before inputs reach the core,
+    /// so they take effect when accepted; recorded all the same.
+    MaxAirspeed(f64),
+    MaxDeflectionDeg(f64),
 }
 
 /// One surface as configured.
@@ -261,6 +327,31 @@ impl Surface {
         self.section.set_command(command_rad, &self.x);
     }
 
+    /// Back to the initial condition: the state, the stiffness branch, the
+    /// detector and the damping trend (the inputs in force stay).
+    fn reset(&mut self) {
+        self.x = self.x0;
+        self.section.reset_branch(&self.x);
+        self.detector.reset();
+        self.trend = DampingTrend::default();
+        self.divergent_until_step = 0;
+    }
+
+    /// Takes a run-time change (validated by [`crate::step::Tunables`]).
+    fn apply_change(&mut self, change: &Change) {
+        match *change {
+            Change::Detector { field, value, .. } => {
+                let mut config = *self.detector.config();
+                (DETECTOR_FIELDS[field as usize].set)(&mut config, value);
+                self.detector.set_config(config);
+            }
+            // The flutter table stays: the change kept the law's slope.
+            Change::Stiffness { stiffness, .. } => self.section.set_stiffness(stiffness, &self.x),
+            Change::DivergenceLimit(v) => self.divergence_limit_rad = v,
+            _ => {}
+        }
+    }
+
     /// Linear flutter airspeed at `density_kg_m3` (from the tabulated V_f(μ)).
     pub fn linear_flutter_airspeed_m_s(&self, density_kg_m3: f64) -> f64 {
         self.flutter.at(self.scaling.mass_ratio(self.mu_ref, density_kg_m3))
@@ -334,6 +425,8 @@ impl Fleet {
         if !(spec.step_rate_hz.is_finite() && spec.step_rate_hz > 0.0 && spec.step_rate_hz <= 100_000.0) {
             return Err(Error::InvalidParameter { name: "step_rate_hz", value: spec.step_rate_hz, reason: "must be in (0, 100000]" });
         }
+        check_divergence_limit(spec.divergence_limit_rad)?;
+        spec.limits.validate()?;
         if spec.surfaces.is_empty() {
             return Err(Error::InvalidParameter { name: "surfaces", value: 0.0, reason: "configure at least one surface" });
         }
@@ -395,6 +488,20 @@ pub struct Validator {
 }
 
 impl Validator {
+    /// The highest airspeed accepted, m/s.
+    pub fn max_airspeed_m_s(&self) -> f64 {
+        self.max_airspeed_m_s
+    }
+
+    /// Takes an input-limit change (validated by [`crate::step::Tunables`]).
+    pub fn apply_change(&mut self, change: &Change) {
+        match *change {
+            Change::MaxAirspeed(v) => self.max_airspeed_m_s = v,
+            Change::MaxDeflectionDeg(v) => self.limits.max_deflection_deg = v,
+            _ => {}
+        }
+    }
+
     /// Validates air data: a density of 0 or NaN means the configured one.
     pub fn validate_air_data(&self, airspeed_m_s: f64, density_kg_m3: f64) -> std::result::Result<(f64, f64), InputError> {
         if !airspeed_m_s.is_finite() {
@@ -454,6 +561,30 @@ impl Fleet {
     pub fn apply_command(&mut self, index: usize, deflection_rad: f64) {
         if let Some(s) = self.surfaces.get_mut(index) {
             s.apply_command(deflection_rad);
+        }
+    }
+
+    /// Resets surface `index` to its initial condition.
+    pub fn reset(&mut self, index: usize) {
+        if let Some(s) = self.surfaces.get_mut(index) {
+            s.reset();
+        }
+    }
+
+    /// Applies a validated run-time change (those of the adapter or the
+    /// router, e.g. the input limits, change nothing here). Allocation-free.
+    pub fn apply_change(&mut self, change: &Change) {
+        match *change {
+            Change::Detector { surface, .. } | Change::Stiffness { surface, .. } => {
+                if let Some(s) = self.surfaces.get_mut(surface) {
+                    s.apply_change(change);
+                }
+            }
+            Change::DivergenceLimit(v) => {
+                self.spec.divergence_limit_rad = v;
+                self.surfaces.iter_mut().for_each(|s| s.apply_change(change));
+            }
+            _ => {}
         }
     }
 

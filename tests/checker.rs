@@ -4,10 +4,11 @@
 use std::rc::Rc;
 
 use freeplay::config::Config;
+use freeplay::msgs::InputEvent;
 use freeplay::msgs::{AeroelasticState, FlutterStatus};
 use freeplay::record::replay::{CheckReport, Checker, InvalidRecording};
 use freeplay::record::{decode, encode};
-use freeplay::step::{Input, Output, OutputRouter, Pipeline, Sink, StepDriver};
+use freeplay::step::{Input, Output, OutputRouter, Pipeline, Sink, StepDriver, Value};
 use freeplay::surface::Fleet;
 use freeplay::topics::{Role, TopicTable, INPUT_EVENTS_TOPIC};
 
@@ -63,6 +64,27 @@ fn record_with(config: &Config, steps: u64, inputs: bool) -> Vec<(Rc<str>, u64, 
         }
         if k == 150 && inputs {
             pipeline.apply(Input::Command { surface: 0, deflection_rad: 0.01 }, &mut sink);
+        }
+        pipeline.step(&mut sink);
+    }
+    sink.messages
+}
+
+/// A run with parameter changes and a reset (issue 17 §2), through the
+/// node's validation ([`freeplay::step::Tunables`]); `changes` are
+/// (step, name, value), a name of "reset" resetting the first surface.
+fn record_changes(config: &Config, steps: u64, changes: &[(u64, &str, Value)]) -> Vec<(Rc<str>, u64, Vec<u8>)> {
+    let fleet = Fleet::new(config.fleet.clone()).unwrap();
+    let mut tunables = config.tunables(&fleet, false);
+    let names = fleet.names();
+    let step_s = config.step_s();
+    let router = OutputRouter::new(names.clone(), START, step_s, config.node.state_decimation as u64, config.node.status_every(step_s));
+    let mut pipeline = Pipeline::new(StepDriver::new(fleet), router);
+    let mut sink = Recorded { table: TopicTable::new(&names, &config.node.airspeed_topic), messages: Vec::new() };
+    for k in 0..steps {
+        for (_, name, value) in changes.iter().filter(|(at, ..)| *at == k) {
+            let input = if *name == "reset" { Input::Reset { surface: 0 } } else { Input::Set(tunables.set(name, *value).unwrap()) };
+            pipeline.apply(input, &mut sink);
         }
         pipeline.step(&mut sink);
     }
@@ -160,4 +182,73 @@ fn another_input_history_gives_a_mismatch_not_silence() {
     let m = run(&config, &messages).unwrap().first_mismatch.expect("a mismatch");
     assert_eq!(m.step, 150);
     assert_eq!(m.field, "commanded_deflection_rad");
+}
+
+#[test]
+fn parameter_changes_and_resets_replay_and_change_what_they_name() {
+    let mut config = Config::default();
+    config.fleet.initial_airspeed_m_s = 80.0;
+    let changes = [
+        (300, "state_decimation", Value::Integer(5)),
+        (500, "stabilator.stiffness.delta_deg", Value::Double(0.6)),
+        (700, "stabilator.detector.hysteresis_rad", Value::Double(2e-3)),
+        (900, "reset", Value::Bool(true)),
+        (1000, "divergence_limit_rad", Value::Double(0.8)),
+        (1100, "status_rate_hz", Value::Double(50.0)),
+    ];
+    let messages = record_changes(&config, 1500, &changes);
+    let report = run(&config, &messages).unwrap();
+    assert!(report.identical, "{:?}", report.first_mismatch);
+    assert_eq!(report.input_events, changes.len() as u64);
+    // Each is recorded at its step, with its name and value.
+    let events: Vec<InputEvent> = messages.iter().filter(|m| &*m.0 == INPUT_EVENTS_TOPIC).map(|m| decode(&m.2).unwrap()).collect();
+    assert_eq!(events.iter().map(|e| e.step).collect::<Vec<_>>(), changes.iter().map(|c| c.0).collect::<Vec<_>>());
+    assert_eq!((events[1].kind, events[1].header.frame_id.as_str(), events[1].parameter.as_str(), events[1].value), (InputEvent::SETTING, "stabilator", "stiffness.delta_deg", 0.6));
+    assert_eq!((events[3].kind, events[3].header.frame_id.as_str()), (InputEvent::RESET, "stabilator"));
+    let states: Vec<AeroelasticState> = messages.iter().filter(|m| &*m.0 == "/stabilator/state").map(|m| decode(&m.2).unwrap()).collect();
+    // The decimation holds from its step on.
+    assert!(states.iter().filter(|s| s.step >= 300).all(|s| s.step % 5 == 0));
+    assert!(states.iter().any(|s| s.step == 299));
+    // The reset puts the section back at its initial pitch (1°), at its step.
+    let at_reset = states.iter().find(|s| s.step == 900).unwrap();
+    assert_eq!(at_reset.pitch_rad, 1f64.to_radians(), "the state at the reset step is the initial condition");
+    let before = states.iter().find(|s| s.step == 895).unwrap();
+    assert!((before.pitch_rad - 1f64.to_radians()).abs() > 1e-6, "and it was not there before");
+    // Status at 50 Hz from step 1100: every 20 steps.
+    let statuses: Vec<FlutterStatus> = messages.iter().filter(|m| &*m.0 == "/stabilator/flutter_status").map(|m| decode(&m.2).unwrap()).collect();
+    assert!(statuses.iter().filter(|s| s.step >= 1100).count() >= 400 / 20, "the status rate rose");
+
+    // A replay without the change differs from the step of the change on:
+    // the free play change mattered.
+    let without: Vec<_> = messages.iter().filter(|m| !(&*m.0 == INPUT_EVENTS_TOPIC && decode::<InputEvent>(&m.2).unwrap().step == 500)).cloned().collect();
+    let m = run(&config, &without).unwrap().first_mismatch.expect("the stiffness change is needed to replay");
+    assert!(m.step >= 500, "{m}");
+    // A recorded value this freeplay refuses is an invalid recording, not a replay.
+    let mut bad = messages.clone();
+    let i = bad.iter().position(|m| &*m.0 == INPUT_EVENTS_TOPIC && decode::<InputEvent>(&m.2).unwrap().step == 700).unwrap();
+    let mut e: InputEvent = decode(&bad[i].2).unwrap();
+    e.value = -1.0;
+    encode(&e, &mut bad[i].2).unwrap();
+    let err = run(&config, &bad).unwrap_err();
+    assert!(err.0.contains("must be finite and > 0"), "{err}");
+}
+
+#[test]
+fn input_events_of_recordings_before_settings_still_decode() {
+    // The layout before `parameter` and `value`: the CDR ends at deflection_rad.
+    #[derive(serde::Serialize)]
+    struct Before {
+        header: freeplay::msgs::Header,
+        step: u64,
+        kind: u8,
+        true_airspeed_m_s: f64,
+        air_density_kg_m3: f64,
+        deflection_rad: f64,
+    }
+    let mut bytes = Vec::new();
+    let header = freeplay::msgs::Header { stamp: freeplay::msgs::Time { sec: 1, nanosec: 2 }, frame_id: "stabilator".into() };
+    encode(&Before { header: header.clone(), step: 42, kind: InputEvent::COMMAND, true_airspeed_m_s: 0.0, air_density_kg_m3: 0.0, deflection_rad: 0.01 }, &mut bytes).unwrap();
+    assert!(decode::<InputEvent>(&bytes).is_none(), "the new layout alone does not read it");
+    let e = freeplay::record::decode_input_event(&bytes).expect("the fallback reads it");
+    assert_eq!((e.step, e.kind, e.deflection_rad, e.parameter.as_str(), e.header), (42, InputEvent::COMMAND, 0.01, "", header));
 }

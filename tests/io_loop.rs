@@ -10,9 +10,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use freeplay::msgs::{Airspeed, DiagnosticArray, Header, SurfaceCommand};
+use freeplay::node::control::{Control, Reply, Request, CHANGE_QUEUE};
 use freeplay::node::io::{Clock, IoLoop, SystemClock, Transport};
 use freeplay::node::rt::Shared;
-use freeplay::step::{Input, Output, OutputRouter, StepDriver};
+use freeplay::step::{Change, Input, Output, OutputRouter, StepDriver, Value};
 use freeplay::surface::{Fleet, FleetSpec, InputError};
 
 /// Time moves only when the test says.
@@ -34,6 +35,9 @@ struct FakeTransport {
     commands: VecDeque<Result<SurfaceCommand, String>>,
     published: Vec<Output>,
     diagnostics: Vec<DiagnosticArray>,
+    requests: VecDeque<Request>,
+    replies: Vec<Reply>,
+    parameter_events: Vec<Vec<(String, Value)>>,
 }
 
 impl Transport for FakeTransport {
@@ -49,6 +53,15 @@ impl Transport for FakeTransport {
     }
     fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String> {
         self.diagnostics.push(array);
+        Ok(())
+    }
+    fn serve(&mut self, handle: &mut dyn FnMut(Request) -> Reply) {
+        while let Some(r) = self.requests.pop_front() {
+            self.replies.push(handle(r));
+        }
+    }
+    fn publish_parameter_event(&mut self, changed: &[(String, Value)], _stamp: freeplay::msgs::Time) -> Result<(), String> {
+        self.parameter_events.push(changed.to_vec());
         Ok(())
     }
 }
@@ -142,4 +155,57 @@ fn step_events_become_published_messages_and_final_states() {
         io.run()
     };
     assert_eq!(report.final_states, vec![("stabilator".to_string(), "STABLE")]);
+}
+
+/// Parameters and resets (issue 17 §2) through the loop: answered from the
+/// run's settings, accepted changes queued for the step boundary and
+/// announced, refused ones answered with the reason and changing nothing.
+#[test]
+fn parameter_requests_are_answered_and_only_valid_changes_go_through() {
+    let fleet = Fleet::new(FleetSpec::default()).unwrap();
+    let config = freeplay::config::Config::default();
+    let shared = Arc::new(Shared::new(1));
+    let (_tx, rx) = sync_channel(16);
+    let (changes_tx, changes_rx) = sync_channel(CHANGE_QUEUE);
+    let control = Control::new(config.tunables(&fleet, false), changes_tx, shared.clone());
+    let router = OutputRouter::new(fleet.names(), 0, 1e-3, 1, 100);
+    let mut io = IoLoop::new(ManualClock::default(), FakeTransport::default(), shared.clone(), rx, router, None, fleet.validator(), "freeplay".into(), 1.0).quiet().with_control(control);
+    let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    io.transport_mut().requests.extend([
+        Request::List { prefixes: names(&["stabilator.stiffness"]), depth: 0 },
+        Request::Get(names(&["stabilator.detector.max_period", "nosuch", "use_sim_time"])),
+        Request::Set(vec![
+            ("stabilator.detector.max_period".into(), Some(Value::Integer(50))),
+            ("limits.max_airspeed_m_s".into(), Some(Value::Double(40.0))),
+            ("stabilator.detector.hysteresis_rad".into(), None),
+        ]),
+        Request::SetAtomically(vec![("state_decimation".into(), Some(Value::Integer(4))), ("status_rate_hz".into(), Some(Value::Double(-1.0)))]),
+        Request::Reset(0),
+        Request::Get(names(&["stabilator.detector.max_period", "limits.max_airspeed_m_s", "state_decimation"])),
+    ]);
+    io.poll();
+    let replies = io.transport().replies.clone();
+    assert_eq!(replies[0], Reply::List { names: names(&["stabilator.stiffness.delta_deg"]), prefixes: names(&["stabilator.stiffness"]) });
+    assert_eq!(replies[1], Reply::Get(vec![Some(Value::Integer(8)), None, Some(Value::Bool(false))]));
+    let Reply::Set(results) = &replies[2] else { panic!("{:?}", replies[2]) };
+    assert!(results[0].as_ref().unwrap_err().contains("from 1 to 10"), "{results:?}");
+    assert!(results[1].is_ok());
+    assert!(results[2].as_ref().unwrap_err().contains("no parameter of that type"));
+    let Reply::SetAtomically(Err(why)) = &replies[3] else { panic!("{:?}", replies[3]) };
+    assert!(why.starts_with("status_rate_hz"), "{why}");
+    assert!(matches!(&replies[4], Reply::Reset(Ok(_))));
+    assert_eq!(replies[5], Reply::Get(vec![Some(Value::Integer(8)), Some(Value::Double(40.0)), Some(Value::Integer(1))]), "only the valid change took");
+    // Queued for the real-time thread: the airspeed limit, then the reset.
+    let queued: Vec<Input> = changes_rx.try_iter().collect();
+    assert_eq!(queued.len(), 2, "{queued:?}");
+    assert!(matches!(queued[0], Input::Set(s) if s.change == Change::MaxAirspeed(40.0)));
+    assert_eq!(queued[1], Input::Reset { surface: 0 });
+    assert_eq!(shared.changes_in_flight.load(Ordering::Relaxed), 2);
+    assert_eq!(io.transport().parameter_events, vec![vec![("limits.max_airspeed_m_s".to_string(), Value::Double(40.0))]]);
+    assert_eq!((io.control().unwrap().accepted, io.control().unwrap().refused), (2, 3));
+    // The limit acts on inputs from now on.
+    io.transport_mut().air.extend([Ok(air(45.0)), Ok(air(39.0))]);
+    io.poll();
+    assert_eq!(io.inputs().rejected[InputError::AirspeedTooHigh { value: 0.0, limit: 0.0 }.cause()], 1);
+    assert_eq!(shared.air.get().unwrap().1, 39.0);
 }

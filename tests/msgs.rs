@@ -122,8 +122,9 @@ fn every_message_matches_its_msg_file() {
     );
     check(
         "freeplay_msgs/msg/InputEvent",
-        &InputEvent { header: header(), step: 99, kind: InputEvent::COMMAND, true_airspeed_m_s: 0.5, air_density_kg_m3: 1.1, deflection_rad: 0.02 },
+        &InputEvent { header: header(), step: 99, kind: InputEvent::COMMAND, true_airspeed_m_s: 0.5, air_density_kg_m3: 1.1, deflection_rad: 0.02, ..InputEvent::default() },
     );
+    check("freeplay_msgs/msg/InputEvent", &InputEvent { header: header(), step: 7, kind: InputEvent::SETTING, parameter: "detector.hysteresis_rad".into(), value: 1e-3, ..InputEvent::default() });
     check("std_msgs/msg/Bool", &Bool { data: true });
     check("rosgraph_msgs/msg/Clock", &Clock { clock: Time { sec: 12, nanosec: 345_000_000 } });
     check(

@@ -215,6 +215,55 @@ impl Default for DetectorConfig {
     }
 }
 
+/// One detector threshold, for run-time changes by name (the node's
+/// parameters, `crate::step::Tunables`).
+pub struct DetectorField {
+    pub name: &'static str,
+    /// An integer count (u32); otherwise a float64.
+    pub integer: bool,
+    pub get: fn(&DetectorConfig) -> f64,
+    pub set: fn(&mut DetectorConfig, f64),
+}
+
+macro_rules! detector_fields {
+    (@integer Integer) => { true };
+    (@integer Double) => { false };
+    ($($field:ident: $kind:ident),* $(,)?) => {
+        [$(DetectorField {
+            name: concat!("detector.", stringify!($field)),
+            integer: detector_fields!(@integer $kind),
+            get: |c| c.$field as f64,
+            set: |c, v| c.$field = v as _,
+        }),*]
+    };
+}
+
+/// Every field of [`DetectorConfig`], in its order.
+pub static DETECTOR_FIELDS: [DetectorField; 22] = detector_fields!(
+    hysteresis_rad: Double,
+    noise_floor_rad: Double,
+    amplitude_limit_rad: Double,
+    periodicity_tolerance: Double,
+    growth_tolerance_per_cycle: Double,
+    max_period: Integer,
+    confirm_cycles: Integer,
+    lco_confirm_cycles: Integer,
+    divergent_cycles: Integer,
+    irregular_cycles: Integer,
+    steady_lever_cycles: Integer,
+    quiet_periods: Double,
+    quiet_time: Double,
+    quiet_samples: Integer,
+    decay_window_cycles: Integer,
+    decay_min_per_cycle: Double,
+    decay_sigmas: Double,
+    jitter_sigmas: Double,
+    steady_bound_per_cycle: Double,
+    irregular_confirm_cycles: Integer,
+    noise_hysteresis_sigmas: Double,
+    noise_floor_sigmas: Double,
+);
+
 impl DetectorConfig {
     /// What a configuration file or a parameter set may not hold: each
     /// threshold finite and of its sign, counts at least 1 where a count
@@ -494,6 +543,18 @@ impl Detector {
     /// after them; the amplitude limit still holds meanwhile.
     pub fn excite(&mut self) {
         self.excited = true;
+    }
+
+    /// Takes new thresholds (a run-time change, validated by the caller):
+    /// what was learnt of the signal stays; the thresholds in force follow
+    /// from the next sample on.
+    pub fn set_config(&mut self, config: DetectorConfig) {
+        self.config = config;
+        let period = if self.status.frequency > 0.0 && self.status.frequency.is_finite() { 1.0 / self.status.frequency } else { 0.0 };
+        self.quiet_limit = quiet_limit_for(&config, period);
+        let sigma = self.noise.sigma();
+        self.hysteresis_rad = config.hysteresis_rad.max(config.noise_hysteresis_sigmas * sigma);
+        self.noise_floor_rad = config.noise_floor_rad.max(config.noise_floor_sigmas * sigma);
     }
 
     /// Forgets everything (after a reset of the surface).

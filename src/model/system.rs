@@ -280,6 +280,13 @@ impl<const S: usize> Section<S> {
         self.reset_branch(x);
     }
 
+    /// Replaces the stiffness law (a run-time change); the branch is
+    /// re-chosen for `x`.
+    pub fn set_stiffness(&mut self, stiffness: Stiffness, x: &State<S>) {
+        self.stiffness = stiffness;
+        self.reset_branch(x);
+    }
+
     /// Chooses the stiffness branch from the state alone (start of a run, or
     /// after an input jump).
     pub fn reset_branch(&mut self, x: &State<S>) {

@@ -36,3 +36,11 @@ impl Clock for SystemClock {
         unix_now_ns()
     }
 }
+
+/// Simulated time: the run's start (the zero of every stamp) and how often
+/// `/clock` goes out, in steps.
+#[derive(Debug, Clone, Copy)]
+pub struct SimTime {
+    pub start_unix_ns: i64,
+    pub clock_every: u64,
+}

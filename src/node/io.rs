@@ -13,48 +13,17 @@ use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::Arc;
 use std::time::Duration;
 
-use crate::msgs::{Airspeed, DiagnosticArray, SurfaceCommand, Time};
+use crate::msgs::Time;
 use crate::node::diagnostics::{diagnostic_array, InputCounters, RecorderHealth};
 use crate::node::rt::Shared;
 use crate::record::{Entry, Payload, Recorder};
-use crate::step::{Output, OutputRouter, Sink, StepEvent};
+use crate::step::{OutputRouter, StepEvent};
 use crate::surface::{InputError, Sample, Validator};
 
-pub use crate::node::clock::{unix_now_ns, Clock, SystemClock};
-
-/// What the I/O thread speaks through: inputs in, outputs out.
-pub trait Transport {
-    /// The next airspeed message: `Some(Err(reason))` for a sample that
-    /// arrived but does not decode (the wrong layout under the type name).
-    fn take_air(&mut self) -> Option<Result<Airspeed, String>>;
-    fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>>;
-    /// Publishes one output (input events are recorded only, never sent).
-    fn publish(&mut self, output: Output) -> Result<(), String>;
-    fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String>;
-    /// Publishes simulated time on `/clock` (transports without one ignore it).
-    fn publish_clock(&mut self, _time: Time) -> Result<(), String> {
-        Ok(())
-    }
-    /// Waits up to `timeout` for an input to arrive (the DDS transport wakes
-    /// on the first sample; others just sleep).
-    fn wait_for_input(&mut self, timeout: Duration) {
-        std::thread::sleep(timeout);
-    }
-    /// Whether [`Self::wait_for_input`] ends when an input arrives. If not,
-    /// the loop's waits stay short polls (an input must not wait for the
-    /// next step's events).
-    fn wakes_on_input(&self) -> bool {
-        false
-    }
-}
-
-/// Simulated time: the run's start (the zero of every stamp) and how often
-/// `/clock` goes out, in steps.
-#[derive(Debug, Clone, Copy)]
-pub struct SimTime {
-    pub start_unix_ns: i64,
-    pub clock_every: u64,
-}
+pub use crate::node::clock::{unix_now_ns, Clock, SimTime, SystemClock};
+use crate::node::control::Control;
+use crate::node::sink::{ns, NodeSink};
+pub use crate::node::transport::Transport;
 
 /// What the I/O loop reports at its end.
 #[derive(Debug, Clone)]
@@ -84,59 +53,12 @@ pub struct IoLoop<C: Clock, T: Transport> {
     recorder_stop_logged: bool,
     /// With simulated time: `/clock`, and diagnostics stamped in it.
     sim_time: Option<SimTime>,
+    /// Parameters and services (None: the loop serves none).
+    control: Option<Control>,
 }
 
 /// Most events taken in one pass before inputs and diagnostics get a turn.
 const EVENTS_PER_PASS: usize = 4096;
-
-/// The router's sink in the node: transport, recorder, console.
-struct NodeSink<'a, C: Clock, T: Transport> {
-    clock: &'a C,
-    transport: &'a mut T,
-    recorder: Option<&'a Recorder>,
-    last_states: &'a mut [&'static str],
-    latest: &'a mut [Option<Sample>],
-    print_changes: bool,
-    sim_time: Option<SimTime>,
-}
-
-fn ns(t: Time) -> u64 {
-    t.to_nanos().max(0) as u64
-}
-
-impl<C: Clock, T: Transport> Sink for NodeSink<'_, C, T> {
-    fn emit(&mut self, output: Output) {
-        if let Some(r) = self.recorder {
-            r.record(Entry { log_time_ns: self.clock.unix_ns() as u64, publish_time_ns: ns(output.stamp()), payload: Payload::Output(output.clone()) });
-        }
-        let what = match &output {
-            Output::InputEvent(_) => return,
-            Output::State(..) => "state",
-            Output::Status(i, m) => {
-                self.last_states[*i] = crate::detect::FlutterState::from_u8(m.state).map_or("?", |s| s.name());
-                "flutter status"
-            }
-            Output::Flag(..) => "the LCO flag",
-        };
-        if let Err(e) = self.transport.publish(output) {
-            eprintln!("freeplay: warning: publishing {what}: {e}");
-        }
-    }
-
-    fn sample(&mut self, sample: &Sample, changed: Option<String>) {
-        if let (Some(line), true) = (changed, self.print_changes) {
-            println!("{line}");
-        }
-        self.latest[sample.surface] = Some(*sample);
-        if let Some(sim) = self.sim_time {
-            if sample.surface == 0 && sample.step % sim.clock_every == 0 {
-                if let Err(e) = self.transport.publish_clock(crate::step::stamp(sim.start_unix_ns, sample.sim_time_s)) {
-                    eprintln!("freeplay: warning: publishing /clock: {e}");
-                }
-            }
-        }
-    }
-}
 
 impl<C: Clock, T: Transport> IoLoop<C, T> {
     #[allow(clippy::too_many_arguments)]
@@ -170,6 +92,34 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
             print_changes: true,
             recorder_stop_logged: false,
             sim_time: None,
+            control: None,
+        }
+    }
+
+    /// Serve parameters and resets with `control`.
+    pub fn with_control(mut self, control: Control) -> Self {
+        self.control = Some(control);
+        self
+    }
+
+    pub fn control(&self) -> Option<&Control> {
+        self.control.as_ref()
+    }
+
+    /// Service requests; then the accepted changes on `/parameter_events`.
+    fn serve(&mut self) {
+        let Some(control) = &mut self.control else {
+            return;
+        };
+        let validator = &mut self.validator;
+        self.transport.serve(&mut |request| control.handle(request, validator));
+        if control.changed.is_empty() {
+            return;
+        }
+        let changed = std::mem::take(&mut control.changed);
+        let stamp = self.diagnostics_stamp();
+        if let Err(e) = self.transport.publish_parameter_event(&changed, stamp) {
+            eprintln!("freeplay: warning: publishing /parameter_events: {e}");
         }
     }
 
@@ -352,6 +302,7 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
     /// One pass: inputs, outputs, diagnostics. Returns the samples routed.
     pub fn poll(&mut self) -> usize {
         self.take_inputs();
+        self.serve();
         let received = self.route_events();
         self.diagnostics();
         received

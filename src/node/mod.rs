@@ -16,11 +16,15 @@
 //! for.
 
 pub mod clock;
+pub mod control;
 pub mod dds;
 pub mod diagnostics;
 pub mod io;
 pub mod os;
 pub mod rt;
+pub mod services;
+pub mod sink;
+pub mod transport;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::sync_channel;
@@ -100,10 +104,12 @@ struct DdsTransport {
     /// The input subscriptions, registered for readiness: the I/O thread
     /// wakes when a sample arrives instead of polling.
     poll: Option<(rustdds::mio1::Poll, rustdds::mio1::Events)>,
+    /// Parameter services and resets.
+    services: services::Services,
 }
 
 impl DdsTransport {
-    fn new(ctx: &ros2_client::Context, node: &mut ros2_client::Node, table: &TopicTable, sim_time: bool) -> Result<Self, DdsError> {
+    fn new(ctx: &ros2_client::Context, node: &mut ros2_client::Node, node_name: &str, names: &[String], table: &TopicTable, sim_time: bool) -> Result<Self, DdsError> {
         let surfaces = table.surfaces();
         Ok(Self {
             air: dds::subscription(node, table.spec(Role::AirData))?,
@@ -120,6 +126,7 @@ impl DdsTransport {
             diagnostics: dds::publisher(ctx, node, table.spec(Role::Diagnostics))?,
             clock: if sim_time { Some(dds::publisher_named(ctx, node, CLOCK_TOPIC, "rosgraph_msgs", "Clock", Qos::Clock)?) } else { None },
             poll: None,
+            services: services::Services::new(ctx, node, node_name, names)?,
         }
         .with_readiness())
     }
@@ -133,11 +140,14 @@ impl DdsTransport {
             for (i, c) in self.commands.iter_mut().enumerate() {
                 poll.registry().register(c, Token(i + 1), Interest::READABLE)?;
             }
+            self.services.register(poll.registry(), self.commands.len() + 1)?;
             Ok(poll)
         });
         match registered {
             Ok(poll) => self.poll = Some((poll, Events::with_capacity(64))),
-            Err(e) => eprintln!("freeplay: note: inputs are polled every 200 µs, not waited for ({e})"),
+            Err(e) => {
+                eprintln!("freeplay: note: inputs are polled every 200 µs, not waited for ({e})")
+            }
         }
         self
     }
@@ -195,6 +205,12 @@ impl Transport for DdsTransport {
     fn wakes_on_input(&self) -> bool {
         self.poll.is_some()
     }
+    fn serve(&mut self, handle: &mut dyn FnMut(control::Request) -> control::Reply) {
+        self.services.serve(handle);
+    }
+    fn publish_parameter_event(&mut self, changed: &[(String, crate::step::Value)], stamp: crate::msgs::Time) -> Result<(), String> {
+        self.services.publish_event(changed, stamp)
+    }
 }
 
 /// Runs the node until `stop` is set or `duration_s` of simulated time has
@@ -212,10 +228,12 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let ctx = context(&settings)?;
     let mut node = dds::node(&ctx, &settings.name, true)?;
     let sim_time = settings.sim_time();
-    let transport = DdsTransport::new(&ctx, &mut node, &table, sim_time)?;
+    let transport = DdsTransport::new(&ctx, &mut node, &settings.name, &names, &table, sim_time)?;
 
     let shared = Arc::new(Shared::new(names.len()));
     let (tx, rx) = sync_channel(settings.queue_capacity);
+    let (changes_tx, changes_rx) = sync_channel(control::CHANGE_QUEUE);
+    let control = control::Control::new(config.tunables(&fleet, sim_time), changes_tx, shared.clone());
     // The zero of every stamp: the host's time now, or with simulated time
     // 0, as a simulator's clock starts (the host's start goes in the metadata).
     let host_start_ns = unix_now_ns();
@@ -242,6 +260,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let setup = RtSetup {
         shared: shared.clone(),
         queue: tx,
+        changes: changes_rx,
         step_s,
         max_steps: duration_s.map(|d| (d / step_s).round() as u64),
         stop: stop.clone(),
@@ -280,6 +299,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     };
     let router = OutputRouter::new(names, start_ns, step_s, settings.state_decimation as u64, settings.status_every(step_s));
     let io = IoLoop::new(SystemClock::default(), transport, shared.clone(), rx, router, recorder, validator, settings.name.clone(), settings.diagnostics_rate_hz);
+    let io = io.with_control(control);
     let io = if sim_time { io.with_sim_time(SimTime { start_unix_ns: start_ns, clock_every: settings.clock_every(step_s) }) } else { io };
     let (recorder, report) = io.run();
     rt.join().map_err(|_| NodeError::RealTime("panicked"))?;

@@ -11,7 +11,7 @@
 //! rather than drop.
 
 use std::sync::atomic::{fence, AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -96,6 +96,9 @@ pub struct Shared {
     /// at `max`). The I/O thread sleeps until just after it, when the step's
     /// events are in the queue: a plain store, no wake-up of anyone.
     pub next_deadline_ns: AtomicU64,
+    /// Parameter changes and resets sent to the loop, not yet applied
+    /// (the I/O thread adds, the loop takes away).
+    pub changes_in_flight: AtomicU64,
     pub run_busy_p50_us: AtomicU64,
     pub run_busy_p99_us: AtomicU64,
     pub run_busy_max_us: AtomicU64,
@@ -115,6 +118,8 @@ const HISTOGRAM_US: usize = 20_000;
 pub struct RtSetup {
     pub shared: Arc<Shared>,
     pub queue: SyncSender<StepEvent>,
+    /// Parameter changes and resets, validated by the I/O thread.
+    pub changes: Receiver<Input>,
     pub step_s: f64,
     pub max_steps: Option<u64>,
     pub stop: Arc<AtomicBool>,
@@ -132,7 +137,7 @@ pub struct RtSetup {
 
 /// The loop. Returns when `stop` is set or `max_steps` are done.
 pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
-    let RtSetup { shared, queue, step_s, max_steps, stop, local_surfaces, wait, pace, start_on_input, rt_cpu, ready } = setup;
+    let RtSetup { shared, queue, changes, step_s, max_steps, stop, local_surfaces, wait, pace, start_on_input, rt_cpu, ready } = setup;
     // Deadlines are `wall_period_s` apart (none at "max"); a real-time run
     // drops what the queue cannot take, a simulation waits for it.
     let wall_period_s = pace.wall_period_s(step_s);
@@ -247,6 +252,11 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
                     driver.apply(Input::Command { surface, deflection_rad }, send);
                 }
             }
+        }
+        // Parameter changes and resets (rare; at most the queue's capacity).
+        while let Ok(input) = changes.try_recv() {
+            shared.changes_in_flight.fetch_sub(1, Ordering::Relaxed);
+            driver.apply(input, send);
         }
         driver.step(|event| {
             send(event);

@@ -49,6 +49,32 @@ pub fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Option<T> {
     cdr_encoding::from_bytes::<T, LittleEndian>(&data[4..]).ok().map(|(m, _)| m)
 }
 
+/// Decodes an input event, also of recordings made before `parameter` and
+/// `value` were added to it (their CDR ends after `deflection_rad`).
+pub fn decode_input_event(data: &[u8]) -> Option<crate::msgs::InputEvent> {
+    #[derive(serde::Deserialize)]
+    struct Before {
+        header: crate::msgs::Header,
+        step: u64,
+        kind: u8,
+        true_airspeed_m_s: f64,
+        air_density_kg_m3: f64,
+        deflection_rad: f64,
+    }
+    decode::<crate::msgs::InputEvent>(data).or_else(|| {
+        decode::<Before>(data).map(|b| crate::msgs::InputEvent {
+            header: b.header,
+            step: b.step,
+            kind: b.kind,
+            true_airspeed_m_s: b.true_airspeed_m_s,
+            air_density_kg_m3: b.air_density_kg_m3,
+            deflection_rad: b.deflection_rad,
+            parameter: String::new(),
+            value: 0.0,
+        })
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -36,6 +36,6 @@ pub mod rosbag2;
 pub mod synth;
 pub mod writer;
 
-pub use format::{decode, encode, RecordError, FORMAT, METADATA_NAME, STOPPED_NAME};
+pub use format::{decode, decode_input_event, encode, RecordError, FORMAT, METADATA_NAME, STOPPED_NAME};
 pub use synth::{synthesize, synthesize_inputs, InputMessage, Refusals};
 pub use writer::{Entry, Payload, RecordReport, Recorder, RunInfo};

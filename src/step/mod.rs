@@ -21,16 +21,22 @@
 //! plain message structs of [`crate::msgs`], and nothing that does I/O.
 
 pub mod output;
+pub mod settings;
 
 use crate::msgs::{AeroelasticState, Bool, FlutterStatus, Header, InputEvent, Time};
 use crate::surface::{Fleet, Sample};
-pub use output::{stamp, OutputStage, Outputs};
+pub use output::{stamp, status_every, OutputStage, Outputs};
+pub use settings::{Change, Setting, Tunables, Value};
 
 /// An input as it takes effect (already validated by the adapter).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Input {
     AirData { airspeed_m_s: f64, density_kg_m3: f64 },
     Command { surface: usize, deflection_rad: f64 },
+    /// Back to the initial condition (`/<surface>/reset`).
+    Reset { surface: usize },
+    /// A run-time setting (a parameter), validated by [`Tunables`].
+    Set(Setting),
 }
 
 /// What driving the fleet yields. Plain data: the node's real-time thread
@@ -70,6 +76,8 @@ impl StepDriver {
         match input {
             Input::AirData { airspeed_m_s, density_kg_m3 } => self.fleet.apply_air_data(airspeed_m_s, density_kg_m3),
             Input::Command { surface, deflection_rad } => self.fleet.apply_command(surface, deflection_rad),
+            Input::Reset { surface } => self.fleet.reset(surface),
+            Input::Set(setting) => self.fleet.apply_change(&setting.change),
         }
         emit(StepEvent::Applied { step: self.next_step, input });
     }
@@ -147,24 +155,23 @@ impl OutputRouter {
         match *event {
             StepEvent::Applied { step, input } => {
                 let stamp = stamp(self.start_unix_ns, step as f64 * self.step_s);
+                let surface = |i: usize| self.stage.names()[i].clone();
+                let blank = InputEvent { header: Header { stamp, frame_id: String::new() }, step, ..InputEvent::default() };
                 let event = match input {
-                    Input::AirData { airspeed_m_s, density_kg_m3 } => InputEvent {
-                        header: Header { stamp, frame_id: String::new() },
-                        step,
-                        kind: InputEvent::AIR_DATA,
-                        true_airspeed_m_s: airspeed_m_s,
-                        air_density_kg_m3: density_kg_m3,
-                        deflection_rad: 0.0,
-                    },
-                    Input::Command { surface, deflection_rad } => InputEvent {
-                        header: Header { stamp, frame_id: self.stage.names()[surface].clone() },
-                        step,
-                        kind: InputEvent::COMMAND,
-                        true_airspeed_m_s: 0.0,
-                        air_density_kg_m3: 0.0,
-                        deflection_rad,
-                    },
+                    Input::AirData { airspeed_m_s, density_kg_m3 } => InputEvent { kind: InputEvent::AIR_DATA, true_airspeed_m_s: airspeed_m_s, air_density_kg_m3: density_kg_m3, ..blank },
+                    Input::Command { surface: i, deflection_rad } => InputEvent { header: Header { stamp, frame_id: surface(i) }, kind: InputEvent::COMMAND, deflection_rad, ..blank },
+                    Input::Reset { surface: i } => InputEvent { header: Header { stamp, frame_id: surface(i) }, kind: InputEvent::RESET, ..blank },
+                    Input::Set(s) => {
+                        InputEvent { header: Header { stamp, frame_id: s.surface.map(surface).unwrap_or_default() }, kind: InputEvent::SETTING, parameter: s.name.to_string(), value: s.value, ..blank }
+                    }
                 };
+                if let Input::Set(s) = input {
+                    match s.change {
+                        Change::StateDecimation(n) => self.stage.set_state_decimation(n),
+                        Change::StatusRate(hz) => self.stage.set_status_every(status_every(hz, self.step_s)),
+                        _ => {}
+                    }
+                }
                 sink.emit(Output::InputEvent(event));
             }
             StepEvent::Sample(ref sample) => {

@@ -15,6 +15,12 @@ pub fn stamp(start_unix_ns: i64, sim_time_s: f64) -> Time {
     Time::from_nanos(start_unix_ns + (sim_time_s * 1e9).round() as i64)
 }
 
+/// Steps between periodic status messages at `status_rate_hz` (whole
+/// steps, never 0).
+pub fn status_every(status_rate_hz: f64, step_s: f64) -> u64 {
+    ((1.0 / status_rate_hz) / step_s).max(1.0).round() as u64
+}
+
 fn finite_or(value: f64, fallback: f64) -> f64 {
     if value.is_finite() {
         value
@@ -55,6 +61,16 @@ impl OutputStage {
 
     pub fn names(&self) -> &[String] {
         &self.names
+    }
+
+    /// A run-time change of the state decimation (from the next sample).
+    pub fn set_state_decimation(&mut self, n: u64) {
+        self.state_decimation = n.max(1);
+    }
+
+    /// A run-time change of the status rate (from the next sample).
+    pub fn set_status_every(&mut self, steps: u64) {
+        self.status_every = steps.max(1);
     }
 
     /// The messages due for `sample`. NaN and ±Inf never leave in a state

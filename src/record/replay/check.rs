@@ -10,10 +10,10 @@ use thiserror::Error;
 
 use crate::config::Config;
 use crate::msgs::{InputEvent, Time};
-use crate::record::format::{decode, encode};
+use crate::record::format::{decode_input_event, encode};
 use crate::record::replay::fields::first_difference;
 use crate::record::replay::reader::{foreign, step_of, Read, Recording, ReplayError};
-use crate::step::{Input, Output, OutputRouter, Pipeline, Sink, StepDriver};
+use crate::step::{Input, Output, OutputRouter, Pipeline, Sink, StepDriver, Tunables};
 use crate::surface::Fleet;
 use crate::topics::{Role, TopicTable};
 
@@ -128,6 +128,9 @@ pub struct Checker {
     /// any output of the step it took effect at: one FIFO from the real-time
     /// thread).
     pending: VecDeque<(u64, Input)>,
+    /// The run-time settings, changed by the recorded SETTING events
+    /// through the node's own validation.
+    tunables: Tunables,
     rate_hz: f64,
     start_unix_ns: i64,
     input_events: u64,
@@ -150,6 +153,7 @@ impl Checker {
             table: TopicTable::new(&names, &config.node.airspeed_topic),
             expected: Expected { queues: (0..3 * names.len()).map(|_| VecDeque::new()).collect() },
             names,
+            tunables: config.tunables(&fleet, false),
             pipeline: Pipeline::new(StepDriver::new(fleet), router),
             pending: VecDeque::new(),
             rate_hz: config.fleet.step_rate_hz,
@@ -187,17 +191,21 @@ impl Checker {
     }
 
     fn input_event(&mut self, data: &[u8]) -> Result<(), InvalidRecording> {
-        let e = decode::<InputEvent>(data).ok_or_else(|| InvalidRecording(format!("an input event of {} bytes does not decode", data.len())))?;
+        let e = decode_input_event(data).ok_or_else(|| InvalidRecording(format!("an input event of {} bytes does not decode", data.len())))?;
         let next = self.pipeline.next_step();
         if e.step < next {
             return Err(InvalidRecording(format!("the input event for step {} comes after outputs of step {}: the file was reordered", e.step, next - 1)));
         }
+        let surface = || self.names.iter().position(|n| *n == e.header.frame_id).ok_or_else(|| InvalidRecording(format!("input event for unknown surface {:?}", e.header.frame_id)));
         let input = match e.kind {
             InputEvent::AIR_DATA => Input::AirData { airspeed_m_s: e.true_airspeed_m_s, density_kg_m3: e.air_density_kg_m3 },
-            InputEvent::COMMAND => {
-                let surface = self.names.iter().position(|n| *n == e.header.frame_id).ok_or_else(|| InvalidRecording(format!("input event for unknown surface {:?}", e.header.frame_id)))?;
-                Input::Command { surface, deflection_rad: e.deflection_rad }
-            }
+            InputEvent::COMMAND => Input::Command { surface: surface()?, deflection_rad: e.deflection_rad },
+            InputEvent::RESET => Input::Reset { surface: surface()? },
+            InputEvent::SETTING => Input::Set(
+                self.tunables
+                    .set_recorded(&e.header.frame_id, &e.parameter, e.value)
+                    .map_err(|why| InvalidRecording(format!("the setting recorded for step {} is one this freeplay refuses: {why}", e.step)))?,
+            ),
             k => return Err(InvalidRecording(format!("input event of unknown kind {k}"))),
         };
         self.pending.push_back((e.step, input));

@@ -1,0 +1,41 @@
+//! What the node's I/O thread speaks through ([`Transport`]): DDS in the
+//! node (`node::DdsTransport`), a test double in tests.
+
+use std::time::Duration;
+
+use crate::msgs::{Airspeed, DiagnosticArray, SurfaceCommand, Time};
+use crate::node::control::{Reply, Request};
+use crate::step::{Output, Value};
+
+/// What the I/O thread speaks through: inputs in, outputs out.
+pub trait Transport {
+    /// The next airspeed message: `Some(Err(reason))` for a sample that
+    /// arrived but does not decode (the wrong layout under the type name).
+    fn take_air(&mut self) -> Option<Result<Airspeed, String>>;
+    fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>>;
+    /// Publishes one output (input events are recorded only, never sent).
+    fn publish(&mut self, output: Output) -> Result<(), String>;
+    fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String>;
+    /// Publishes simulated time on `/clock` (transports without one ignore it).
+    fn publish_clock(&mut self, _time: Time) -> Result<(), String> {
+        Ok(())
+    }
+    /// Waits up to `timeout` for an input to arrive (the DDS transport wakes
+    /// on the first sample; others just sleep).
+    fn wait_for_input(&mut self, timeout: Duration) {
+        std::thread::sleep(timeout);
+    }
+    /// Whether [`Self::wait_for_input`] ends when an input arrives. If not,
+    /// the loop's waits stay short polls (an input must not wait for the
+    /// next step's events).
+    fn wakes_on_input(&self) -> bool {
+        false
+    }
+    /// Answers the service requests that have arrived (parameters, resets)
+    /// with `handle`. Transports without services have none.
+    fn serve(&mut self, _handle: &mut dyn FnMut(Request) -> Reply) {}
+    /// Announces accepted parameter changes on `/parameter_events`.
+    fn publish_parameter_event(&mut self, _changed: &[(String, Value)], _stamp: Time) -> Result<(), String> {
+        Ok(())
+    }
+}
