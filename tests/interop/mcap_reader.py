@@ -47,6 +47,8 @@ def collect(messages, report):
             report["airspeeds_received"].append(plain(decoded.true_airspeed_m_s))
         elif topic.endswith("/flutter_status"):
             report["statuses"] += 1
+        elif topic == "/freeplay/input_events":
+            report["input_events"].append(plain(decoded))
         report["decoded"] += 1
 
 
@@ -56,7 +58,7 @@ def main():
     p.add_argument("file")
     p.add_argument("--out", required=True)
     a = p.parse_args()
-    report = {"channels": {}, "schemas": {}, "encodings": {}, "qos": {}, "states": [], "airspeeds_received": [], "statuses": 0, "decoded": 0, "error": None}
+    report = {"channels": {}, "schemas": {}, "encodings": {}, "qos": {}, "states": [], "airspeeds_received": [], "statuses": 0, "input_events": [], "decoded": 0, "error": None}
     with open(a.file, "rb") as f:
         if a.mode == "decode":
             reader = make_reader(f, decoder_factories=[DecoderFactory()])

@@ -1,0 +1,141 @@
+//! Parameters and services (issue 17 §2) against a client no one here
+//! wrote: Eclipse Cyclone DDS (Python `cyclonedds`, installed into .venv by
+//! launch-scripts/test.sh) making the calls `ros2 param` makes, with
+//! rmw_cyclonedds' request header (tests/interop/param_client.py), on
+//! loopback in a private ROS domain. It checks:
+//! - list, get, get types and describe answer from the run's settings;
+//! - a valid set takes effect at a step boundary (the state decimation
+//!   shows in the states' steps), a set the configuration would refuse, or
+//!   of the wrong type, is refused with the reason and changes nothing, and
+//!   an atomic set with one bad value changes none;
+//! - `/<surface>/reset` puts the section back at its initial pitch;
+//! - `/parameter_events` announces the accepted changes;
+//! - the recording holds the changes and the reset as input events, the
+//!   Python `mcap` reader decodes them, and the run replays bit for bit.
+//!
+//! Bounded in time; every process is ended by PID.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+mod common;
+use common::{wait_bounded, Guard};
+
+const LOOPBACK: &str = r#"<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>"#;
+
+fn python() -> PathBuf {
+    std::env::var_os("FREEPLAY_PYTHON").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"), PathBuf::from)
+}
+
+#[test]
+fn an_independent_client_reads_sets_and_resets_and_the_run_replays() {
+    let py = python();
+    let domain = (20 + (std::process::id() + 97) % 150).to_string();
+    let dir = std::env::temp_dir().join(format!("freeplay-services-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--duration", "60", "--record-dir"])
+        .arg(dir.join("rec"))
+        .env("ROS_DOMAIN_ID", &domain)
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(log("node.out"))
+        .stderr(log("node.err"))
+        .spawn()
+        .expect("the node starts");
+    let mut node = Guard(node);
+    let client = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/param_client.py"))
+        .args(["--domain", &domain, "--out"])
+        .arg(dir.join("client.json"))
+        .env("CYCLONEDDS_URI", LOOPBACK)
+        .stdout(log("client.out"))
+        .stderr(log("client.err"))
+        .spawn()
+        .expect("the client starts");
+    let mut client = Guard(client);
+    let status = wait_bounded(&mut client.0, Duration::from_secs(90), "the client");
+    assert!(status.success(), "client failed: {}", std::fs::read_to_string(dir.join("client.err")).unwrap_or_default());
+    // SAFETY: a signal to our own child.
+    unsafe {
+        libc::kill(node.0.id() as i32, libc::SIGINT);
+    }
+    let status = wait_bounded(&mut node.0, Duration::from_secs(30), "the node, after SIGINT,");
+    let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
+    assert!(status.success(), "the node stops cleanly: {node_err}");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("client.json")).unwrap()).unwrap();
+
+    // Read: every parameter is listed, with its value, type and description.
+    let names: Vec<&str> = r["list"]["names"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert_eq!(names.len(), 6 + 22 + 1, "{names:?}");
+    for n in ["use_sim_time", "state_decimation", "limits.max_airspeed_m_s", "stabilator.detector.hysteresis_rad", "stabilator.detector.max_period", "stabilator.stiffness.delta_deg"] {
+        assert!(names.contains(&n), "{n} listed: {names:?}");
+    }
+    assert_eq!(r["get"], serde_json::json!([5e-4, 0.3, 1, false, null]));
+    assert_eq!(r["types"], serde_json::json!([3, 3, 2, 1, 0]), "double, double, integer, bool, not set");
+    let d = r["describe"].as_array().unwrap();
+    assert_eq!((d[0]["name"].as_str(), d[0]["type"].as_u64(), d[0]["read_only"].as_bool()), (Some("stabilator.stiffness.delta_deg"), Some(3), Some(false)));
+    assert!(d[0]["description"].as_str().unwrap().contains("freeplay:0.3"), "{}", d[0]);
+    assert_eq!(d[1]["read_only"], true, "use_sim_time is read only");
+
+    // Set: the valid ones take, the refused ones say why and change nothing.
+    let set = r["set"].as_array().unwrap();
+    let ok: Vec<bool> = set.iter().map(|s| s["successful"].as_bool().unwrap()).collect();
+    assert_eq!(ok, [true, false, true, false], "{set:?}");
+    assert!(set[1]["reason"].as_str().unwrap().contains("from 1 to 10"), "{}", set[1]);
+    assert!(set[3]["reason"].as_str().unwrap().contains("wrong parameter type"), "{}", set[3]);
+    assert_eq!(r["set_atomically"]["successful"], false);
+    assert!(r["set_atomically"]["reason"].as_str().unwrap().contains("divergence_limit_rad"), "{}", r["set_atomically"]);
+    assert_eq!(r["get_after"], serde_json::json!([5, 8, 0.5, 10.0, 1.0]), "only the valid changes took; the atomic pair neither");
+    // The decimation shows in the states from its step on (those in flight
+    // at the set excepted: 0.3 s of margin).
+    let states = r["states"].as_array().unwrap();
+    let late: Vec<u64> = states.iter().filter(|s| s["phase"] == "after_set" && s["after_set_s"].as_f64().unwrap() > 0.3).map(|s| s["step"].as_u64().unwrap()).collect();
+    assert!(late.len() > 100, "states after the set: {}", late.len());
+    assert!(late.iter().all(|s| s % 5 == 0), "every 5th step only: {:?}", &late[..10.min(late.len())]);
+    assert!(states.iter().any(|s| s["phase"] == "before" && s["step"].as_u64().unwrap() % 5 != 0), "every step before");
+
+    // Reset: back at the initial pitch (1°), which the decayed response had left.
+    assert_eq!(r["reset"]["success"], true, "{}", r["reset"]);
+    let theta0 = 1f64.to_radians();
+    let at = |phase: &str| states.iter().filter(|s| s["phase"] == phase).map(|s| s["pitch"].as_f64().unwrap()).collect::<Vec<_>>();
+    let before = at("before");
+    assert!(before.iter().rev().take(100).all(|p| (p - theta0).abs() > 1e-3), "the response had moved off 1°");
+    assert!(at("after_reset").contains(&theta0), "a state at exactly the initial pitch after the reset");
+
+    // /parameter_events: the one request's two accepted changes.
+    let events = r["events"].as_array().unwrap();
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert_eq!(events[0]["node"], "/freeplay");
+    assert_eq!(events[0]["changed"], serde_json::json!([["state_decimation", 5], ["stabilator.stiffness.delta_deg", 0.5]]));
+    assert!(node_err.contains("parameter stabilator.stiffness.delta_deg = 0.5") && node_err.contains("refused"), "logged: {node_err}");
+
+    // The recording: the reset and the two changes as input events, read
+    // by the independent Python reader, and a replay bit for bit.
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let out = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py"))
+        .arg("decode")
+        .arg(&files[0])
+        .arg("--out")
+        .arg(dir.join("mcap.json"))
+        .status()
+        .unwrap();
+    assert!(out.success());
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("mcap.json")).unwrap()).unwrap();
+    let events: Vec<(u64, &str, &str, f64)> = rec["input_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["kind"].as_u64().unwrap(), e["header"]["frame_id"].as_str().unwrap(), e["parameter"].as_str().unwrap(), e["value"].as_f64().unwrap()))
+        .collect();
+    assert_eq!(events, [(2, "stabilator", "", 0.0), (3, "", "state_decimation", 5.0), (3, "stabilator", "stiffness.delta_deg", 0.5)]);
+    let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check", "--json"]).arg(&files[0]).output().unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&replay.stdout).unwrap_or_default();
+    assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
+    assert_eq!((report["identical"].as_bool(), report["input_events"].as_u64()), (Some(true), Some(3)), "{report}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
