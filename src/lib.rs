@@ -34,11 +34,12 @@
 //! - [`topics`]: the topic/QoS table, once.
 //! - [`step`]: the step driver: inputs at step boundaries, `Fleet::step`,
 //!   the output stage, and the routing of each output to a sink. The node,
-//!   synthesis and replay all drive the fleet through it.
+//!   synthesis and replay all drive the fleet through it. Its `settings`
+//!   validate run-time changes (the node's ROS 2 parameters).
 //!
 //! **The adapters** do I/O:
 //! - [`node`]: the ROS 2 node (ros2-client): real-time thread, I/O thread,
-//!   DDS endpoints, OS scheduling, diagnostics.
+//!   DDS endpoints, parameter services and resets, OS scheduling, diagnostics.
 //! - [`record`]: the MCAP recorder (its own thread, bounded queue),
 //!   synthesis, and [`record::replay`], which re-simulates a recording and
 //!   compares every output bit for bit.

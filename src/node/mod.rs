@@ -7,6 +7,10 @@
 //!   driver, deadlines, input slots, timing statistics);
 //! - [`io`]: the I/O thread (validation, the [`OutputRouter`] half,
 //!   recording, diagnostics), generic over transport and clock;
+//! - [`transport`]: what the I/O thread speaks through; [`sink`]: where
+//!   the router's outputs go; [`clock`]: host and simulated time;
+//! - [`control`]: parameters and resets, apart from DDS; [`services`]: their
+//!   DDS servers and `/parameter_events`;
 //! - [`dds`]: the participant, QoS and endpoints; [`os`]: scheduling and
 //!   affinity; [`diagnostics`]: the `/diagnostics` message;
 //! - this file: wiring them into [`run`].
