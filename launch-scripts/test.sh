@@ -28,6 +28,13 @@ if ! command -v ip >/dev/null || ! command -v nsenter >/dev/null || ! command -v
 fi
 ip -V
 
+log "openssl (tests/security.rs makes an SROS2 keystore with launch-scripts/make-keystore.sh)"
+if ! command -v openssl >/dev/null; then
+  sudo=""; [ "$(id -u)" -eq 0 ] || sudo=sudo
+  $sudo apt-get update -qq && $sudo apt-get install -y -qq openssl
+fi
+openssl version
+
 log "build"
 cargo build --release --all-targets
 
@@ -38,7 +45,7 @@ log "cargo test"
 # The tests that start nodes (DDS, iceoryx2, real-time threads) run one at
 # a time: on a 2-core machine they would compete for the CPUs they measure.
 # Every other test runs in parallel.
-node_tests="interop services record cli monitor two_hosts"
+node_tests="interop services security record cli monitor two_hosts"
 parallel=()
 for f in tests/*.rs; do
   name=$(basename "$f" .rs)

@@ -71,6 +71,9 @@ pub struct NodeSettings {
     /// driver then sets the start (`freeplay drive --use-sim-time true`
     /// with a node far faster than real time).
     pub start_on_input: bool,
+    /// The SROS2 enclave, with security on (`ROS_SECURITY_ENABLE=true`):
+    /// `None` = `/<name>`. `ROS_SECURITY_ENCLAVE_OVERRIDE` wins over it.
+    pub enclave: Option<String>,
 }
 
 /// How fast the node steps against the wall clock.
@@ -204,6 +207,7 @@ impl Default for NodeSettings {
             sim_time: false,
             clock_rate_hz: 100.0,
             start_on_input: false,
+            enclave: None,
         }
     }
 }

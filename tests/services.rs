@@ -116,14 +116,8 @@ fn an_independent_client_reads_sets_and_resets_and_the_run_replays() {
     // by the independent Python reader, and a replay bit for bit.
     let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(files.len(), 1, "{files:?}");
-    let out = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py"))
-        .arg("decode")
-        .arg(&files[0])
-        .arg("--out")
-        .arg(dir.join("mcap.json"))
-        .status()
-        .unwrap();
+    let out =
+        Command::new(&py).arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py")).arg("decode").arg(&files[0]).arg("--out").arg(dir.join("mcap.json")).status().unwrap();
     assert!(out.success());
     let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("mcap.json")).unwrap()).unwrap();
     let events: Vec<(u64, &str, &str, f64)> = rec["input_events"]

@@ -19,6 +19,7 @@ use rustdds::dds::CreateError as DdsCreateError;
 use thiserror::Error;
 
 use crate::config::NodeSettings;
+use crate::node::security::{self, Security};
 use crate::msgs::{AeroelasticState, Airspeed, Bool, Clock, DiagnosticArray, Float64, FlutterStatus, Imu, InputEvent, SurfaceCommand};
 use crate::topics::{Qos, TopicSpec};
 
@@ -46,6 +47,8 @@ pub enum DdsError {
     Subscribe { topic: String, source: CreateError },
     #[error("publishing on {topic}")]
     Advertise { topic: String, source: CreateError },
+    #[error("SROS2 security")]
+    Security(#[from] crate::node::security::SecurityError),
 }
 
 /// Whether DDS must stay on loopback (the environment can force it, never
@@ -61,13 +64,41 @@ pub fn domain_id(settings: &NodeSettings) -> u16 {
     settings.domain_id.unwrap_or_else(|| std::env::var("ROS_DOMAIN_ID").ok().and_then(|v| v.parse().ok()).unwrap_or(0))
 }
 
-/// A DDS context confined as configured.
+/// A DDS context confined as configured, secured as the ROS 2 security
+/// variables say (see [`crate::node::security`]).
 pub fn context(settings: &NodeSettings) -> Result<Context, DdsError> {
-    let mut builder = rustdds::DomainParticipantBuilder::new(domain_id(settings));
-    if localhost_only(settings) {
-        builder = builder.with_only_networks([Ipv4Addr::LOCALHOST]);
+    let builder = || {
+        let builder = rustdds::DomainParticipantBuilder::new(domain_id(settings));
+        if localhost_only(settings) {
+            builder.with_only_networks([Ipv4Addr::LOCALHOST])
+        } else {
+            builder
+        }
+    };
+    let env = |k: &str| std::env::var(k).ok();
+    let (security, warning) = security::resolve(settings, &env)?;
+    if let Some(w) = warning {
+        eprintln!("freeplay: warning: SROS2 security: {w}; running unsecured (ROS_SECURITY_STRATEGY is not Enforce)");
     }
-    let participant = builder.build().map_err(DdsError::Participant)?;
+    let participant = match security {
+        Security::Off => builder().build(),
+        Security::On { enclave, dir, enforce } => {
+            let files = rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(&dir, String::new());
+            match builder().builtin_security(files).build() {
+                Ok(p) => {
+                    eprintln!("freeplay: SROS2 security on: enclave {enclave} ({})", dir.display());
+                    Ok(p)
+                }
+                // RustDDS checks the certificates, signatures and documents here.
+                Err(e) if enforce => return Err(security::SecurityError { enclave, what: dir.display().to_string(), reason: format!("the credentials were refused: {e}") }.into()),
+                Err(e) => {
+                    eprintln!("freeplay: warning: SROS2 security (enclave {enclave}): the credentials in {} were refused ({e}); running unsecured (ROS_SECURITY_STRATEGY is not Enforce)", dir.display());
+                    builder().build()
+                }
+            }
+        }
+    }
+    .map_err(DdsError::Participant)?;
     Context::from_domain_participant(participant).map_err(DdsError::Context)
 }
 

@@ -11,6 +11,7 @@
 //!   the router's outputs go; [`clock`]: host and simulated time;
 //! - [`control`]: parameters and resets, apart from DDS; [`services`]: their
 //!   DDS servers and `/parameter_events`;
+//! - [`security`]: SROS2 on the ROS 2 environment variables;
 //! - [`dds`]: the participant, QoS and endpoints; [`os`]: scheduling and
 //!   affinity; [`diagnostics`]: the `/diagnostics` message;
 //! - this file: wiring them into [`run`].
@@ -26,6 +27,7 @@ pub mod diagnostics;
 pub mod io;
 pub mod os;
 pub mod rt;
+pub mod security;
 pub mod services;
 pub mod sink;
 pub mod transport;
