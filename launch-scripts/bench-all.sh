@@ -80,6 +80,8 @@ fuzz_replay=$(grep -o -m1 'fuzz: replay of.*' "$tmp/fuzz.log" | sed 's/^fuzz: //
 fuzz_binary=$(grep -o -m1 'fuzz: the binary on.*' "$tmp/fuzz.log" | sed 's/^fuzz: //')
 echo "bench-all: node (loop timing, DDS latency with the Cyclone peer, capacity, recorder)" >&2
 bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
+echo "bench-all: the cost of SROS2 security (latency and node CPU, off against Enforce)" >&2
+bash launch-scripts/bench-security.sh "$([ -n "$quick" ] && echo 100 || echo 1500)" > "$tmp/security.md"
 # The soak: 100 surfaces for 30 minutes (FREEPLAY_SOAK_MINUTES to change);
 # the smoke: 10 surfaces for 40 s, rotated every 10 s.
 soak_args=(--soak "${FREEPLAY_SOAK_MINUTES:-30}")
@@ -137,6 +139,14 @@ ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-95} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $bin 
   echo "$clearance"
   echo
   sed 's/^## Node benchmarks.*/## Node (`launch-scripts\/bench-node.sh`)/' "$tmp/node.md"
+  echo
+  echo "## Security (\`launch-scripts/bench-security.sh\`)"
+  echo
+  echo "The live node (sleep mode) and a ros2-client peer (\`freeplay bench --latency-peer\`: distinct airspeeds at 100 Hz, the first state carrying each), with SROS2 off, then Enforce with a keystore from \`make-keystore.sh\` (authentication; discovery, data and metadata AES-GCM; RTPS signed). The Cyclone DDS peer above has no security plugins, so this peer is freeplay's own."
+  echo
+  echo "| figure | measured | target |"
+  echo "|---|---|---|"
+  cat "$tmp/security.md"
   echo
   echo "## Soak (\`freeplay bench --soak\`)"
   echo

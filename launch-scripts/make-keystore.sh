@@ -18,7 +18,9 @@
 #             requests;
 #   driver    publishes air data and commands only; reads /clock (for
 #             --use-sim-time);
-#   observer  reads the outputs only.
+#   observer  reads the outputs only;
+#   peer      a flight-test station: publishes air data and commands and
+#             reads the outputs (freeplay bench --latency-peer's /freeplay_bench).
 # Every role also has what every ROS 2 participant uses, as SROS2's
 # policies grant: ros_discovery_info (the graph), /parameter_events and
 # /rosout.
@@ -107,10 +109,13 @@ for spec in "$@"; do
     driver)
       publish=("${graph[@]}" rt/rosout rt/air_data/airspeed "rt/*/command")
       subscribe=("${graph[@]}" rt/clock) ;;
+    peer)
+      publish=("${graph[@]}" rt/rosout rt/air_data/airspeed "rt/*/command")
+      subscribe=("${graph[@]}" "rt/*/state" "rt/*/flutter_status" "rt/*/lco_flag" rt/diagnostics rt/clock) ;;
     observer)
       publish=("${graph[@]}" rt/rosout)
       subscribe=("${graph[@]}" "rt/*/state" "rt/*/flutter_status" "rt/*/lco_flag" rt/diagnostics rt/clock) ;;
-    *) echo "make-keystore: role $role of $enclave: node, driver or observer" >&2; exit 2 ;;
+    *) echo "make-keystore: role $role of $enclave: node, driver, observer or peer" >&2; exit 2 ;;
   esac
   e="$dir/enclaves${enclave}"
   mkdir -p "$e"

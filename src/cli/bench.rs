@@ -44,6 +44,16 @@ pub struct BenchArgs {
     /// here is the host's, not the node's. Prints JSON.
     #[arg(long, value_name = "SECONDS")]
     pub stall_probe: Option<f64>,
+    /// Only measure a running node's latency: publish N distinct airspeeds
+    /// at 100 Hz and time the first state carrying each, from a ros2-client
+    /// participant (node `freeplay_bench`), secured when the ROS 2
+    /// security variables say so: the cost of SROS2 (bench-security.sh).
+    /// Prints JSON.
+    #[arg(long, value_name = "N")]
+    pub latency_peer: Option<usize>,
+    /// The surface --latency-peer flies.
+    #[arg(long, value_name = "NAME", default_value = "stabilator", requires = "latency_peer")]
+    pub latency_surface: String,
     /// Only the soak: the live node (`freeplay run`, a child process) for
     /// MINUTES under load: --soak-surfaces at 1 kHz, every input stream at
     /// --soak-input-rate-hz with one message in ten out of range or NaN,
@@ -131,6 +141,10 @@ const SCIPY_PEER: &str = include_str!("../../launch-scripts/bench_scipy.py");
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if let Some(seconds) = args.stall_probe {
         return stall_probe(seconds);
+    }
+    if let Some(samples) = args.latency_peer {
+        println!("{}", serde_json::to_string_pretty(&super::latency::run(samples, &args.latency_surface)?)?);
+        return Ok(());
     }
     if let Some(minutes) = args.soak {
         anyhow::ensure!(args.soak_input_rate_hz.is_finite() && args.soak_input_rate_hz > 0.0 && args.soak_input_rate_hz <= 1000.0, "--soak-input-rate-hz takes 0 < HZ <= 1000");

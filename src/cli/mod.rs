@@ -6,6 +6,7 @@ pub mod analyze;
 pub mod bench;
 pub mod classify;
 pub mod eval;
+pub mod latency;
 pub mod flutter;
 pub mod monitor;
 pub mod node;
