@@ -63,6 +63,10 @@ fn main() {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // RustDDS reports through the `log` crate: its security plugins' refusals
+    // (an unauthenticated peer, a handshake that fails, a topic outside the
+    // permissions) are warnings, shown by default; RUST_LOG widens or narrows it.
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("rustdds::security=warn")).format_target(true).init();
     let cli = Cli::parse();
     let outcome = match &cli.command {
         Command::Run(args) => cli::node::run(args),

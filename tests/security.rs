@@ -89,7 +89,15 @@ fn a_secured_node_admits_only_authenticated_permitted_participants() {
     make_keystore(&keystore, &["/freeplay", "/freeplay_drive", "/observer:observer"]);
     let domain = (20 + (std::process::id() + 29) % 150).to_string();
     let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
-    let node = freeplay(&domain, Some(&keystore), true).args(["run", "--duration", "40", "--record-dir"]).arg(dir.join("rec")).stdout(log("node.out")).stderr(log("node.err")).spawn().unwrap();
+    let node = freeplay(&domain, Some(&keystore), true)
+        // RustDDS says at info level what it refuses to match.
+        .env("RUST_LOG", "rustdds::discovery=info,rustdds::security=warn")
+        .args(["run", "--duration", "40", "--record-dir"])
+        .arg(dir.join("rec"))
+        .stdout(log("node.out"))
+        .stderr(log("node.err"))
+        .spawn()
+        .unwrap();
     let mut node = Guard(node);
 
     // Without credentials, each with an airspeed of its own: an unsecured
@@ -126,6 +134,7 @@ fn a_secured_node_admits_only_authenticated_permitted_participants() {
     let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
     assert!(status.success(), "{node_err}");
     assert!(node_err.contains("SROS2 security on: enclave /freeplay"), "{node_err}");
+    assert!(node_err.contains("Remote participant has incompatible Security, not matching with it"), "the refusal of the unsecured participants is logged: {node_err}");
 
     // Nothing out to the peer without credentials.
     let peer: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("cyclone.json")).unwrap()).unwrap();
