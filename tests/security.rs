@@ -72,6 +72,15 @@ fn enforce_refuses_to_start_without_credentials_and_names_the_file() {
     let o = freeplay(&domain, Some(&dir.join("nowhere")), true).args(["drive", "--profile", "hold:40:1"]).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("enclave /freeplay_drive"), "{}", text(&o));
+    // `watch` (enclave /freeplay_watch_<name>) and `replay --publish` (it
+    // publishes what the node does: /freeplay) too.
+    let o = freeplay(&domain, Some(&dir.join("nowhere")), true).args(["watch", "--topic", "/probe/pitch", "--type", "float64", "--duration", "1"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("enclave /freeplay_watch_"), "{}", text(&o));
+    let recording = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("recordings/cubic-v1.0.mcap");
+    let o = freeplay(&domain, Some(&dir.join("nowhere")), true).args(["replay", "--publish"]).arg(&recording).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("enclave /freeplay:"), "{}", text(&o));
     // Permissive: a warning, and the node runs unsecured.
     let o = freeplay(&domain, Some(&dir.join("nowhere")), false).args(["run", "--no-record", "--duration", "1"]).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
