@@ -10,7 +10,8 @@
 //!   DDS peer (PyPI `cyclonedds`, no security plugins) that also tries to
 //!   read the states;
 //! - a participant whose permissions lack the airspeed topic (/observer) is
-//!   refused on it;
+//!   refused on it; one that forges permissions granting it (signed by a CA
+//!   of its own: /forger) passes its own checks and is refused by the node;
 //! - the recording made under security replays bit for bit.
 //!
 //! Bounded in time; every process is ended by PID.
@@ -95,12 +96,24 @@ fn a_secured_node_admits_only_authenticated_permitted_participants() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let keystore = dir.join("keystore");
-    make_keystore(&keystore, &["/freeplay", "/freeplay_drive", "/observer:observer"]);
+    make_keystore(&keystore, &["/freeplay", "/freeplay_drive", "/observer:observer", "/forger:observer"]);
+    // /forger has a genuine identity but swaps in permissions of its own,
+    // signed by a CA of its own, that grant it the airspeed topic: its own
+    // checks pass, so only the node's check of its permissions can stop it.
+    let rogue = dir.join("rogue");
+    make_keystore(&rogue, &["/forger:peer"]);
+    let forger = keystore.join("enclaves/forger");
+    for f in ["permissions_ca.cert.pem", "governance.p7s", "permissions.p7s"] {
+        std::fs::remove_file(forger.join(f)).unwrap();
+    }
+    std::fs::copy(rogue.join("public/ca.cert.pem"), forger.join("permissions_ca.cert.pem")).unwrap();
+    std::fs::copy(rogue.join("enclaves/governance.p7s"), forger.join("governance.p7s")).unwrap();
+    std::fs::copy(rogue.join("enclaves/forger/permissions.p7s"), forger.join("permissions.p7s")).unwrap();
     let domain = (20 + (std::process::id() + 29) % 150).to_string();
     let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
     let node = freeplay(&domain, Some(&keystore), true)
         // RustDDS says at info level what it refuses to match.
-        .env("RUST_LOG", "rustdds::discovery=info,rustdds::security=warn")
+        .env("RUST_LOG", "rustdds::discovery=info,rustdds::security=info")
         .args(["run", "--duration", "40", "--record-dir"])
         .arg(dir.join("rec"))
         .stdout(log("node.out"))
@@ -128,6 +141,8 @@ fn a_secured_node_admits_only_authenticated_permitted_participants() {
     let observer = freeplay(&domain, Some(&keystore), true).env("ROS_SECURITY_ENCLAVE_OVERRIDE", "/observer").args(["drive", "--profile", "hold:47:2"]).output().unwrap();
     assert!(!observer.status.success(), "the observer may not drive");
     assert!(text(&observer).contains("not allowed by security") && text(&observer).contains("rt/air_data/airspeed"), "{}", text(&observer));
+    let forged = freeplay(&domain, Some(&keystore), true).env("ROS_SECURITY_ENCLAVE_OVERRIDE", "/forger").args(["drive", "--profile", "hold:49:3"]).output().unwrap();
+    assert!(forged.status.success(), "the forger's own checks pass: {}", text(&forged));
     // Authenticated and permitted: flies the node.
     let driver = freeplay(&domain, Some(&keystore), true).args(["drive", "--profile", "hold:45:6"]).output().unwrap();
     assert!(driver.status.success(), "{}", text(&driver));
@@ -144,6 +159,7 @@ fn a_secured_node_admits_only_authenticated_permitted_participants() {
     assert!(status.success(), "{node_err}");
     assert!(node_err.contains("SROS2 security on: enclave /freeplay"), "{node_err}");
     assert!(node_err.contains("Remote participant has incompatible Security, not matching with it"), "the refusal of the unsecured participants is logged: {node_err}");
+    assert!(node_err.contains("Validating permissions for remote failed"), "the forged permissions are refused, and logged: {node_err}");
 
     // Nothing out to the peer without credentials.
     let peer: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("cyclone.json")).unwrap()).unwrap();
