@@ -32,6 +32,7 @@
 //! - [`msgs`]: Rust mirrors of the ROS 2 messages, with their `.msg` text.
 //! - [`config`]: the configuration file's types and their one validation.
 //! - [`topics`]: the topic/QoS table, once.
+//! - [`typehash`]: REP-2016 type hashes (`RIHS01_…`) of the messages.
 //! - [`step`]: the step driver: inputs at step boundaries, `Fleet::step`,
 //!   the output stage, and the routing of each output to a sink. The node,
 //!   synthesis and replay all drive the fleet through it. Its `settings`
@@ -70,5 +71,6 @@ pub mod stats;
 pub mod step;
 pub mod surface;
 pub mod topics;
+pub mod typehash;
 
 pub use error::{Error, Result};

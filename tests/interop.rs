@@ -207,6 +207,7 @@ fn node_interoperates_with_cyclone_dds() {
         assert_eq!(rec["schemas"][topic], schema, "{topic}");
         assert_eq!(rec["encodings"][topic], serde_json::json!(["ros2msg", "cdr"]), "{topic}");
         assert_eq!(rec["qos"][topic], true, "{topic} has offered_qos_profiles");
+        assert_eq!(rec["type_hashes"][topic].as_str(), freeplay::typehash::rihs01(schema).as_deref(), "{topic} has its REP-2016 topic_type_hash");
         assert_eq!(rec["channels"][topic], summary["channel_message_counts"][topic], "{topic}");
     }
     let received_air: Vec<String> = rec["airspeeds_received"].as_array().unwrap().iter().map(|v| v.to_string()).collect();

@@ -17,7 +17,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 const CORE: &[&str] = &["model", "integrate", "detect", "analysis", "surface", "stats", "error", "excitation"];
-const MIDDLE: &[&str] = &["msgs", "config", "topics", "step"];
+const MIDDLE: &[&str] = &["msgs", "config", "topics", "step", "typehash"];
 const ADAPTERS: &[&str] = &["node", "record", "local", "playback", "cli"];
 const MIDDLEWARE: &[&str] = &["ros2_client", "rustdds", "mcap", "iceoryx2", "zenoh", "tokio", "memmap2"];
 

@@ -199,7 +199,11 @@ fn write_head(path: PathBuf, file: File, info: &RunInfo, topics: &[TopicSpec], p
                 id
             }
         };
-        let meta = BTreeMap::from([("offered_qos_profiles".to_string(), t.qos.yaml())]);
+        // As Jazzy's rosbag2 writes them: the QoS, and the REP-2016 type hash.
+        let mut meta = BTreeMap::from([("offered_qos_profiles".to_string(), t.qos.yaml())]);
+        if let Some(hash) = crate::typehash::rihs01(t.type_name) {
+            meta.insert("topic_type_hash".to_string(), hash);
+        }
         channel_ids.push(writer.add_channel(schema, &t.topic, "cdr", &meta).map_err(mc)?);
     }
     writer.flush().map_err(mc)?;

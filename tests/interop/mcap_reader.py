@@ -37,6 +37,7 @@ def collect(messages, report):
         report["schemas"][topic] = schema.name
         report["encodings"][topic] = [schema.encoding, channel.message_encoding]
         report["qos"][topic] = "offered_qos_profiles" in channel.metadata
+        report.setdefault("type_hashes", {})[topic] = channel.metadata.get("topic_type_hash")
         if topic.endswith("/state"):
             d = plain(decoded)
             d["topic"] = topic
