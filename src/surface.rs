@@ -125,16 +125,9 @@ impl InputLimits {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Change {
     /// A detector threshold: `field` indexes [`crate::detect::DETECTOR_FIELDS`].
-    Detector {
-        surface: usize,
-        field: u8,
-        value: f64,
-    },
+    Detector { surface: usize, field: u8, value: f64 },
     /// The surface's law, compiled (compiling allocates; the step must not).
-    Stiffness {
-        surface: usize,
-        stiffness: Stiffness,
-    },
+    Stiffness { surface: usize, stiffness: Stiffness },
     DivergenceLimit(f64),
     StateDecimation(u64),
     StatusRate(f64),
@@ -488,11 +481,6 @@ pub struct Validator {
 }
 
 impl Validator {
-    /// The highest airspeed accepted, m/s.
-    pub fn max_airspeed_m_s(&self) -> f64 {
-        self.max_airspeed_m_s
-    }
-
     /// Takes an input-limit change (validated by [`crate::step::Tunables`]).
     pub fn apply_change(&mut self, change: &Change) {
         match *change {

@@ -18,44 +18,13 @@
 //! Bounded in time; every process is ended by PID.
 
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use freeplay::surface::{Fleet, FleetSpec};
 
-const LOOPBACK: &str = r#"<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>"#;
-
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("FREEPLAY_PYTHON") {
-        return p.into();
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")
-}
-
 mod common;
-use common::{wait_bounded, Guard};
-
-/// A recording decoded by the independent Python reader
-/// (tests/interop/mcap_reader.py: PyPI `mcap` + `mcap-ros2-support`).
-fn python_decode(py: &std::path::Path, file: &std::path::Path, report: &std::path::Path) -> serde_json::Value {
-    let status = Command::new(py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py"))
-        .arg("decode")
-        .arg(file)
-        .arg("--out")
-        .arg(report)
-        .status()
-        .unwrap();
-    assert!(status.success(), "the Python reader reads {}", file.display());
-    serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap()
-}
-
-fn interrupt(child: &Child) {
-    // SAFETY: sending a signal to our own child process.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGINT);
-    }
-}
+use common::{interrupt, python, python_decode, wait_bounded, Guard, LOOPBACK};
 
 #[test]
 fn node_interoperates_with_cyclone_dds() {

@@ -21,13 +21,7 @@ use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
 mod common;
-use common::{wait_bounded, Guard};
-
-const LOOPBACK: &str = r#"<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>"#;
-
-fn python() -> PathBuf {
-    std::env::var_os("FREEPLAY_PYTHON").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"), PathBuf::from)
-}
+use common::{interrupt, python, python_decode, wait_bounded, Guard, LOOPBACK};
 
 fn freeplay(domain: &str, keystore: Option<&Path>, enforce: bool) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_freeplay"));
@@ -150,10 +144,7 @@ fn a_secured_node_admits_only_authenticated_permitted_participants() {
     let status = wait_bounded(&mut cyclone.0, Duration::from_secs(40), "the Cyclone peer");
     assert!(status.success(), "{}", std::fs::read_to_string(dir.join("cyclone.err")).unwrap_or_default());
 
-    // SAFETY: a signal to our own child.
-    unsafe {
-        libc::kill(node.0.id() as i32, libc::SIGINT);
-    }
+    interrupt(&node.0);
     let status = wait_bounded(&mut node.0, Duration::from_secs(30), "the node, after SIGINT,");
     let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
     assert!(status.success(), "{node_err}");
@@ -168,10 +159,7 @@ fn a_secured_node_admits_only_authenticated_permitted_participants() {
     // every airspeed the node received, accepted or not.
     let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(files.len(), 1);
-    let rec =
-        Command::new(&py).arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py")).arg("decode").arg(&files[0]).arg("--out").arg(dir.join("mcap.json")).status().unwrap();
-    assert!(rec.success());
-    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("mcap.json")).unwrap()).unwrap();
+    let rec = python_decode(&py, &files[0], &dir.join("mcap.json"));
     let received: Vec<f64> = rec["airspeeds_received"].as_array().unwrap().iter().filter_map(|v| v.as_f64()).collect();
     // 300 sent at 50 Hz; the first second or two go to the handshake
     // (secure discovery, authentication, key exchange), longer under load.

@@ -20,13 +20,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 mod common;
-use common::{wait_bounded, Guard};
-
-const LOOPBACK: &str = r#"<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>"#;
-
-fn python() -> PathBuf {
-    std::env::var_os("FREEPLAY_PYTHON").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"), PathBuf::from)
-}
+use common::{interrupt, python, python_decode, wait_bounded, Guard, LOOPBACK};
 
 #[test]
 fn an_independent_client_reads_sets_and_resets_and_the_run_replays() {
@@ -58,10 +52,7 @@ fn an_independent_client_reads_sets_and_resets_and_the_run_replays() {
     let mut client = Guard(client);
     let status = wait_bounded(&mut client.0, Duration::from_secs(90), "the client");
     assert!(status.success(), "client failed: {}", std::fs::read_to_string(dir.join("client.err")).unwrap_or_default());
-    // SAFETY: a signal to our own child.
-    unsafe {
-        libc::kill(node.0.id() as i32, libc::SIGINT);
-    }
+    interrupt(&node.0);
     let status = wait_bounded(&mut node.0, Duration::from_secs(30), "the node, after SIGINT,");
     let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
     assert!(status.success(), "the node stops cleanly: {node_err}");
@@ -116,10 +107,7 @@ fn an_independent_client_reads_sets_and_resets_and_the_run_replays() {
     // by the independent Python reader, and a replay bit for bit.
     let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(files.len(), 1, "{files:?}");
-    let out =
-        Command::new(&py).arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/mcap_reader.py")).arg("decode").arg(&files[0]).arg("--out").arg(dir.join("mcap.json")).status().unwrap();
-    assert!(out.success());
-    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("mcap.json")).unwrap()).unwrap();
+    let rec = python_decode(&py, &files[0], &dir.join("mcap.json"));
     let events: Vec<(u64, &str, &str, f64)> = rec["input_events"]
         .as_array()
         .unwrap()

@@ -20,14 +20,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 mod common;
-use common::{wait_bounded, Guard};
-
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("FREEPLAY_PYTHON") {
-        return p.into();
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")
-}
+use common::{python, wait_bounded, Guard};
 
 fn ip(args: &[&str]) {
     let out = Command::new("ip").args(args).output().expect("iproute2 `ip` runs");

@@ -552,9 +552,15 @@ impl Detector {
         self.config = config;
         let period = if self.status.frequency > 0.0 && self.status.frequency.is_finite() { 1.0 / self.status.frequency } else { 0.0 };
         self.quiet_limit = quiet_limit_for(&config, period);
+        self.raise_thresholds_to_the_noise();
+    }
+
+    /// The thresholds in force: the configured ones, raised to the noise
+    /// measured so far (see [`DetectorConfig::noise_hysteresis_sigmas`]).
+    fn raise_thresholds_to_the_noise(&mut self) {
         let sigma = self.noise.sigma();
-        self.hysteresis_rad = config.hysteresis_rad.max(config.noise_hysteresis_sigmas * sigma);
-        self.noise_floor_rad = config.noise_floor_rad.max(config.noise_floor_sigmas * sigma);
+        self.hysteresis_rad = self.config.hysteresis_rad.max(self.config.noise_hysteresis_sigmas * sigma);
+        self.noise_floor_rad = self.config.noise_floor_rad.max(self.config.noise_floor_sigmas * sigma);
     }
 
     /// Forgets everything (after a reset of the surface).
@@ -581,9 +587,7 @@ impl Detector {
             return &self.status;
         }
         self.noise.update(pitch_rad);
-        let sigma = self.noise.sigma();
-        self.hysteresis_rad = self.config.hysteresis_rad.max(self.config.noise_hysteresis_sigmas * sigma);
-        self.noise_floor_rad = self.config.noise_floor_rad.max(self.config.noise_floor_sigmas * sigma);
+        self.raise_thresholds_to_the_noise();
         if !self.started {
             self.started = true;
             self.center = pitch_rad;

@@ -65,10 +65,6 @@ impl Control {
         Self { tunables, queue, shared, changed: Vec::new(), accepted: 0, refused: 0 }
     }
 
-    pub fn tunables(&self) -> &Tunables {
-        &self.tunables
-    }
-
     /// Whether `n` more changes fit the queue now (the I/O thread is its
     /// only sender, so what fits now still fits when sent).
     fn room_for(&self, n: usize) -> bool {
@@ -107,9 +103,8 @@ impl Control {
 
     fn set_one(&mut self, name: &str, value: Option<Value>, validator: &mut Validator) -> Result<(), String> {
         let value = value.ok_or_else(|| format!("{name}: this node has no parameter of that type"))?;
-        if !self.room_for(1) {
-            return Err("the node is busy applying earlier changes; try again".into());
-        }
+        // Validated on a copy: kept only once the change is on its way (a
+        // full queue refuses it, and nothing has changed).
         let mut trial = self.tunables.clone();
         let setting = trial.set(name, value)?;
         self.accept(name, value, setting, validator)?;

@@ -343,8 +343,9 @@ impl Tunables {
         self.set(&full, Value::of_kind(kind, value))
     }
 
-    /// Every value (for tests and `replay --summary`).
-    pub fn values(&self) -> Vec<(String, Value)> {
+    /// Every value.
+    #[cfg(test)]
+    fn values(&self) -> Vec<(String, Value)> {
         self.list().into_iter().filter_map(|n| self.get(&n).map(|v| (n, v))).collect()
     }
 }
