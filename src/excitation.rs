@@ -164,6 +164,49 @@ impl CommandSchedule {
     }
 }
 
+/// A schedule played on a sampled time base that may jump: a driver
+/// following `/clock` from a simulation that runs ahead of it. A pulse whose
+/// start falls between two samples (a jump past the whole pulse) would be
+/// lost; here it goes out late, from the first sample at or after its start,
+/// for its whole width. Steps and chirps are sampled as they are.
+#[derive(Debug, Clone)]
+pub struct LatchedSchedule {
+    excitations: Vec<Excitation>,
+    /// Each pulse's first sample time, once it has started.
+    started_s: Vec<Option<f64>>,
+}
+
+impl LatchedSchedule {
+    pub fn new(excitations: Vec<Excitation>) -> Self {
+        let started_s = vec![None; excitations.len()];
+        Self { excitations, started_s }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.excitations.is_empty()
+    }
+
+    /// The summed command at sample time `t_s` (non-decreasing from call to
+    /// call), radians.
+    pub fn deflection_rad(&mut self, t_s: f64) -> f64 {
+        let mut sum = 0.0;
+        for (e, started) in self.excitations.iter().zip(&mut self.started_s) {
+            sum += match *e {
+                Excitation::Pulse { at_s, width_s, deflection_deg } if t_s >= at_s => {
+                    let from_s = *started.get_or_insert(t_s);
+                    if t_s < from_s + width_s {
+                        deflection_deg.to_radians()
+                    } else {
+                        0.0
+                    }
+                }
+                _ => e.deflection_rad(t_s),
+            };
+        }
+        sum
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -181,6 +224,26 @@ mod tests {
         let chirp: Excitation = "chirp:0:10:1:5:0.5".parse().unwrap();
         assert!(chirp.deflection_rad(3.3).abs() <= 0.5f64.to_radians());
         assert_eq!(chirp.deflection_rad(10.5), 0.0);
+    }
+
+    #[test]
+    fn a_latched_pulse_is_never_lost_in_a_jump() {
+        let raps = || vec!["pulse:2:0.05:1".parse().unwrap(), "pulse:4:0.05:-1".parse().unwrap(), "step:5:0.5".parse().unwrap()];
+        let on = 1f64.to_radians();
+        // Sampled on time at 100 Hz: the same command as the schedule's.
+        let mut latched = LatchedSchedule::new(raps());
+        let plain = CommandSchedule::new(raps());
+        for k in 0..700 {
+            let t = k as f64 / 100.0;
+            assert_eq!(latched.deflection_rad(t), plain.deflection_rad(t), "t = {t}");
+        }
+        // A time base that jumps over both pulses: each goes out late, for
+        // its whole width, and the step is where it would be.
+        let mut latched = LatchedSchedule::new(raps());
+        let samples = [1.9, 2.3, 2.32, 2.349, 2.35, 3.0, 4.2, 4.26, 5.5];
+        let sent: Vec<f64> = samples.iter().map(|&t| latched.deflection_rad(t)).collect();
+        assert_eq!(sent, vec![0.0, on, on, on, 0.0, 0.0, -on, 0.0, 0.5f64.to_radians()]);
+        assert!(samples.iter().all(|&t| plain.deflection_rad(t) == if t >= 5.0 { 0.5f64.to_radians() } else { 0.0 }), "the plain schedule loses both");
     }
 
     #[test]

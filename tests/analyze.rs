@@ -16,9 +16,10 @@ use rand_distr::{Distribution, Normal};
 const CONFIG: &str = "[fleet]\ninitial_airspeed_m_s = 40.0\n[[fleet.surfaces]]\nname = \"wing\"\nstiffness = \"linear\"\ntheta0_deg = 0.0\n";
 
 /// Flies the test points (m/s, as shares of the linear V_f), `hold_s` each
-/// with raps of ±1° for 50 ms at `raps` times into the hold, 5 m/s² between
-/// points, and returns a CSV with noisy pitch and plunge.
-fn fly(shares: &[f64], hold_s: f64, raps: &[f64], pitch_noise_rad: f64, plunge_noise_m: f64, seed: u64) -> (String, f64, Config) {
+/// with raps of ±1° at `raps` (time into the hold, width) each, 5 m/s²
+/// between points, and returns a CSV with noisy pitch and plunge (and the
+/// commanded deflection, the excitation, when `with_excitation`).
+fn fly(shares: &[f64], hold_s: f64, raps: &[(f64, f64)], pitch_noise_rad: f64, plunge_noise_m: f64, seed: u64, with_excitation: bool) -> (String, f64, Config) {
     let config = Config::from_toml(CONFIG).unwrap();
     let fleet = config.validate().unwrap();
     let rho = config.fleet.scaling.reference_density_kg_m3;
@@ -28,8 +29,8 @@ fn fly(shares: &[f64], hold_s: f64, raps: &[f64], pitch_noise_rad: f64, plunge_n
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let pitch_noise = Normal::new(0.0, pitch_noise_rad).unwrap();
     let plunge_noise = Normal::new(0.0, plunge_noise_m).unwrap();
-    let mut csv = String::from("time_s,airspeed_m_s,pitch_rad,plunge_m\n");
-    let mut schedule: Vec<(f64, f64)> = Vec::new(); // raps: (start time, deflection)
+    let mut csv = String::from(if with_excitation { "time_s,airspeed_m_s,pitch_rad,plunge_m,commanded_deflection_rad\n" } else { "time_s,airspeed_m_s,pitch_rad,plunge_m\n" });
+    let mut schedule: Vec<(f64, f64, f64)> = Vec::new(); // raps: (start time, width, deflection)
     let mut t = 0.0;
     let mut u_prev = shares[0] * vf;
     let mut segments = Vec::new(); // airspeed: (t0, t1, u0, u1), holds and ramps
@@ -41,8 +42,8 @@ fn fly(shares: &[f64], hold_s: f64, raps: &[f64], pitch_noise_rad: f64, plunge_n
             t += ramp;
         }
         segments.push((t, t + hold_s, u, u));
-        for &r in raps {
-            schedule.push((t + r, 1f64.to_radians() * if schedule.len() % 2 == 0 { 1.0 } else { -1.0 }));
+        for &(r, width) in raps {
+            schedule.push((t + r, width, 1f64.to_radians() * if schedule.len() % 2 == 0 { 1.0 } else { -1.0 }));
         }
         t += hold_s;
         u_prev = u;
@@ -56,14 +57,15 @@ fn fly(shares: &[f64], hold_s: f64, raps: &[f64], pitch_noise_rad: f64, plunge_n
         if k % 10 == 0 {
             driver.apply(Input::AirData { airspeed_m_s: u, density_kg_m3: rho }, |_| {});
         }
-        let rap = schedule.iter().find(|(at, _)| time >= *at && time < at + 0.05).map_or(0.0, |r| r.1);
+        let rap = schedule.iter().find(|(at, width, _)| time >= *at && time < at + width).map_or(0.0, |r| r.2);
         if rap != command {
             command = rap;
             driver.apply(Input::Command { surface: 0, deflection_rad: command }, |_| {});
         }
         driver.step(|e| {
             if let StepEvent::Sample(s) = e {
-                let _ = writeln!(csv, "{:.4},{:.4},{:.6e},{:.6e}", s.sim_time_s, s.airspeed_m_s, s.pitch_rad + pitch_noise.sample(&mut rng), s.plunge_m + plunge_noise.sample(&mut rng));
+                let _ = write!(csv, "{:.4},{:.4},{:.6e},{:.6e}", s.sim_time_s, s.airspeed_m_s, s.pitch_rad + pitch_noise.sample(&mut rng), s.plunge_m + plunge_noise.sample(&mut rng));
+                let _ = if with_excitation { writeln!(csv, ",{:.6e}", s.command_rad) } else { writeln!(csv) };
             }
         });
     }
@@ -126,7 +128,7 @@ fn check(v: &serde_json::Value, vf: f64, config: &Config, shares: &[f64], tolera
 #[test]
 fn four_test_points_below_flutter_predict_the_linear_flutter_airspeed() {
     let shares = [0.6, 0.7, 0.8, 0.9];
-    let (csv, vf, config) = fly(&shares, 8.0, &[2.0, 5.0], 2e-4, 2e-4, 1);
+    let (csv, vf, config) = fly(&shares, 8.0, &[(2.0, 0.05), (5.0, 0.05)], 2e-4, 2e-4, 1, false);
     let v = analyze(&csv, "a");
     let error = check(&v, vf, &config, &shares, 0.05);
     eprintln!("predicted within {:.2} % of V_f = {vf:.2} m/s", 100.0 * error);
@@ -136,9 +138,31 @@ fn four_test_points_below_flutter_predict_the_linear_flutter_airspeed() {
 fn other_points_and_more_noise_still_predict_within_five_percent() {
     // Three uneven points, other rap times, noise twice as large.
     let shares = [0.55, 0.72, 0.86];
-    let (csv, vf, config) = fly(&shares, 8.0, &[1.5, 4.5], 4e-4, 4e-4, 7);
+    let (csv, vf, config) = fly(&shares, 8.0, &[(1.5, 0.05), (4.5, 0.05)], 4e-4, 4e-4, 7, false);
     let v = analyze(&csv, "b");
     check(&v, vf, &config, &shares, 0.05);
+}
+
+#[test]
+fn raps_of_any_width_give_free_decays_where_the_excitation_is_measured() {
+    // Raps as a live driver delivers them under load: some long (a stalled
+    // driver holds the stick), some short, some close together. The forced
+    // response while the stick is held is not a free decay; with the
+    // commanded deflection in the CSV, analyze waits for it to end.
+    for (case, (shares, raps, noise, seed)) in [
+        (vec![0.6, 0.7, 0.8, 0.9], vec![(1.0, 0.4), (4.0, 0.02)], 2e-4, 3),
+        (vec![0.58, 0.74, 0.87], vec![(1.5, 0.25), (3.0, 0.6), (5.5, 0.05)], 5e-4, 11),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (csv, vf, config) = fly(&shares, 8.0, &raps, noise, noise, seed, true);
+        let v = analyze(&csv, &format!("w{case}"));
+        assert_eq!(v["excitation"], "commanded_deflection_rad", "the excitation column is found by its name");
+        let points = v["test_points"].as_array().unwrap();
+        assert!(points.iter().all(|p| p["decays"].as_u64().unwrap() as usize == raps.len()), "one decay per rap: {v:#}");
+        check(&v, vf, &config, &shares, 0.05);
+    }
 }
 
 

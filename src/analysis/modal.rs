@@ -149,8 +149,28 @@ fn median(v: &mut [f64]) -> f64 {
 /// The free decays inside one span of uniformly sampled channels (`dt_s`
 /// apart): index ranges, each from the largest excursion of a burst to where
 /// its envelope sinks into the noise.
-pub fn find_free_decays(channels: &[&[f64]], dt_s: f64, options: &ModalOptions) -> Vec<std::ops::Range<usize>> {
+///
+/// With the excitation measured too (`excitation`: the commanded deflection,
+/// a stick or surface position, sampled with the channels), a decay is free
+/// only where the excitation is at rest: it starts no earlier than the first
+/// sample after an excitation ends and stops where the next begins. Without
+/// it, a rap longer than planned, or one whose end is cut short, leaves
+/// forced response in the window and ERA fits it as modes. The rest value is
+/// the excitation's median over the span; it is busy where it departs from
+/// that by more than 8 of its noise levels (or 0.1 % of its range).
+pub fn find_free_decays(channels: &[&[f64]], excitation: Option<&[f64]>, dt_s: f64, options: &ModalOptions) -> Vec<std::ops::Range<usize>> {
     let n = channels.iter().map(|c| c.len()).min().unwrap_or(0);
+    let n = excitation.map_or(n, |e| n.min(e.len()));
+    let busy: Vec<bool> = match excitation {
+        Some(e) => {
+            let mut sorted: Vec<f64> = e[..n].iter().copied().filter(|v| v.is_finite()).collect();
+            let rest = median(&mut sorted);
+            let range = sorted.last().copied().unwrap_or(0.0) - sorted.first().copied().unwrap_or(0.0);
+            let tolerance = (8.0 * noise_level(&e[..n])).max(1e-3 * range).max(f64::MIN_POSITIVE);
+            e[..n].iter().map(|v| !v.is_finite() || (v - rest).abs() > tolerance).collect()
+        }
+        None => vec![false; n],
+    };
     if n < 16 || !(dt_s > 0.0) {
         return Vec::new();
     }
@@ -184,11 +204,18 @@ pub fn find_free_decays(channels: &[&[f64]], dt_s: f64, options: &ModalOptions) 
             k += 1;
             continue;
         }
-        // Start at the largest excursion within `search` of the onset.
+        // While the excitation is on, the response is forced: wait for it to end.
+        if busy[k] {
+            k += 1;
+            continue;
+        }
+        // Start at the largest excursion within `search` of the onset,
+        // before the excitation next begins.
         let stop = (k + search).min(n);
+        let stop = (k..stop).find(|&j| busy[j]).unwrap_or(stop);
         let start = (k..stop).max_by(|&a, &b| level[a].total_cmp(&level[b])).unwrap_or(k);
         let mut end = start + 1;
-        while end < n && end - start < max_len {
+        while end < n && end - start < max_len && !busy[end] {
             if end - start > w {
                 let lo = end - w;
                 let envelope = rms(lo, end + 1);

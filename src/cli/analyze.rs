@@ -18,7 +18,8 @@ use freeplay::record::replay::Recording;
 Test points are spans where the airspeed holds within ±--hold-tolerance-m-s of its median for at \
 least --min-hold-s (or the values of a test_point column, when the CSV has one: negative = none). \
 In each, every burst of response above 8 noise levels is a free decay, taken from its largest \
-excursion to where it sinks back into the noise; the eigensystem realization algorithm (ERA) fits \
+excursion to where it sinks back into the noise; where the excitation was measured (a recording's \
+commanded deflection, a CSV's --excitation column), only where it is at rest. The eigensystem realization algorithm (ERA) fits \
 each at model orders 4 to 16, and a mode is kept when it is stable across the orders. Uncertainties \
 are the scatter over orders and decays. The flutter airspeed is predicted from the damping trend of \
 each mode (extrapolated to zero damping), and where two modes coalesce from the \
@@ -52,6 +53,12 @@ pub struct AnalyzeArgs {
     /// CSV: the airspeed column.
     #[arg(long, default_value = "airspeed_m_s")]
     pub airspeed: String,
+    /// CSV: the excitation column (commanded deflection, stick or surface
+    /// position): decays are taken only where it is at rest. Default:
+    /// commanded_deflection_rad when the CSV has one; a freeplay recording
+    /// uses its commanded deflection.
+    #[arg(long)]
+    pub excitation: Option<String>,
     /// CSV: the time column, seconds.
     #[arg(long, default_value = "time_s")]
     pub time: String,
@@ -85,6 +92,8 @@ struct Series {
     airspeed_m_s: Vec<f64>,
     density_kg_m3: Vec<f64>,
     channels: Vec<(String, Vec<f64>)>,
+    /// The excitation, when it was measured (see [`find_free_decays`]).
+    excitation: Option<(String, Vec<f64>)>,
     test_point: Option<Vec<i64>>,
     /// Samples that were not finite (held over) or gaps filled by interpolation.
     repaired: usize,
@@ -124,7 +133,8 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
     let mut points = Vec::new();
     for span in spans {
         let slices: Vec<&[f64]> = series.channels.iter().map(|(_, c)| &c[span.clone()]).collect();
-        let decays: Vec<Vec<Vec<f64>>> = find_free_decays(&slices, dt, &options)
+        let excitation = series.excitation.as_ref().map(|(_, e)| &e[span.clone()]);
+        let decays: Vec<Vec<Vec<f64>>> = find_free_decays(&slices, excitation, dt, &options)
             .into_iter()
             .map(|r| slices.iter().map(|c| c[r.clone()].to_vec()).collect())
             .collect();
@@ -152,6 +162,7 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
         return print_json(&json!({
             "source": series.source,
             "signals": series.channels.iter().map(|c| c.0.clone()).collect::<Vec<_>>(),
+            "excitation": series.excitation.as_ref().map(|e| e.0.clone()),
             "samples": series.time_s.len(),
             "sample_rate_hz": 1.0 / dt,
             "repaired_samples": series.repaired,
@@ -191,6 +202,10 @@ fn explicit_spans(ids: &[i64]) -> Vec<std::ops::Range<usize>> {
 fn print_text(series: &Series, points: &[TestPoint], predictions: &[Prediction], model: &[Option<[(f64, f64); 2]>], rate_hz: f64) {
     let names: Vec<&str> = series.channels.iter().map(|c| c.0.as_str()).collect();
     println!("{}: {} samples at {:.1} Hz of {}", series.source, series.time_s.len(), rate_hz, names.join(", "));
+    match &series.excitation {
+        Some((name, _)) => println!("  decays taken where the excitation ({name}) is at rest"),
+        None => println!("  no excitation signal (--excitation): decays found from the response alone"),
+    }
     if series.repaired > 0 {
         println!("  {} samples repaired (not finite, or gaps filled by interpolation)", series.repaired);
     }
@@ -265,12 +280,14 @@ fn from_recording(args: &AnalyzeArgs, recording: &Recording) -> anyhow::Result<S
     let airspeed = FieldReader::new(&topic, "freeplay_msgs/msg/AeroelasticState", "true_airspeed_m_s")?;
     let density = FieldReader::new(&topic, "freeplay_msgs/msg/AeroelasticState", "air_density_kg_m3")?;
     let time = FieldReader::new(&topic, "freeplay_msgs/msg/AeroelasticState", "sim_time_s")?;
+    let command = FieldReader::new(&topic, "freeplay_msgs/msg/AeroelasticState", "commanded_deflection_rad")?;
     let mut rows: Vec<Vec<f64>> = Vec::new();
     let truncated = recording.for_each_message(|m| {
         if *m.topic == *topic {
             let message = foreign::LogMessage { topic: topic.clone(), schema: "freeplay_msgs/msg/AeroelasticState".into(), log_time_ns: m.log_time_ns, data: m.data.to_vec() };
             let mut row = vec![time.read(&message).map_or(f64::NAN, |r| r.value), airspeed.read(&message).map_or(f64::NAN, |r| r.value), density.read(&message).map_or(f64::NAN, |r| r.value)];
             row.extend(readers.iter().map(|r| r.read(&message).map_or(f64::NAN, |r| r.value)));
+            row.push(command.read(&message).map_or(f64::NAN, |r| r.value));
             rows.push(row);
         }
         true
@@ -286,6 +303,7 @@ fn from_recording(args: &AnalyzeArgs, recording: &Recording) -> anyhow::Result<S
         linear_flutter_airspeed_m_s: fleet.surfaces()[index].linear_flutter_airspeed_m_s(spec.scaling.reference_density_kg_m3),
     };
     let mut series = uniform(format!("{} ({})", recording.parts[0].path.display(), names[index]), rows, fields)?;
+    series.excitation = series.channels.pop().map(|(_, c)| ("commanded_deflection_rad".to_string(), c));
     series.model = Some(model);
     Ok(series)
 }
@@ -339,6 +357,10 @@ fn from_csv(args: &AnalyzeArgs, path: &Path, text: &str) -> anyhow::Result<Serie
     let signals = args.signal.iter().map(|s| need(s, "--signal")).collect::<Result<Vec<_>, _>>()?;
     let tp = column(&args.test_point);
     let density = column("air_density_kg_m3");
+    let excitation = match &args.excitation {
+        Some(name) => Some(need(name, "--excitation")?),
+        None => column("commanded_deflection_rad"),
+    };
     let mut rows = Vec::new();
     let mut ids = Vec::new();
     for (n, line) in lines.enumerate() {
@@ -349,12 +371,16 @@ fn from_csv(args: &AnalyzeArgs, path: &Path, text: &str) -> anyhow::Result<Serie
         }
         let mut row = vec![value(t), value(u), density.map_or(0.0, value)];
         row.extend(signals.iter().map(|&i| value(i)));
+        row.extend(excitation.map(value));
         rows.push(row);
         if let Some(c) = tp {
             ids.push(cells.get(c).and_then(|v| v.parse::<i64>().ok()).unwrap_or(-1));
         }
     }
     let mut series = uniform(path.display().to_string(), rows, args.signal.clone())?;
+    if let Some(i) = excitation {
+        series.excitation = series.channels.pop().map(|(_, c)| (header[i].clone(), c));
+    }
     if tp.is_some() {
         // The ids follow the samples; resampling kept the count when the
         // data were already uniform, else take the nearest.
@@ -426,7 +452,9 @@ fn uniform(source: String, mut rows: Vec<Vec<f64>>, names: Vec<String>) -> anyho
     let time_s = columns.next().expect("time");
     let airspeed_m_s = columns.next().expect("airspeed");
     let density_kg_m3 = columns.next().expect("density");
-    Ok(Series { source, time_s, airspeed_m_s, density_kg_m3, channels: names.into_iter().zip(columns).collect(), test_point: None, repaired, model: None })
+    // A trailing column past the names (the excitation) stays nameless.
+    let channels = names.into_iter().chain(std::iter::repeat(String::new())).zip(columns).collect();
+    Ok(Series { source, time_s, airspeed_m_s, density_kg_m3, channels, excitation: None, test_point: None, repaired, model: None })
 }
 
 fn plot(points: &[TestPoint], predictions: &[Prediction], model: &[Option<[(f64, f64); 2]>], linear_vf: Option<f64>, path: &Path) -> anyhow::Result<()> {

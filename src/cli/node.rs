@@ -10,7 +10,7 @@ use clap::Args;
 
 use super::UsageError;
 use freeplay::config::{NodeSettings, RealTimeFactor};
-use freeplay::excitation::Excitation;
+use freeplay::excitation::{Excitation, LatchedSchedule};
 use freeplay::msgs::{Airspeed, Clock, Header, SurfaceCommand, Time};
 use freeplay::node::dds;
 use freeplay::topics::{Qos, Role, TopicTable, CLOCK_TOPIC};
@@ -312,6 +312,9 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     if args.use_sim_time == SimTimeUse::True {
         eprintln!("freeplay drive: waiting for /clock (sending the profile's first values meanwhile)");
     }
+    // Simulated time may run ahead of this process between two samples: a
+    // rap it jumps past goes out late rather than not at all.
+    let mut commands = LatchedSchedule::new(excitations);
     let mut time = ProfileClock { wall_start: Instant::now(), sim: None, latest_ns: None, last_tick: Instant::now(), mode: args.use_sim_time };
     // Messages go out at profile times k / rate; the loop polls the time
     // base (a fraction of a period on the wall clock; simulated time may
@@ -328,7 +331,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
                 // Waiting for /clock: the first values, at the rate, on the wall clock.
                 if Instant::now() >= next_hold {
                     next_hold += period;
-                    send(&air, &command, &profile, &excitations, args.density, 0.0, None);
+                    send(&air, &command, &profile, &mut commands, args.density, 0.0, None);
                 }
                 std::thread::sleep(poll);
                 continue;
@@ -344,7 +347,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
         let due = k as f64 / args.rate;
         if t + 1e-9 >= due {
             let stamp = time.latest_ns.filter(|_| time.sim.is_some());
-            let airspeed = send(&air, &command, &profile, &excitations, args.density, due, stamp);
+            let airspeed = send(&air, &command, &profile, &mut commands, args.density, due, stamp);
             if due - last_print >= 5.0 {
                 last_print = due;
                 eprintln!("freeplay drive: t = {due:6.1} s  airspeed {airspeed:6.2} m/s");
@@ -374,7 +377,7 @@ fn send(
     air: &ros2_client::Publisher<Airspeed>,
     command: &ros2_client::Publisher<SurfaceCommand>,
     profile: &[Segment],
-    excitations: &[Excitation],
+    commands: &mut LatchedSchedule,
     density: f64,
     t: f64,
     sim_stamp_ns: Option<i64>,
@@ -393,8 +396,8 @@ fn send(
     if let Err(e) = air.publish(Airspeed { header: header.clone(), true_airspeed_m_s: airspeed, air_density_kg_m3: density }) {
         eprintln!("freeplay drive: warning: {e}");
     }
-    if !excitations.is_empty() {
-        let deflection: f64 = excitations.iter().map(|e| e.deflection_rad(t)).sum();
+    if !commands.is_empty() {
+        let deflection = commands.deflection_rad(t);
         if let Err(e) = command.publish(SurfaceCommand { header, deflection_rad: deflection }) {
             eprintln!("freeplay drive: warning: {e}");
         }

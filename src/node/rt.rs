@@ -208,11 +208,20 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
         }
     };
     let period_s = wall_period_s.unwrap_or(step_s);
+    // Deadlines count from an anchor: the start, and in a simulation paced
+    // faster or slower than the wall clock, the last step that woke more
+    // than SLIP late. A real-time run owes the wall clock every step and
+    // catches up; a simulation owes it nothing, and a burst of catch-up steps
+    // would run simulated time past peers that follow /clock (a driver's
+    // stick rap lost in the jump), so it slips instead.
+    const SLIP: Duration = Duration::from_millis(2);
+    let (mut anchor, mut anchor_ns, mut anchor_k) = (start, start_ns, 0u64);
     while !stop.load(Ordering::Relaxed) && max_steps.map_or(true, |m| k < m) {
         let deadline = match wall_period_s {
             Some(p) => {
-                let deadline = start + Duration::from_secs_f64(k as f64 * p);
-                shared.next_deadline_ns.store(start_ns + (k as f64 * p * 1e9) as u64, Ordering::Relaxed);
+                let since = (k - anchor_k) as f64 * p;
+                let deadline = anchor + Duration::from_secs_f64(since);
+                shared.next_deadline_ns.store(anchor_ns + (since * 1e9) as u64, Ordering::Relaxed);
                 let now = Instant::now();
                 if wait == WaitMode::Sleep && deadline > now + SPIN {
                     std::thread::sleep(deadline - now - SPIN);
@@ -238,6 +247,9 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
             }
         }
         previous = woke;
+        if !real_time && woke > deadline + SLIP {
+            (anchor, anchor_ns, anchor_k) = (woke, start_ns + woke.duration_since(start).as_nanos() as u64, k);
+        }
         // Inputs that arrived during step k−1 take effect now, at step k.
         if let Some((version, airspeed_m_s, density_kg_m3)) = shared.air.get() {
             if version != seen_air {
