@@ -45,7 +45,7 @@ log "cargo test"
 # The tests that start nodes (DDS, iceoryx2, real-time threads) run one at
 # a time: on a 2-core machine they would compete for the CPUs they measure.
 # Every other test runs in parallel.
-node_tests="interop services security record cli monitor two_hosts"
+node_tests="interop services security zenoh record cli monitor two_hosts"
 parallel=()
 for f in tests/*.rs; do
   name=$(basename "$f" .rs)

@@ -74,6 +74,22 @@ pub struct NodeSettings {
     /// The SROS2 enclave, with security on (`ROS_SECURITY_ENABLE=true`):
     /// `None` = `/<name>`. `ROS_SECURITY_ENCLAVE_OVERRIDE` wins over it.
     pub enclave: Option<String>,
+    /// The middleware: "dds" (default) or "zenoh" (rmw_zenoh's wire
+    /// conventions, through a router). `RMW_IMPLEMENTATION` wins over it, as
+    /// in ROS 2: `rmw_zenoh_cpp` selects Zenoh, any other value DDS. See
+    /// [`Self::rmw`].
+    pub rmw: String,
+    /// Zenoh: the endpoints to connect to (rmw_zenoh's default: the router
+    /// on this host, `tcp/localhost:7447`). `ZENOH_CONFIG_OVERRIDE` can
+    /// change any key of the session's configuration on top.
+    pub zenoh_connect: Vec<String>,
+}
+
+/// The middleware the node speaks (see [`NodeSettings::rmw`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rmw {
+    Dds,
+    Zenoh,
 }
 
 /// How fast the node steps against the wall clock.
@@ -208,6 +224,8 @@ impl Default for NodeSettings {
             clock_rate_hz: 100.0,
             start_on_input: false,
             enclave: None,
+            rmw: "dds".into(),
+            zenoh_connect: vec!["tcp/localhost:7447".into()],
         }
     }
 }
@@ -230,8 +248,23 @@ impl NodeSettings {
         ((1.0 / self.clock_rate_hz) / step_s).max(1.0).round() as u64
     }
 
+    /// The middleware in use: `RMW_IMPLEMENTATION` (`rmw_zenoh_cpp` =
+    /// Zenoh, anything else = DDS), else `rmw`.
+    pub fn rmw(&self) -> Rmw {
+        match std::env::var("RMW_IMPLEMENTATION") {
+            Ok(v) if !v.is_empty() => if v == "rmw_zenoh_cpp" { Rmw::Zenoh } else { Rmw::Dds },
+            _ => if self.rmw == "zenoh" { Rmw::Zenoh } else { Rmw::Dds },
+        }
+    }
+
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.real_time_factor.validate()?;
+        if !matches!(self.rmw.as_str(), "dds" | "zenoh") {
+            return Err(invalid(format!("rmw `{}`: use \"dds\" or \"zenoh\"", self.rmw)));
+        }
+        if self.zenoh_connect.iter().any(|e| !e.contains('/')) {
+            return Err(invalid(format!("zenoh_connect {:?}: endpoints are `protocol/address:port` (`tcp/localhost:7447`)", self.zenoh_connect)));
+        }
         if !(self.clock_rate_hz > 0.0 && self.clock_rate_hz.is_finite()) {
             return Err(invalid(format!("clock_rate_hz {}: must be positive", self.clock_rate_hz)));
         }

@@ -12,6 +12,8 @@
 //! - [`control`]: parameters and resets, apart from DDS; [`services`]: their
 //!   DDS servers and `/parameter_events`;
 //! - [`security`]: SROS2 on the ROS 2 environment variables;
+//! - [`rmw_zenoh`]: the same node over Zenoh, in rmw_zenoh's conventions
+//!   (`RMW_IMPLEMENTATION=rmw_zenoh_cpp` or `[node] rmw = "zenoh"`);
 //! - [`dds`]: the participant, QoS and endpoints; [`os`]: scheduling and
 //!   affinity; [`diagnostics`]: the `/diagnostics` message;
 //! - this file: wiring them into [`run`].
@@ -26,6 +28,7 @@ pub mod dds;
 pub mod diagnostics;
 pub mod io;
 pub mod os;
+pub mod rmw_zenoh;
 pub mod rt;
 pub mod security;
 pub mod services;
@@ -58,6 +61,8 @@ pub enum NodeError {
     Config(#[from] ConfigError),
     #[error("DDS")]
     Dds(#[from] DdsError),
+    #[error("Zenoh")]
+    Zenoh(#[from] rmw_zenoh::ZenohError),
     #[error("recording")]
     Record(#[from] crate::record::RecordError),
     #[error("local samples")]
@@ -231,10 +236,22 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let step_s = config.step_s();
     let table = TopicTable::new(&names, &settings.airspeed_topic);
 
-    let ctx = context(&settings)?;
-    let mut node = dds::node(&ctx, &settings.name, true)?;
     let sim_time = settings.sim_time();
-    let transport = DdsTransport::new(&ctx, &mut node, &settings.name, &names, &table, sim_time)?;
+    // The DDS participant and node outlive the transport made of them.
+    let mut _dds_node = None;
+    let transport: Box<dyn Transport> = match settings.rmw() {
+        crate::config::Rmw::Zenoh => {
+            eprintln!("freeplay: middleware Zenoh (rmw_zenoh conventions), connecting to {}", settings.zenoh_connect.join(", "));
+            Box::new(rmw_zenoh::ZenohTransport::new(&settings, dds::domain_id(&settings), &table, sim_time)?)
+        }
+        crate::config::Rmw::Dds => {
+            let ctx = context(&settings)?;
+            let mut node = dds::node(&ctx, &settings.name, true)?;
+            let transport = DdsTransport::new(&ctx, &mut node, &settings.name, &names, &table, sim_time)?;
+            _dds_node = Some((ctx, node));
+            Box::new(transport)
+        }
+    };
 
     let shared = Arc::new(Shared::new(names.len()));
     let (tx, rx) = sync_channel(settings.queue_capacity);

@@ -1,5 +1,6 @@
 //! What the node's I/O thread speaks through ([`Transport`]): DDS in the
-//! node (`node::DdsTransport`), a test double in tests.
+//! node (`node::DdsTransport`), Zenoh (`node::rmw_zenoh`), a test double in
+//! tests.
 
 use std::time::Duration;
 
@@ -37,5 +38,36 @@ pub trait Transport {
     /// Announces accepted parameter changes on `/parameter_events`.
     fn publish_parameter_event(&mut self, _changed: &[(String, Value)], _stamp: Time) -> Result<(), String> {
         Ok(())
+    }
+}
+
+/// A transport chosen at run time (DDS or Zenoh) is a boxed one.
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn take_air(&mut self) -> Option<Result<Airspeed, String>> {
+        (**self).take_air()
+    }
+    fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>> {
+        (**self).take_command(surface)
+    }
+    fn publish(&mut self, output: Output) -> Result<(), String> {
+        (**self).publish(output)
+    }
+    fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String> {
+        (**self).publish_diagnostics(array)
+    }
+    fn publish_clock(&mut self, time: Time) -> Result<(), String> {
+        (**self).publish_clock(time)
+    }
+    fn wait_for_input(&mut self, timeout: Duration) {
+        (**self).wait_for_input(timeout)
+    }
+    fn wakes_on_input(&self) -> bool {
+        (**self).wakes_on_input()
+    }
+    fn serve(&mut self, handle: &mut dyn FnMut(Request) -> Reply) {
+        (**self).serve(handle)
+    }
+    fn publish_parameter_event(&mut self, changed: &[(String, Value)], stamp: Time) -> Result<(), String> {
+        (**self).publish_parameter_event(changed, stamp)
     }
 }

@@ -1,0 +1,340 @@
+//! The node over Zenoh, as rmw_zenoh speaks it ([`ZenohTransport`]).
+//!
+//! Written here, not through ros2-client's zenoh backend: in 0.12.1 that
+//! backend is crate-private and keys custom types with a placeholder hash,
+//! so an rmw_zenoh subscriber (which matches on the type hash) would never
+//! see freeplay's messages. The conventions, from rmw_zenoh_cpp (Jazzy and
+//! later, Zenoh 1.x):
+//!
+//! - **Data keys**: `<domain>/<topic without leading slash>/<DDS type
+//!   name>/<RIHS01 hash>`, e.g.
+//!   `0/wing/state/freeplay_msgs::msg::dds_::AeroelasticState_/RIHS01_…`;
+//!   the payload is the CDR a DDS sample carries (encapsulation header and
+//!   all). The hash is [`crate::typehash::rihs01`] of the `.msg` text.
+//! - **Attachment** on every sample: `sequence_number` (i64), `source_timestamp`
+//!   (i64, ns), `source_gid` (16 bytes), in zenoh-ext serialization (little
+//!   endian, the array without a length). Received attachments are not
+//!   needed to decode a sample; an older layout with string keys is read too.
+//! - **Liveliness tokens** under `@ros2_lv/<domain>/<zid>/<node id>/<entity
+//!   id>/<NN|MP|MS>/<enclave>/<namespace>/<node>[/<topic>/<type>/<hash>/<qos>]`,
+//!   `/` in names written `%`: how `ros2 node list` and `ros2 topic list`
+//!   over rmw_zenoh find the node and its endpoints.
+//! - **Session**: peer mode, connected to the router at `tcp/localhost:7447`
+//!   (`[node] zenoh_connect`), multicast scouting off, listening on
+//!   loopback only; `ZENOH_CONFIG_OVERRIDE` (`key=value;…`, JSON5 values)
+//!   on top, as rmw_zenoh reads it.
+//!
+//! Not here yet: services (rmw_zenoh queryables), and the history cache
+//! rmw_zenoh keeps for transient-local publishers (a late subscriber gets
+//! the next status, not the last one).
+
+use std::collections::VecDeque;
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, TrySendError};
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde::Serialize;
+use zenoh::Wait;
+
+use crate::config::NodeSettings;
+use crate::msgs::{Airspeed, Clock, DiagnosticArray, SurfaceCommand, Time};
+use crate::node::transport::Transport;
+use crate::step::Output;
+use crate::topics::{Qos, Role, TopicSpec, TopicTable, CLOCK_TOPIC};
+
+/// Why the Zenoh session or an endpoint could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ZenohError {
+    #[error("Zenoh configuration: {0}")]
+    Config(String),
+    #[error("opening the Zenoh session: {0}")]
+    Open(String),
+    #[error("declaring {what} on Zenoh: {reason}")]
+    Declare { what: String, reason: String },
+    #[error("no RIHS01 type hash for {0} (freeplay has no definition of it)")]
+    UnknownType(String),
+}
+
+/// Samples the subscriber callbacks may hold before the I/O thread takes
+/// them; beyond that they are dropped and counted (the callbacks run on
+/// Zenoh's threads and never block).
+const INBOX: usize = 4096;
+
+/// The session configuration: rmw_zenoh's defaults for a node, then
+/// `ZENOH_CONFIG_OVERRIDE`.
+pub fn session_config(settings: &NodeSettings) -> Result<zenoh::Config, ZenohError> {
+    let bad = |e: &dyn std::fmt::Display| ZenohError::Config(e.to_string());
+    let mut config = zenoh::Config::default();
+    let endpoints = serde_json::to_string(&settings.zenoh_connect).map_err(|e| bad(&e))?;
+    for (key, value) in [("mode", "\"peer\"".to_string()), ("connect/endpoints", endpoints), ("listen/endpoints", "[\"tcp/localhost:0\"]".into()), ("scouting/multicast/enabled", "false".into())] {
+        config.insert_json5(key, &value).map_err(|e| bad(&format!("{key} = {value}: {e}")))?;
+    }
+    if let Ok(overrides) = std::env::var("ZENOH_CONFIG_OVERRIDE") {
+        for pair in overrides.split(';').map(str::trim).filter(|p| !p.is_empty()) {
+            let (key, value) = pair.split_once('=').ok_or_else(|| ZenohError::Config(format!("ZENOH_CONFIG_OVERRIDE: `{pair}` is not key=value")))?;
+            config.insert_json5(key.trim(), value.trim()).map_err(|e| bad(&format!("ZENOH_CONFIG_OVERRIDE {key}: {e}")))?;
+        }
+    }
+    Ok(config)
+}
+
+/// `freeplay_msgs::msg::dds_::Airspeed_` of `freeplay_msgs/msg/Airspeed`.
+pub fn dds_type_name(full_name: &str) -> String {
+    match full_name.split_once("/msg/") {
+        Some((package, name)) => format!("{package}::msg::dds_::{name}_"),
+        None => full_name.to_string(),
+    }
+}
+
+/// A name in a liveliness key: `/` written `%` (an empty one is `%`).
+fn mangle(name: &str) -> String {
+    if name.is_empty() {
+        "%".into()
+    } else {
+        name.replace('/', "%")
+    }
+}
+
+/// rmw_zenoh's QoS field of a liveliness key: reliability, durability,
+/// history and depth, deadline, lifespan, liveliness; a value equal to the
+/// default profile (reliable, volatile, keep last 10) is left empty.
+fn qos_key(qos: Qos) -> &'static str {
+    match qos {
+        Qos::BestEffort => "2::,:,:,:,,",
+        Qos::Latched => "1:1:,1:,:,:,,",
+        Qos::Reliable => "::,:,:,:,,",
+        Qos::Clock => "2::,1:,:,:,,",
+    }
+}
+
+/// A topic as rmw_zenoh keys it.
+struct Keyed {
+    data_key: String,
+    /// The liveliness key's topic part: `<topic>/<type>/<hash>/<qos>`.
+    token_tail: String,
+}
+
+fn keyed(domain: u16, topic: &str, type_name: &str, qos: Qos) -> Result<Keyed, ZenohError> {
+    let hash = crate::typehash::rihs01(type_name).ok_or_else(|| ZenohError::UnknownType(type_name.into()))?;
+    let dds = dds_type_name(type_name);
+    Ok(Keyed { data_key: format!("{domain}/{}/{dds}/{hash}", topic.trim_matches('/')), token_tail: format!("{}/{dds}/{hash}/{}", mangle(topic), qos_key(qos)) })
+}
+
+/// The 32-byte attachment rmw_zenoh puts on a sample.
+pub fn attachment(sequence_number: i64, source_timestamp_ns: i64, gid: &[u8; 16]) -> [u8; 32] {
+    let mut out = [0u8; 32];
+    out[..8].copy_from_slice(&sequence_number.to_le_bytes());
+    out[8..16].copy_from_slice(&source_timestamp_ns.to_le_bytes());
+    out[16..].copy_from_slice(gid);
+    out
+}
+
+/// (sequence number, source timestamp) of an rmw_zenoh attachment: the
+/// current layout, or the earlier one with a string key before each value.
+pub fn read_attachment(bytes: &[u8]) -> Option<(i64, i64)> {
+    let i64_at = |at: usize| bytes.get(at..at + 8).map(|b| i64::from_le_bytes(b.try_into().expect("8 bytes")));
+    const KEYED: &[u8] = b"\x0fsequence_number";
+    if bytes.starts_with(KEYED) {
+        let ts_key = KEYED.len() + 8;
+        return Some((i64_at(KEYED.len())?, i64_at(ts_key + 1 + bytes.get(ts_key).copied()? as usize)?));
+    }
+    (bytes.len() == 32).then(|| Some((i64_at(0)?, i64_at(8)?))).flatten()
+}
+
+/// One publisher with its attachment state.
+struct Endpoint {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    gid: [u8; 16],
+    sequence: i64,
+}
+
+/// The node's [`Transport`] over Zenoh.
+pub struct ZenohTransport {
+    /// Kept open for the endpoints below, and closed when dropped.
+    _session: zenoh::Session,
+    _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    /// (input index: 0 = airspeed, 1 + i = surface i's command, payload).
+    inbox: Receiver<(usize, Vec<u8>)>,
+    pending: Vec<VecDeque<Vec<u8>>>,
+    /// Per surface: state, status, flag.
+    outputs: Vec<[Endpoint; 3]>,
+    diagnostics: Endpoint,
+    clock: Option<Endpoint>,
+    /// Samples the inbox had no room for.
+    pub inbox_drops: Arc<std::sync::atomic::AtomicU64>,
+    buffer: Vec<u8>,
+}
+
+impl ZenohTransport {
+    /// Opens the session and declares the node's endpoints and tokens.
+    pub fn new(settings: &NodeSettings, domain: u16, table: &TopicTable, sim_time: bool) -> Result<Self, ZenohError> {
+        let session = zenoh::open(session_config(settings)?).wait().map_err(|e| ZenohError::Open(e.to_string()))?;
+        if session.info().routers_zid().wait().next().is_none() {
+            eprintln!("freeplay: warning: no Zenoh router at {} yet (rmw_zenoh needs one: `ros2 run rmw_zenoh_cpp rmw_zenohd`); the node runs and connects when it appears", settings.zenoh_connect.join(", "));
+        }
+        let zid = session.zid().to_string();
+        let enclave = mangle(&settings.enclave.clone().unwrap_or_else(|| "/".into()));
+        let node_part = format!("{enclave}/%/{}", mangle(&settings.name));
+        let token = |id: usize, kind: &str, tail: Option<&str>| match tail {
+            Some(tail) => format!("@ros2_lv/{domain}/{zid}/0/{id}/{kind}/{node_part}/{tail}"),
+            None => format!("@ros2_lv/{domain}/{zid}/0/{id}/{kind}/{node_part}"),
+        };
+        let declare_err = |what: &str, e: &dyn std::fmt::Display| ZenohError::Declare { what: what.into(), reason: e.to_string() };
+        let mut tokens = vec![session.liveliness().declare_token(token(0, "NN", None)).wait().map_err(|e| declare_err("the node's liveliness token", &e))?];
+        let mut next_id = 1;
+        let (tx, inbox) = sync_channel::<(usize, Vec<u8>)>(INBOX);
+        let inbox_drops = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let mut subscribers = Vec::new();
+        let inputs: Vec<&TopicSpec> = std::iter::once(table.spec(Role::AirData)).chain((0..table.surfaces()).map(|i| table.spec(Role::Command(i)))).collect();
+        for (index, spec) in inputs.iter().enumerate() {
+            let k = keyed(domain, &spec.topic, spec.type_name, spec.qos)?;
+            let (tx, drops) = (tx.clone(), inbox_drops.clone());
+            let subscriber = session
+                .declare_subscriber(k.data_key.clone())
+                .callback(move |sample| {
+                    if let Err(TrySendError::Full(_)) = tx.try_send((index, sample.payload().to_bytes().into_owned())) {
+                        drops.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                })
+                .wait()
+                .map_err(|e| declare_err(&spec.topic, &e))?;
+            subscribers.push(subscriber);
+            tokens.push(session.liveliness().declare_token(token(next_id, "MS", Some(&k.token_tail))).wait().map_err(|e| declare_err(&spec.topic, &e))?);
+            next_id += 1;
+        }
+        let mut endpoint = |topic: &str, type_name: &str, qos: Qos| -> Result<Endpoint, ZenohError> {
+            let k = keyed(domain, topic, type_name, qos)?;
+            let congestion = if matches!(qos, Qos::BestEffort | Qos::Clock) { zenoh::qos::CongestionControl::Drop } else { zenoh::qos::CongestionControl::Block };
+            let publisher = session.declare_publisher(k.data_key.clone()).congestion_control(congestion).wait().map_err(|e| declare_err(topic, &e))?;
+            let key = token(next_id, "MP", Some(&k.token_tail));
+            // rmw_zenoh's gid: a hash of the entity's liveliness key.
+            let digest = <sha2::Sha256 as sha2::Digest>::digest(key.as_bytes());
+            let gid: [u8; 16] = digest[..16].try_into().expect("16 bytes");
+            tokens.push(session.liveliness().declare_token(key).wait().map_err(|e| declare_err(topic, &e))?);
+            next_id += 1;
+            Ok(Endpoint { publisher, gid, sequence: 0 })
+        };
+        let by_role = |role: Role| table.spec(role);
+        let mut outputs = Vec::new();
+        for i in 0..table.surfaces() {
+            let [s, st, f] = [by_role(Role::State(i)), by_role(Role::Status(i)), by_role(Role::Flag(i))];
+            outputs.push([endpoint(&s.topic, s.type_name, s.qos)?, endpoint(&st.topic, st.type_name, st.qos)?, endpoint(&f.topic, f.type_name, f.qos)?]);
+        }
+        let d = by_role(Role::Diagnostics);
+        let diagnostics = endpoint(&d.topic, d.type_name, d.qos)?;
+        let clock = if sim_time { Some(endpoint(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", Qos::Clock)?) } else { None };
+        let pending = vec![VecDeque::new(); inputs.len()];
+        Ok(Self { _session: session, _tokens: tokens, _subscribers: subscribers, inbox, pending, outputs, diagnostics, clock, inbox_drops, buffer: Vec::with_capacity(1024) })
+    }
+
+    fn drain(&mut self) {
+        while let Ok((index, payload)) = self.inbox.try_recv() {
+            self.pending[index].push_back(payload);
+        }
+    }
+
+    fn take<M: serde::de::DeserializeOwned>(&mut self, index: usize, type_name: &str) -> Option<Result<M, String>> {
+        self.drain();
+        let payload = self.pending[index].pop_front()?;
+        Some(crate::record::format::decode::<M>(&payload).ok_or_else(|| format!("a {}-byte sample that does not decode as {type_name}", payload.len())))
+    }
+}
+
+/// Serialises `message` and puts it with its attachment.
+fn put<M: Serialize>(endpoint: &mut Endpoint, buffer: &mut Vec<u8>, message: &M, stamp_ns: i64) -> Result<(), String> {
+    buffer.clear();
+    crate::record::format::encode(message, buffer).map_err(|e| e.to_string())?;
+    endpoint.sequence += 1;
+    let attachment = attachment(endpoint.sequence, stamp_ns, &endpoint.gid);
+    endpoint.publisher.put(buffer.as_slice()).attachment(attachment.as_slice()).wait().map_err(|e| e.to_string())
+}
+
+fn stamp_ns(t: &Time) -> i64 {
+    t.sec as i64 * 1_000_000_000 + t.nanosec as i64
+}
+
+impl Transport for ZenohTransport {
+    fn take_air(&mut self) -> Option<Result<Airspeed, String>> {
+        self.take(0, "freeplay_msgs/msg/Airspeed")
+    }
+    fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>> {
+        self.take(1 + surface, "freeplay_msgs/msg/SurfaceCommand")
+    }
+    fn publish(&mut self, output: Output) -> Result<(), String> {
+        let b = &mut self.buffer;
+        match output {
+            Output::InputEvent(_) => Ok(()),
+            Output::State(i, m) => put(&mut self.outputs[i][0], b, &m, stamp_ns(&m.header.stamp)),
+            Output::Status(i, m) => put(&mut self.outputs[i][1], b, &m, stamp_ns(&m.header.stamp)),
+            Output::Flag(i, m, stamp) => put(&mut self.outputs[i][2], b, &m, stamp_ns(&stamp)),
+        }
+    }
+    fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String> {
+        let stamp = stamp_ns(&array.header.stamp);
+        put(&mut self.diagnostics, &mut self.buffer, &array, stamp)
+    }
+    fn publish_clock(&mut self, time: Time) -> Result<(), String> {
+        match &mut self.clock {
+            Some(clock) => put(clock, &mut self.buffer, &Clock { clock: time }, stamp_ns(&time)),
+            None => Ok(()),
+        }
+    }
+    fn wait_for_input(&mut self, timeout: Duration) {
+        self.drain();
+        if self.pending.iter().any(|p| !p.is_empty()) {
+            return;
+        }
+        match self.inbox.recv_timeout(timeout) {
+            Ok((index, payload)) => self.pending[index].push_back(payload),
+            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {}
+        }
+    }
+    fn wakes_on_input(&self) -> bool {
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_rmw_zenohs() {
+        let k = keyed(7, "/wing/state", "freeplay_msgs/msg/AeroelasticState", Qos::BestEffort).unwrap();
+        let hash = crate::typehash::rihs01("freeplay_msgs/msg/AeroelasticState").unwrap();
+        assert_eq!(k.data_key, format!("7/wing/state/freeplay_msgs::msg::dds_::AeroelasticState_/{hash}"));
+        assert_eq!(k.token_tail, format!("%wing%state/freeplay_msgs::msg::dds_::AeroelasticState_/{hash}/2::,:,:,:,,"));
+        assert_eq!(dds_type_name("rosgraph_msgs/msg/Clock"), "rosgraph_msgs::msg::dds_::Clock_");
+        assert!(matches!(keyed(0, "/x", "nope_msgs/msg/Nope", Qos::Reliable), Err(ZenohError::UnknownType(_))));
+    }
+
+    #[test]
+    fn attachments_round_trip_in_both_layouts() {
+        let gid = [9u8; 16];
+        let a = attachment(42, -5, &gid);
+        assert_eq!(read_attachment(&a), Some((42, -5)));
+        assert_eq!(&a[16..], &gid);
+        // The earlier layout: a zenoh-ext string (LEB128 length) before each value.
+        let mut keyed = Vec::new();
+        for (key, value) in [("sequence_number", 7i64), ("source_timestamp", 99)] {
+            keyed.push(key.len() as u8);
+            keyed.extend_from_slice(key.as_bytes());
+            keyed.extend_from_slice(&value.to_le_bytes());
+        }
+        assert_eq!(read_attachment(&keyed), Some((7, 99)));
+        assert_eq!(read_attachment(&a[..20]), None);
+    }
+
+    #[test]
+    fn the_session_stays_local_and_takes_overrides() {
+        let settings = NodeSettings::default();
+        let c = session_config(&settings).unwrap();
+        let json = c.get_json("connect/endpoints").unwrap();
+        assert!(json.contains("tcp/localhost:7447"), "{json}");
+        std::env::set_var("ZENOH_CONFIG_OVERRIDE", "connect/endpoints=[\"tcp/127.0.0.1:7999\"];scouting/multicast/enabled=false");
+        let c = session_config(&settings).unwrap().get_json("connect/endpoints").unwrap();
+        std::env::remove_var("ZENOH_CONFIG_OVERRIDE");
+        assert!(c.contains("tcp/127.0.0.1:7999") && !c.contains("7447"), "{c}");
+    }
+}

@@ -1,0 +1,125 @@
+#!/usr/bin/env python3
+"""An rmw_zenoh-style peer for tests/zenoh.rs, on the eclipse-zenoh package
+from PyPI (no ROS, no zenohd): a session in router mode stands in for
+`rmw_zenohd`, and a client session of its own plays a ROS 2 node on
+rmw_zenoh. It
+
+1. finds the node and its endpoints by their liveliness tokens
+   (`@ros2_lv/<domain>/**`), as `ros2 node list` / `ros2 topic list` do;
+2. reads the surface's states by key expression
+   (`<domain>/<surface>/state/<type>/<hash>`) and decodes their CDR with
+   Cyclone DDS's Python IDL types (the same classes as cyclone_peer.py);
+3. publishes Airspeed with an rmw_zenoh attachment (sequence number, source
+   timestamp, gid, serialised with zenoh-ext's own serializer), and records
+   the states that follow.
+
+Everything it saw goes into one JSON file (--out). Loopback only: the router
+listens on 127.0.0.1, multicast scouting is off.
+"""
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import zenoh
+from zenoh.ext import Int64, UInt8, z_serialize
+
+sys.path.insert(0, os.path.dirname(__file__))
+from cyclone_peer import AeroelasticState, Airspeed, Header, Time  # noqa: E402
+
+
+def local_config(mode, listen=None, connect=None):
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(listen or []))
+    c.insert_json5("connect/endpoints", json.dumps(connect or []))
+    return c
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--endpoint", required=True, help="the router's endpoint, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--domain", type=int, required=True)
+    p.add_argument("--surface", required=True)
+    p.add_argument("--airspeed-topic", default="/air_data/airspeed")
+    p.add_argument("--airspeed-m-s", type=float, default=31.25)
+    p.add_argument("--seconds", type=float, default=20.0, help="bound on the whole run")
+    p.add_argument("--ready-file", help="written once the router listens")
+    p.add_argument("--out", required=True)
+    a = p.parse_args()
+    zenoh.init_log_from_env_or("error")
+    deadline = time.monotonic() + a.seconds
+    out = {"tokens": [], "states": [], "state_keys": [], "attachments": [], "published": 0}
+    router = zenoh.open(local_config("router", listen=[a.endpoint]))
+    if a.ready_file:
+        with open(a.ready_file, "w") as f:
+            f.write("ready\n")
+    peer = zenoh.open(local_config("client", connect=[a.endpoint]))
+
+    # 1. Liveliness: wait for the node's subscription to the airspeed topic.
+    air_type = "freeplay_msgs::msg::dds_::Airspeed_"
+    wanted = "%" + a.airspeed_topic.strip("/").replace("/", "%")
+    sub_token = None
+    while time.monotonic() < deadline and sub_token is None:
+        for reply in peer.liveliness().get(f"@ros2_lv/{a.domain}/**", timeout=1.0):
+            if reply.ok is None:
+                continue
+            key = str(reply.ok.key_expr)
+            if key not in out["tokens"]:
+                out["tokens"].append(key)
+            parts = key.split("/")
+            if len(parts) >= 12 and parts[5] == "MS" and parts[9] == wanted and parts[10] == air_type:
+                sub_token = parts
+        if sub_token is None:
+            time.sleep(0.2)
+    out["airspeed_subscription_found"] = sub_token is not None
+    if sub_token is None:
+        json.dump(out, open(a.out, "w"))
+        return 1
+    # The data key the node subscribes to, rebuilt from its token.
+    air_key = f"{a.domain}/{a.airspeed_topic.strip('/')}/{air_type}/{sub_token[11]}"
+    out["airspeed_key"] = air_key
+
+    # 2. States by key expression (any hash: the test checks the one seen).
+    state_type = "freeplay_msgs::msg::dds_::AeroelasticState_"
+
+    def on_state(sample):
+        key = str(sample.key_expr)
+        if key not in out["state_keys"]:
+            out["state_keys"].append(key)
+        s = AeroelasticState.deserialize(bytes(sample.payload.to_bytes()))
+        out["states"].append({"step": s.step, "sim_time_s": s.sim_time_s, "true_airspeed_m_s": s.true_airspeed_m_s, "pitch_rad": s.pitch_rad, "finite": all(math.isfinite(v) for v in (s.pitch_rad, s.plunge_m))})
+        if sample.attachment is not None and len(out["attachments"]) < 50:
+            out["attachments"].append(list(bytes(sample.attachment.to_bytes())))
+
+    sub = peer.declare_subscriber(f"{a.domain}/{a.surface}/state/{state_type}/*", on_state)
+
+    # 3. Fly it: airspeeds with rmw_zenoh attachments, at 50 Hz.
+    pub = peer.declare_publisher(air_key)
+    gid = tuple(UInt8(b) for b in b"freeplay-zpeer\x00\x01")
+    seq = 0
+    followed_at = None
+    while time.monotonic() < deadline:
+        seq += 1
+        now = time.time_ns()
+        msg = Airspeed(header=Header(stamp=Time(sec=now // 10**9, nanosec=now % 10**9), frame_id="air_data"), true_airspeed_m_s=a.airspeed_m_s, air_density_kg_m3=1.225)
+        pub.put(msg.serialize(), attachment=z_serialize((Int64(seq), Int64(now), gid)))
+        out["published"] = seq
+        if followed_at is None and any(s["true_airspeed_m_s"] == a.airspeed_m_s for s in out["states"]):
+            followed_at = time.monotonic()
+        if followed_at is not None and time.monotonic() - followed_at > 1.0:
+            break
+        time.sleep(0.02)
+    sub.undeclare()
+    out["followed"] = followed_at is not None
+    json.dump(out, open(a.out, "w"))
+    peer.close()
+    router.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,123 @@
+//! rmw_zenoh interop (issue 17 §3) against an implementation no one here
+//! wrote: the `eclipse-zenoh` Python package (installed into .venv by
+//! launch-scripts/test.sh), a session in router mode standing in for
+//! `rmw_zenohd` and a client session playing a ROS 2 node on rmw_zenoh
+//! (tests/interop/zenoh_peer.py). With `RMW_IMPLEMENTATION=rmw_zenoh_cpp`
+//! the node
+//! - announces itself and each endpoint with rmw_zenoh's liveliness tokens
+//!   (the peer finds its airspeed subscription by token, and only so learns
+//!   the key to publish on);
+//! - publishes its states on `<domain>/<topic>/<DDS type>/<RIHS01>`, the
+//!   hash freeplay's own, as CDR the peer decodes, with 32-byte attachments
+//!   whose sequence numbers count up by one;
+//! - flies the airspeed the peer publishes (with an rmw_zenoh attachment):
+//!   the states follow it;
+//! - and records the run, which replays bit for bit.
+//!
+//! Loopback only (the router listens on 127.0.0.1, no scouting), in a
+//! private domain; bounded in time; every process is ended by PID.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+mod common;
+use common::{interrupt, python, wait_bounded, Guard};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+#[test]
+fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
+    let py = python();
+    let dir = std::env::temp_dir().join(format!("freeplay-zenoh-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let domain = (20 + (std::process::id() + 31) % 150).to_string();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let air_hash = freeplay::typehash::rihs01("freeplay_msgs/msg/Airspeed").unwrap();
+    let state_hash = freeplay::typehash::rihs01("freeplay_msgs/msg/AeroelasticState").unwrap();
+    let peer = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
+        .args(["--endpoint", &endpoint, "--domain", &domain, "--surface", "wing", "--airspeed-m-s", "31.25", "--seconds", "40", "--ready-file"])
+        .arg(dir.join("ready"))
+        .arg("--out")
+        .arg(dir.join("peer.json"))
+        .stdout(log("peer.out"))
+        .stderr(log("peer.err"))
+        .spawn()
+        .expect("the peer starts");
+    let mut peer = Guard(peer);
+    let start = Instant::now();
+    while !dir.join("ready").exists() {
+        assert!(start.elapsed() < Duration::from_secs(20), "the router never listened: {}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let config = dir.join("zenoh.toml");
+    std::fs::write(
+        &config,
+        format!("[node]\nname = \"zenoh_wing\"\nlocal_samples = false\nzenoh_connect = [\"{endpoint}\"]\n[fleet]\ninitial_airspeed_m_s = 20.0\n[[fleet.surfaces]]\nname = \"wing\"\nstiffness = \"linear\"\n"),
+    )
+    .unwrap();
+    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["run", "--duration", "60", "--config"])
+        .arg(&config)
+        .arg("--record-dir")
+        .arg(dir.join("rec"))
+        .env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp")
+        .env("ROS_DOMAIN_ID", &domain)
+        .env_remove("ZENOH_CONFIG_OVERRIDE")
+        .stdout(log("node.out"))
+        .stderr(log("node.err"))
+        .spawn()
+        .expect("the node starts");
+    let mut node = Guard(node);
+    let status = wait_bounded(&mut peer.0, Duration::from_secs(60), "the peer");
+    let node_err = || std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
+    assert!(status.success(), "peer failed: {}\nnode: {}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default(), node_err());
+    interrupt(&node.0);
+    let status = wait_bounded(&mut node.0, Duration::from_secs(30), "the node, after SIGINT,");
+    assert!(status.success(), "the node stops cleanly: {}", node_err());
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("peer.json")).unwrap()).unwrap();
+
+    // Liveliness: the node and its endpoints, in rmw_zenoh's layout.
+    let tokens: Vec<&str> = r["tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
+    let has = |kind: &str, tail: &str| tokens.iter().any(|t| t.starts_with(&format!("@ros2_lv/{domain}/")) && t.split('/').nth(5) == Some(kind) && t.ends_with(tail));
+    assert!(has("NN", "/%/%/zenoh_wing"), "the node's token: {tokens:#?}");
+    assert!(has("MP", &format!("/%/%/zenoh_wing/%wing%state/freeplay_msgs::msg::dds_::AeroelasticState_/{state_hash}/2::,:,:,:,,")), "the state publisher's token: {tokens:#?}");
+    assert!(has("MS", &format!("/zenoh_wing/%wing%command/freeplay_msgs::msg::dds_::SurfaceCommand_/{}/2::,:,:,:,,", freeplay::typehash::rihs01("freeplay_msgs/msg/SurfaceCommand").unwrap())), "the command subscription's token: {tokens:#?}");
+    assert_eq!(r["airspeed_key"], format!("{domain}/air_data/airspeed/freeplay_msgs::msg::dds_::Airspeed_/{air_hash}"));
+
+    // The states: one key, with the hash; CDR that decodes; attachments.
+    assert_eq!(r["state_keys"], serde_json::json!([format!("{domain}/wing/state/freeplay_msgs::msg::dds_::AeroelasticState_/{state_hash}")]));
+    let states = r["states"].as_array().unwrap();
+    assert!(states.len() > 100, "{} states", states.len());
+    assert!(states.iter().all(|s| s["finite"].as_bool().unwrap()));
+    let steps: Vec<u64> = states.iter().map(|s| s["step"].as_u64().unwrap()).collect();
+    assert!(steps.windows(2).all(|w| w[1] > w[0]), "steps count up");
+    let attachments = r["attachments"].as_array().unwrap();
+    assert!(attachments.len() >= 10);
+    let seqs: Vec<i64> = attachments
+        .iter()
+        .map(|a| {
+            let bytes: Vec<u8> = a.as_array().unwrap().iter().map(|b| b.as_u64().unwrap() as u8).collect();
+            assert_eq!(bytes.len(), 32, "sequence number, timestamp, gid");
+            freeplay::node::rmw_zenoh::read_attachment(&bytes).unwrap().0
+        })
+        .collect();
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "sequence numbers count up by one: {seqs:?}");
+
+    // The peer flew it: states at its airspeed, after states at the initial one.
+    assert_eq!(r["followed"], true, "the states never showed the peer's airspeed: {}", node_err());
+    assert!(states.iter().any(|s| s["true_airspeed_m_s"] == 20.0), "states before the peer's airspeed");
+    let err = node_err();
+    assert!(err.contains("middleware Zenoh"), "{err}");
+
+    // Recorded, and the recording replays bit for bit.
+    let recording = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|x| x == "mcap")).expect("a recording");
+    let out = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&recording).output().unwrap();
+    assert!(out.status.success(), "replay --check: {}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let _ = std::fs::remove_dir_all(&dir);
+}
