@@ -121,3 +121,69 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
     assert!(out.status.success(), "replay --check: {}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
+    // Everything over Zenoh: the node at 10x real time publishes /clock,
+    // `freeplay drive` follows it and flies a profile with a stick rap,
+    // through the eclipse-zenoh router; the recording (read by the Python
+    // mcap reader) shows the profile in simulated seconds and replays.
+    let py = python();
+    let dir = std::env::temp_dir().join(format!("freeplay-zenoh-drive-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let domain = (20 + (std::process::id() + 53) % 150).to_string();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let router = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
+        .args(["--router-only", "--endpoint", &endpoint, "--domain", &domain, "--surface", "wing", "--seconds", "90", "--ready-file"])
+        .arg(dir.join("ready"))
+        .stdout(log("router.out"))
+        .stderr(log("router.err"))
+        .spawn()
+        .expect("the router starts");
+    let _router = Guard(router);
+    let start = Instant::now();
+    while !dir.join("ready").exists() {
+        assert!(start.elapsed() < Duration::from_secs(20), "the router never listened: {}", std::fs::read_to_string(dir.join("router.err")).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // Both find the router through rmw_zenoh's own override variable.
+    let zenoh_env = |c: &mut Command| {
+        c.env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp").env("ROS_DOMAIN_ID", &domain).env("ZENOH_CONFIG_OVERRIDE", format!("connect/endpoints=[\"{endpoint}\"]"));
+    };
+    let mut drive = Command::new(env!("CARGO_BIN_EXE_freeplay"));
+    drive.args(["drive", "--use-sim-time", "true", "--surface", "wing", "--profile", "hold:30:1,ramp:30:45:10,hold:45:3", "--command", "pulse:2.5:0.05:1"]).stdout(log("drive.out")).stderr(log("drive.err"));
+    zenoh_env(&mut drive);
+    let mut drive = Guard(drive.spawn().expect("the driver starts"));
+    let config = dir.join("wing.toml");
+    std::fs::write(&config, "[node]\nname = \"zenoh_sim\"\nlocal_samples = false\n[[fleet.surfaces]]\nname = \"wing\"\nstiffness = \"linear\"\n").unwrap();
+    let sim_s = 5.0;
+    let mut node = Command::new(env!("CARGO_BIN_EXE_freeplay"));
+    node.args(["run", "--config"]).arg(&config).args(["--real-time-factor", "10", "--start-on-input", "--duration", &sim_s.to_string(), "--record-dir"]).arg(dir.join("rec")).stdout(log("node.out")).stderr(log("node.err"));
+    zenoh_env(&mut node);
+    let mut node = Guard(node.spawn().expect("the node starts"));
+    let status = wait_bounded(&mut node.0, Duration::from_secs(60), "the node");
+    let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
+    assert!(status.success() && node_err.contains("middleware Zenoh"), "node: {node_err}");
+    let status = wait_bounded(&mut drive.0, Duration::from_secs(30), "the driver");
+    let drive_err = std::fs::read_to_string(dir.join("drive.err")).unwrap_or_default();
+    assert!(status.success(), "driver: {drive_err}");
+    assert!(drive_err.contains("middleware Zenoh") && drive_err.contains("following /clock (simulated time)"), "{drive_err}");
+
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let rec = common::python_decode(&py, &files[0], &dir.join("mcap.json"));
+    let states = rec["states"].as_array().unwrap();
+    let at = |t: f64| states.iter().filter(|s| s["sim_time_s"].as_f64().unwrap() <= t).last().map(|s| s["true_airspeed_m_s"].as_f64().unwrap());
+    assert_eq!(at(0.9), Some(30.0), "the hold at 30 m/s");
+    assert_eq!(at(4.9), Some(45.0), "45 m/s after the ramp");
+    let mid: Vec<f64> = states.iter().filter(|s| (1.4..2.0).contains(&s["sim_time_s"].as_f64().unwrap())).map(|s| s["true_airspeed_m_s"].as_f64().unwrap()).collect();
+    assert!(mid.iter().any(|&u| u > 33.0 && u < 42.0), "mid-ramp airspeeds in simulated time: {:?}", &mid[..mid.len().min(5)]);
+    let rap: Vec<f64> = states.iter().filter(|s| s["commanded_deflection_rad"].as_f64().unwrap() != 0.0).map(|s| s["sim_time_s"].as_f64().unwrap()).collect();
+    assert!(!rap.is_empty() && rap[0] >= 2.5 && rap[0] < 2.7, "the rap at 2.5 s of simulated time: {:?}", rap.first());
+    let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
+    assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
+    let _ = std::fs::remove_dir_all(&dir);
+}

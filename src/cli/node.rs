@@ -12,7 +12,10 @@ use super::UsageError;
 use freeplay::config::{NodeSettings, RealTimeFactor};
 use freeplay::excitation::{Excitation, LatchedSchedule};
 use freeplay::msgs::{Airspeed, Clock, Header, SurfaceCommand, Time};
+use freeplay::config::Rmw;
 use freeplay::node::dds;
+use freeplay::node::rmw_zenoh::{stamp_ns, ZenohNode, ZenohPublisher};
+use std::sync::mpsc::Receiver;
 use freeplay::topics::{Qos, Role, TopicTable, CLOCK_TOPIC};
 
 /// SIGINT/SIGTERM set the returned flag (signal-hook's async-signal-safe
@@ -251,12 +254,10 @@ struct ProfileClock {
 
 impl ProfileClock {
     /// Profile time now, s; None while `--use-sim-time true` waits for its first `/clock`.
-    fn now_s(&mut self, clock: Option<&ros2_client::Subscription<Clock>>) -> Option<f64> {
-        if let Some(sub) = clock {
-            while let Ok(Some((m, _))) = sub.take() {
-                self.latest_ns = Some(m.clock.to_nanos());
-                self.last_tick = Instant::now();
-            }
+    fn now_s(&mut self, tick_ns: Option<i64>) -> Option<f64> {
+        if let Some(ns) = tick_ns {
+            self.latest_ns = Some(ns);
+            self.last_tick = Instant::now();
         }
         let wall_s = self.wall_start.elapsed().as_secs_f64();
         match (self.sim, self.latest_ns) {
@@ -296,16 +297,9 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     }
     let settings = NodeSettings { name: "freeplay_drive".into(), discovery_range: args.discovery_range.clone(), ..NodeSettings::default() };
     settings.validate().map_err(|e| UsageError(format!("--discovery-range: {e}")))?;
-    let ctx = dds::context(&settings)?;
-    let mut node = dds::node(&ctx, "freeplay_drive", false)?;
     // The node's own topic table, for the one surface driven.
     let table = TopicTable::new(std::slice::from_ref(&args.surface), &settings.airspeed_topic);
-    let air = dds::publisher::<Airspeed>(&ctx, &mut node, table.spec(Role::AirData))?;
-    let command = dds::publisher::<SurfaceCommand>(&ctx, &mut node, table.spec(Role::Command(0)))?;
-    let clock = match args.use_sim_time {
-        SimTimeUse::False => None,
-        _ => Some(dds::subscription_named::<Clock>(&mut node, CLOCK_TOPIC, "rosgraph_msgs", "Clock", Qos::Clock)?),
-    };
+    let mut link = DriveLink::new(&settings, &table, args.use_sim_time != SimTimeUse::False)?;
     let total: f64 = profile.iter().map(|s| s.seconds()).sum();
     let stop = stop_flag();
     eprintln!("freeplay drive: {} s profile at {} Hz{}", total, args.rate, if excitations.is_empty() { String::new() } else { format!(", {} excitation(s) on {}", excitations.len(), args.surface) });
@@ -325,13 +319,13 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     let mut last_print = -1.0;
     let mut next_hold = Instant::now();
     while !stop.load(Ordering::SeqCst) {
-        let t = match time.now_s(clock.as_ref()) {
+        let t = match time.now_s(link.latest_clock_ns()) {
             Some(t) => t,
             None => {
                 // Waiting for /clock: the first values, at the rate, on the wall clock.
                 if Instant::now() >= next_hold {
                     next_hold += period;
-                    send(&air, &command, &profile, &mut commands, args.density, 0.0, None);
+                    send(&mut link, &profile, &mut commands, args.density, 0.0, None);
                 }
                 std::thread::sleep(poll);
                 continue;
@@ -347,7 +341,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
         let due = k as f64 / args.rate;
         if t + 1e-9 >= due {
             let stamp = time.latest_ns.filter(|_| time.sim.is_some());
-            let airspeed = send(&air, &command, &profile, &mut commands, args.density, due, stamp);
+            let airspeed = send(&mut link, &profile, &mut commands, args.density, due, stamp);
             if due - last_print >= 5.0 {
                 last_print = due;
                 eprintln!("freeplay drive: t = {due:6.1} s  airspeed {airspeed:6.2} m/s");
@@ -370,12 +364,98 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Where the driver's messages go: DDS (ros2-client), or Zenoh in
+/// rmw_zenoh's conventions (`RMW_IMPLEMENTATION=rmw_zenoh_cpp`, the router
+/// at `tcp/localhost:7447` or as `ZENOH_CONFIG_OVERRIDE` says).
+enum DriveLink {
+    Dds {
+        // The participant and node outlive their endpoints.
+        _ctx: ros2_client::Context,
+        _node: ros2_client::Node,
+        air: ros2_client::Publisher<Airspeed>,
+        command: ros2_client::Publisher<SurfaceCommand>,
+        clock: Option<ros2_client::Subscription<Clock>>,
+    },
+    Zenoh {
+        _node: ZenohNode,
+        air: ZenohPublisher,
+        command: ZenohPublisher,
+        /// `/clock`'s subscriber and the payloads it hands over.
+        clock: Option<(zenoh::pubsub::Subscriber<()>, Receiver<Vec<u8>>)>,
+    },
+}
+
+impl DriveLink {
+    fn new(settings: &NodeSettings, table: &TopicTable, follow_clock: bool) -> anyhow::Result<Self> {
+        Ok(match settings.rmw() {
+            Rmw::Dds => {
+                let ctx = dds::context(settings)?;
+                let mut node = dds::node(&ctx, &settings.name, false)?;
+                let air = dds::publisher::<Airspeed>(&ctx, &mut node, table.spec(Role::AirData))?;
+                let command = dds::publisher::<SurfaceCommand>(&ctx, &mut node, table.spec(Role::Command(0)))?;
+                let clock = if follow_clock { Some(dds::subscription_named::<Clock>(&mut node, CLOCK_TOPIC, "rosgraph_msgs", "Clock", Qos::Clock)?) } else { None };
+                DriveLink::Dds { _ctx: ctx, _node: node, air, command, clock }
+            }
+            Rmw::Zenoh => {
+                eprintln!("freeplay drive: middleware Zenoh (rmw_zenoh conventions)");
+                let mut node = ZenohNode::open(settings, dds::domain_id(settings))?;
+                let spec = |role| table.spec(role);
+                let air = node.publisher(&spec(Role::AirData).topic, spec(Role::AirData).type_name, spec(Role::AirData).qos)?;
+                let command = node.publisher(&spec(Role::Command(0)).topic, spec(Role::Command(0)).type_name, spec(Role::Command(0)).qos)?;
+                let clock = match follow_clock {
+                    true => {
+                        // Only the newest tick matters: a small queue, the rest dropped.
+                        let (tx, rx) = std::sync::mpsc::sync_channel(64);
+                        Some((node.subscriber(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", Qos::Clock, move |p| drop(tx.try_send(p)))?, rx))
+                    }
+                    false => None,
+                };
+                DriveLink::Zenoh { _node: node, air, command, clock }
+            }
+        })
+    }
+
+    fn publish_air(&mut self, m: Airspeed) -> Result<(), String> {
+        match self {
+            DriveLink::Dds { air, .. } => air.publish(m).map_err(|e| e.to_string()),
+            DriveLink::Zenoh { air, .. } => air.publish(&m, stamp_ns(&m.header.stamp)),
+        }
+    }
+
+    fn publish_command(&mut self, m: SurfaceCommand) -> Result<(), String> {
+        match self {
+            DriveLink::Dds { command, .. } => command.publish(m).map_err(|e| e.to_string()),
+            DriveLink::Zenoh { command, .. } => command.publish(&m, stamp_ns(&m.header.stamp)),
+        }
+    }
+
+    /// The newest `/clock` tick that arrived since the last call, ns.
+    fn latest_clock_ns(&mut self) -> Option<i64> {
+        let mut latest = None;
+        match self {
+            DriveLink::Dds { clock: Some(sub), .. } => {
+                while let Ok(Some((m, _))) = sub.take() {
+                    latest = Some(m.clock.to_nanos());
+                }
+            }
+            DriveLink::Zenoh { clock: Some((_, rx)), .. } => {
+                while let Ok(payload) = rx.try_recv() {
+                    if let Some(m) = freeplay::record::format::decode::<Clock>(&payload) {
+                        latest = Some(m.clock.to_nanos());
+                    }
+                }
+            }
+            _ => {}
+        }
+        latest
+    }
+}
+
 /// Sends the profile's airspeed (and the summed excitations, if any) at
 /// profile time `t`, stamped with simulated time when following `/clock`,
 /// else the host's time. Returns the airspeed sent.
 fn send(
-    air: &ros2_client::Publisher<Airspeed>,
-    command: &ros2_client::Publisher<SurfaceCommand>,
+    link: &mut DriveLink,
     profile: &[Segment],
     commands: &mut LatchedSchedule,
     density: f64,
@@ -393,12 +473,12 @@ fn send(
     }
     let now_ns = sim_stamp_ns.unwrap_or_else(freeplay::node::io::unix_now_ns);
     let header = Header { stamp: Time::from_nanos(now_ns), frame_id: "air_data".into() };
-    if let Err(e) = air.publish(Airspeed { header: header.clone(), true_airspeed_m_s: airspeed, air_density_kg_m3: density }) {
+    if let Err(e) = link.publish_air(Airspeed { header: header.clone(), true_airspeed_m_s: airspeed, air_density_kg_m3: density }) {
         eprintln!("freeplay drive: warning: {e}");
     }
     if !commands.is_empty() {
         let deflection = commands.deflection_rad(t);
-        if let Err(e) = command.publish(SurfaceCommand { header, deflection_rad: deflection }) {
+        if let Err(e) = link.publish_command(SurfaceCommand { header, deflection_rad: deflection }) {
             eprintln!("freeplay drive: warning: {e}");
         }
     }

@@ -141,91 +141,137 @@ pub fn read_attachment(bytes: &[u8]) -> Option<(i64, i64)> {
     (bytes.len() == 32).then(|| Some((i64_at(0)?, i64_at(8)?))).flatten()
 }
 
-/// One publisher with its attachment state.
-struct Endpoint {
+/// A ROS 2 node on Zenoh: the session, the node's liveliness token, and
+/// the endpoints declared through it (each with a token of its own). The
+/// node (`run`) and the tools (`drive`) both make theirs here.
+pub struct ZenohNode {
+    session: zenoh::Session,
+    tokens: Vec<zenoh::liveliness::LivelinessToken>,
+    domain: u16,
+    /// `@ros2_lv/<domain>/<zid>/0`.
+    prefix: String,
+    /// `<enclave>/<namespace>/<node name>`.
+    node_part: String,
+    next_id: usize,
+}
+
+fn declare_err(what: &str, e: &dyn std::fmt::Display) -> ZenohError {
+    ZenohError::Declare { what: what.into(), reason: e.to_string() }
+}
+
+impl ZenohNode {
+    /// Opens the session (see [`session_config`]) and announces the node
+    /// `settings.name`. Without a router yet, it warns and goes on: Zenoh
+    /// connects when one appears.
+    pub fn open(settings: &NodeSettings, domain: u16) -> Result<Self, ZenohError> {
+        let session = zenoh::open(session_config(settings)?).wait().map_err(|e| ZenohError::Open(e.to_string()))?;
+        if session.info().routers_zid().wait().next().is_none() {
+            eprintln!("freeplay: warning: no Zenoh router at {} yet (rmw_zenoh needs one: `ros2 run rmw_zenoh_cpp rmw_zenohd`); going on, connecting when it appears", settings.zenoh_connect.join(", "));
+        }
+        let prefix = format!("@ros2_lv/{domain}/{}/0", session.zid());
+        let enclave = mangle(settings.enclave.as_deref().unwrap_or("/"));
+        let node_part = format!("{enclave}/%/{}", mangle(&settings.name));
+        let mut node = Self { session, tokens: Vec::new(), domain, prefix, node_part, next_id: 0 };
+        node.token("NN", None, "the node")?;
+        Ok(node)
+    }
+
+    /// Declares the next entity's liveliness token; returns its key.
+    fn token(&mut self, kind: &str, tail: Option<&str>, what: &str) -> Result<String, ZenohError> {
+        let key = match tail {
+            Some(tail) => format!("{}/{}/{kind}/{}/{tail}", self.prefix, self.next_id, self.node_part),
+            None => format!("{}/{}/{kind}/{}", self.prefix, self.next_id, self.node_part),
+        };
+        self.next_id += 1;
+        self.tokens.push(self.session.liveliness().declare_token(key.clone()).wait().map_err(|e| declare_err(what, &e))?);
+        Ok(key)
+    }
+
+    /// A publisher of `type_name` on `topic`.
+    pub fn publisher(&mut self, topic: &str, type_name: &str, qos: Qos) -> Result<ZenohPublisher, ZenohError> {
+        let k = keyed(self.domain, topic, type_name, qos)?;
+        let congestion = if matches!(qos, Qos::BestEffort | Qos::Clock) { zenoh::qos::CongestionControl::Drop } else { zenoh::qos::CongestionControl::Block };
+        let publisher = self.session.declare_publisher(k.data_key).congestion_control(congestion).wait().map_err(|e| declare_err(topic, &e))?;
+        let key = self.token("MP", Some(&k.token_tail), topic)?;
+        // rmw_zenoh's gid is a hash of the entity's liveliness key.
+        let digest = <sha2::Sha256 as sha2::Digest>::digest(key.as_bytes());
+        Ok(ZenohPublisher { publisher, gid: digest[..16].try_into().expect("16 bytes"), sequence: 0, buffer: Vec::with_capacity(1024) })
+    }
+
+    /// A subscription to `type_name` on `topic`: each sample's payload goes
+    /// to `on_payload` (on a Zenoh thread; it must not block).
+    pub fn subscriber(&mut self, topic: &str, type_name: &str, qos: Qos, on_payload: impl Fn(Vec<u8>) + Send + Sync + 'static) -> Result<zenoh::pubsub::Subscriber<()>, ZenohError> {
+        let k = keyed(self.domain, topic, type_name, qos)?;
+        let subscriber = self.session.declare_subscriber(k.data_key).callback(move |sample| on_payload(sample.payload().to_bytes().into_owned())).wait().map_err(|e| declare_err(topic, &e))?;
+        self.token("MS", Some(&k.token_tail), topic)?;
+        Ok(subscriber)
+    }
+}
+
+/// A publisher with rmw_zenoh's attachment state.
+pub struct ZenohPublisher {
     publisher: zenoh::pubsub::Publisher<'static>,
     gid: [u8; 16],
     sequence: i64,
+    buffer: Vec<u8>,
+}
+
+impl ZenohPublisher {
+    /// Serialises `message` (CDR, as DDS carries it) and puts it with its
+    /// attachment, `stamp_ns` as the source timestamp.
+    pub fn publish<M: Serialize>(&mut self, message: &M, stamp_ns: i64) -> Result<(), String> {
+        self.buffer.clear();
+        crate::record::format::encode(message, &mut self.buffer).map_err(|e| e.to_string())?;
+        self.sequence += 1;
+        let attachment = attachment(self.sequence, stamp_ns, &self.gid);
+        self.publisher.put(self.buffer.as_slice()).attachment(attachment.as_slice()).wait().map_err(|e| e.to_string())
+    }
 }
 
 /// The node's [`Transport`] over Zenoh.
 pub struct ZenohTransport {
-    /// Kept open for the endpoints below, and closed when dropped.
-    _session: zenoh::Session,
-    _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+    /// Kept for the endpoints below: closed when dropped.
+    _node: ZenohNode,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     /// (input index: 0 = airspeed, 1 + i = surface i's command, payload).
     inbox: Receiver<(usize, Vec<u8>)>,
     pending: Vec<VecDeque<Vec<u8>>>,
     /// Per surface: state, status, flag.
-    outputs: Vec<[Endpoint; 3]>,
-    diagnostics: Endpoint,
-    clock: Option<Endpoint>,
+    outputs: Vec<[ZenohPublisher; 3]>,
+    diagnostics: ZenohPublisher,
+    clock: Option<ZenohPublisher>,
     /// Samples the inbox had no room for.
     pub inbox_drops: Arc<std::sync::atomic::AtomicU64>,
-    buffer: Vec<u8>,
 }
 
 impl ZenohTransport {
     /// Opens the session and declares the node's endpoints and tokens.
     pub fn new(settings: &NodeSettings, domain: u16, table: &TopicTable, sim_time: bool) -> Result<Self, ZenohError> {
-        let session = zenoh::open(session_config(settings)?).wait().map_err(|e| ZenohError::Open(e.to_string()))?;
-        if session.info().routers_zid().wait().next().is_none() {
-            eprintln!("freeplay: warning: no Zenoh router at {} yet (rmw_zenoh needs one: `ros2 run rmw_zenoh_cpp rmw_zenohd`); the node runs and connects when it appears", settings.zenoh_connect.join(", "));
-        }
-        let zid = session.zid().to_string();
-        let enclave = mangle(&settings.enclave.clone().unwrap_or_else(|| "/".into()));
-        let node_part = format!("{enclave}/%/{}", mangle(&settings.name));
-        let token = |id: usize, kind: &str, tail: Option<&str>| match tail {
-            Some(tail) => format!("@ros2_lv/{domain}/{zid}/0/{id}/{kind}/{node_part}/{tail}"),
-            None => format!("@ros2_lv/{domain}/{zid}/0/{id}/{kind}/{node_part}"),
-        };
-        let declare_err = |what: &str, e: &dyn std::fmt::Display| ZenohError::Declare { what: what.into(), reason: e.to_string() };
-        let mut tokens = vec![session.liveliness().declare_token(token(0, "NN", None)).wait().map_err(|e| declare_err("the node's liveliness token", &e))?];
-        let mut next_id = 1;
+        let mut node = ZenohNode::open(settings, domain)?;
         let (tx, inbox) = sync_channel::<(usize, Vec<u8>)>(INBOX);
         let inbox_drops = Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let mut subscribers = Vec::new();
         let inputs: Vec<&TopicSpec> = std::iter::once(table.spec(Role::AirData)).chain((0..table.surfaces()).map(|i| table.spec(Role::Command(i)))).collect();
+        let mut subscribers = Vec::new();
         for (index, spec) in inputs.iter().enumerate() {
-            let k = keyed(domain, &spec.topic, spec.type_name, spec.qos)?;
             let (tx, drops) = (tx.clone(), inbox_drops.clone());
-            let subscriber = session
-                .declare_subscriber(k.data_key.clone())
-                .callback(move |sample| {
-                    if let Err(TrySendError::Full(_)) = tx.try_send((index, sample.payload().to_bytes().into_owned())) {
-                        drops.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    }
-                })
-                .wait()
-                .map_err(|e| declare_err(&spec.topic, &e))?;
-            subscribers.push(subscriber);
-            tokens.push(session.liveliness().declare_token(token(next_id, "MS", Some(&k.token_tail))).wait().map_err(|e| declare_err(&spec.topic, &e))?);
-            next_id += 1;
+            subscribers.push(node.subscriber(&spec.topic, spec.type_name, spec.qos, move |payload| {
+                if let Err(TrySendError::Full(_)) = tx.try_send((index, payload)) {
+                    drops.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+            })?);
         }
-        let mut endpoint = |topic: &str, type_name: &str, qos: Qos| -> Result<Endpoint, ZenohError> {
-            let k = keyed(domain, topic, type_name, qos)?;
-            let congestion = if matches!(qos, Qos::BestEffort | Qos::Clock) { zenoh::qos::CongestionControl::Drop } else { zenoh::qos::CongestionControl::Block };
-            let publisher = session.declare_publisher(k.data_key.clone()).congestion_control(congestion).wait().map_err(|e| declare_err(topic, &e))?;
-            let key = token(next_id, "MP", Some(&k.token_tail));
-            // rmw_zenoh's gid: a hash of the entity's liveliness key.
-            let digest = <sha2::Sha256 as sha2::Digest>::digest(key.as_bytes());
-            let gid: [u8; 16] = digest[..16].try_into().expect("16 bytes");
-            tokens.push(session.liveliness().declare_token(key).wait().map_err(|e| declare_err(topic, &e))?);
-            next_id += 1;
-            Ok(Endpoint { publisher, gid, sequence: 0 })
+        let mut publisher = |role: Role| {
+            let spec = table.spec(role);
+            node.publisher(&spec.topic, spec.type_name, spec.qos)
         };
-        let by_role = |role: Role| table.spec(role);
         let mut outputs = Vec::new();
         for i in 0..table.surfaces() {
-            let [s, st, f] = [by_role(Role::State(i)), by_role(Role::Status(i)), by_role(Role::Flag(i))];
-            outputs.push([endpoint(&s.topic, s.type_name, s.qos)?, endpoint(&st.topic, st.type_name, st.qos)?, endpoint(&f.topic, f.type_name, f.qos)?]);
+            outputs.push([publisher(Role::State(i))?, publisher(Role::Status(i))?, publisher(Role::Flag(i))?]);
         }
-        let d = by_role(Role::Diagnostics);
-        let diagnostics = endpoint(&d.topic, d.type_name, d.qos)?;
-        let clock = if sim_time { Some(endpoint(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", Qos::Clock)?) } else { None };
+        let diagnostics = publisher(Role::Diagnostics)?;
+        let clock = if sim_time { Some(node.publisher(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", Qos::Clock)?) } else { None };
         let pending = vec![VecDeque::new(); inputs.len()];
-        Ok(Self { _session: session, _tokens: tokens, _subscribers: subscribers, inbox, pending, outputs, diagnostics, clock, inbox_drops, buffer: Vec::with_capacity(1024) })
+        Ok(Self { _node: node, _subscribers: subscribers, inbox, pending, outputs, diagnostics, clock, inbox_drops })
     }
 
     fn drain(&mut self) {
@@ -241,16 +287,8 @@ impl ZenohTransport {
     }
 }
 
-/// Serialises `message` and puts it with its attachment.
-fn put<M: Serialize>(endpoint: &mut Endpoint, buffer: &mut Vec<u8>, message: &M, stamp_ns: i64) -> Result<(), String> {
-    buffer.clear();
-    crate::record::format::encode(message, buffer).map_err(|e| e.to_string())?;
-    endpoint.sequence += 1;
-    let attachment = attachment(endpoint.sequence, stamp_ns, &endpoint.gid);
-    endpoint.publisher.put(buffer.as_slice()).attachment(attachment.as_slice()).wait().map_err(|e| e.to_string())
-}
-
-fn stamp_ns(t: &Time) -> i64 {
+/// A stamp as rmw_zenoh's source timestamp, ns.
+pub fn stamp_ns(t: &Time) -> i64 {
     t.sec as i64 * 1_000_000_000 + t.nanosec as i64
 }
 
@@ -262,21 +300,19 @@ impl Transport for ZenohTransport {
         self.take(1 + surface, "freeplay_msgs/msg/SurfaceCommand")
     }
     fn publish(&mut self, output: Output) -> Result<(), String> {
-        let b = &mut self.buffer;
         match output {
             Output::InputEvent(_) => Ok(()),
-            Output::State(i, m) => put(&mut self.outputs[i][0], b, &m, stamp_ns(&m.header.stamp)),
-            Output::Status(i, m) => put(&mut self.outputs[i][1], b, &m, stamp_ns(&m.header.stamp)),
-            Output::Flag(i, m, stamp) => put(&mut self.outputs[i][2], b, &m, stamp_ns(&stamp)),
+            Output::State(i, m) => self.outputs[i][0].publish(&m, stamp_ns(&m.header.stamp)),
+            Output::Status(i, m) => self.outputs[i][1].publish(&m, stamp_ns(&m.header.stamp)),
+            Output::Flag(i, m, stamp) => self.outputs[i][2].publish(&m, stamp_ns(&stamp)),
         }
     }
     fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String> {
-        let stamp = stamp_ns(&array.header.stamp);
-        put(&mut self.diagnostics, &mut self.buffer, &array, stamp)
+        self.diagnostics.publish(&array, stamp_ns(&array.header.stamp))
     }
     fn publish_clock(&mut self, time: Time) -> Result<(), String> {
         match &mut self.clock {
-            Some(clock) => put(clock, &mut self.buffer, &Clock { clock: time }, stamp_ns(&time)),
+            Some(clock) => clock.publish(&Clock { clock: time }, stamp_ns(&time)),
             None => Ok(()),
         }
     }

@@ -13,7 +13,8 @@ rmw_zenoh. It
    timestamp, gid, serialised with zenoh-ext's own serializer), and records
    the states that follow.
 
-Everything it saw goes into one JSON file (--out). Loopback only: the router
+Everything it saw goes into one JSON file (--out). With --router-only it is
+the router and nothing else (for `freeplay drive` over Zenoh). Loopback only: the router
 listens on 127.0.0.1, multicast scouting is off.
 """
 import argparse
@@ -48,7 +49,8 @@ def main():
     p.add_argument("--airspeed-m-s", type=float, default=31.25)
     p.add_argument("--seconds", type=float, default=20.0, help="bound on the whole run")
     p.add_argument("--ready-file", help="written once the router listens")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", help="the JSON report (required unless --router-only)")
+    p.add_argument("--router-only", action="store_true", help="only the router, until --seconds have passed or the process is ended")
     a = p.parse_args()
     zenoh.init_log_from_env_or("error")
     deadline = time.monotonic() + a.seconds
@@ -57,6 +59,11 @@ def main():
     if a.ready_file:
         with open(a.ready_file, "w") as f:
             f.write("ready\n")
+    if a.router_only:
+        while time.monotonic() < deadline:
+            time.sleep(0.1)
+        router.close()
+        return 0
     peer = zenoh.open(local_config("client", connect=[a.endpoint]))
 
     # 1. Liveliness: wait for the node's subscription to the airspeed topic.
@@ -96,6 +103,11 @@ def main():
             out["attachments"].append(list(bytes(sample.attachment.to_bytes())))
 
     sub = peer.declare_subscriber(f"{a.domain}/{a.surface}/state/{state_type}/*", on_state)
+
+    # The node's own states first (the subscription has reached the router).
+    while time.monotonic() < deadline and not out["states"]:
+        time.sleep(0.02)
+    out["states_before_flying"] = len(out["states"])
 
     # 3. Fly it: airspeeds with rmw_zenoh attachments, at 50 Hz.
     pub = peer.declare_publisher(air_key)
