@@ -176,7 +176,7 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     assert_eq!(files.len(), 1, "{files:?}");
     let rec = common::python_decode(&py, &files[0], &dir.join("mcap.json"));
     let states = rec["states"].as_array().unwrap();
-    let at = |t: f64| states.iter().filter(|s| s["sim_time_s"].as_f64().unwrap() <= t).last().map(|s| s["true_airspeed_m_s"].as_f64().unwrap());
+    let at = |t: f64| states.iter().rfind(|s| s["sim_time_s"].as_f64().unwrap() <= t).map(|s| s["true_airspeed_m_s"].as_f64().unwrap());
     assert_eq!(at(0.9), Some(30.0), "the hold at 30 m/s");
     assert_eq!(at(4.9), Some(45.0), "45 m/s after the ramp");
     let mid: Vec<f64> = states.iter().filter(|s| (1.4..2.0).contains(&s["sim_time_s"].as_f64().unwrap())).map(|s| s["true_airspeed_m_s"].as_f64().unwrap()).collect();

@@ -367,6 +367,8 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
 /// Where the driver's messages go: DDS (ros2-client), or Zenoh in
 /// rmw_zenoh's conventions (`RMW_IMPLEMENTATION=rmw_zenoh_cpp`, the router
 /// at `tcp/localhost:7447` or as `ZENOH_CONFIG_OVERRIDE` says).
+// One per process, never moved about: the size of its variants is no cost.
+#[allow(clippy::large_enum_variant)]
 enum DriveLink {
     Dds {
         // The participant and node outlive their endpoints.
