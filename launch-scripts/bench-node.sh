@@ -10,6 +10,8 @@
 #     both wait modes, the peer blocking on a WaitSet (as a user's peer
 #     would); then, in spin mode, the same peer polling every 200 µs (its
 #     former way), to show the peer's own share;
+#     Then the same over Zenoh, in both wait modes (an eclipse-zenoh peer,
+#     also the router);
 #  3. capacity at 1 kHz (spin mode, state decimated to 1 Hz), over 10 s each:
 #     overruns and the work per step (p99), up to the open-file limit (about
 #     ten descriptors a surface, mostly RustDDS sockets);
@@ -52,6 +54,22 @@ for mode in spin sleep spin_poll; do
   $bin run --no-record "${cfg[@]}" --duration $((samples / 100 + 15)) > /dev/null 2>&1 &
   node=$!
   "$py" launch-scripts/latency_peer.py --domain "$ROS_DOMAIN_ID" --samples "$samples" "${peer[@]}" > "$tmp/latency_$mode.json"
+  kill -INT "$node" 2>/dev/null || true
+  wait "$node" || true
+done
+# 2b. The same over Zenoh (rmw_zenoh's keys; the eclipse-zenoh peer is the
+#     router too), both wait modes.
+zport=$((17000 + RANDOM % 2000))
+for mode in spin sleep; do
+  printf '[node]\nrmw = "zenoh"\nlocal_samples = false\nzenoh_connect = ["tcp/127.0.0.1:%s"]\n' "$zport" > "$tmp/zenoh_$mode.toml"
+  if [ "$mode" = spin ]; then printf 'wait = "spin"\n' >> "$tmp/zenoh_$mode.toml"; fi
+  rm -f "$tmp/zready"
+  "$py" launch-scripts/zenoh_latency_peer.py --endpoint "tcp/127.0.0.1:$zport" --domain "$ROS_DOMAIN_ID" --samples "$samples" --ready-file "$tmp/zready" > "$tmp/zlatency_$mode.json" &
+  zpeer=$!
+  for _ in $(seq 100); do [ -e "$tmp/zready" ] && break; sleep 0.1; done
+  RMW_IMPLEMENTATION=rmw_zenoh_cpp $bin run --no-record --config "$tmp/zenoh_$mode.toml" --duration $((samples / 100 + 15)) > /dev/null 2>&1 &
+  node=$!
+  wait "$zpeer" || true
   kill -INT "$node" 2>/dev/null || true
   wait "$node" || true
 done
@@ -135,6 +153,8 @@ echo "| loop at 1 kHz, ${timing_s} s idle, \`wait = \"spin\"\`: step period p50 
 echo "| same, default \`wait = \"sleep\"\` | $(field "$tmp/timing.json" period_p50_us) / $(field "$tmp/timing.json" period_p99_us) / $(field "$tmp/timing.json" period_max_us) µs, $(field "$tmp/timing.json" overruns) overruns, worst lateness $(field "$tmp/timing.json" worst_lateness_us) µs | |"
 echo "| airspeed (Cyclone peer on a WaitSet) → first state reflecting it, spin, $(field "$tmp/latency_spin.json" measured) of $samples samples | p50 $(field "$tmp/latency_spin.json" p50_ms) ms, p99 $(field "$tmp/latency_spin.json" p99_ms) ms, max $(field "$tmp/latency_spin.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
 echo "| same, sleep, $(field "$tmp/latency_sleep.json" measured) of $samples samples | p50 $(field "$tmp/latency_sleep.json" p50_ms) ms, p99 $(field "$tmp/latency_sleep.json" p99_ms) ms, max $(field "$tmp/latency_sleep.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| same over Zenoh (rmw_zenoh keys and attachments; eclipse-zenoh peer, its callback timestamping), spin, $(field "$tmp/zlatency_spin.json" measured) of $samples samples | p50 $(field "$tmp/zlatency_spin.json" p50_ms) ms, p99 $(field "$tmp/zlatency_spin.json" p99_ms) ms, max $(field "$tmp/zlatency_spin.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| same over Zenoh, sleep, $(field "$tmp/zlatency_sleep.json" measured) of $samples samples | p50 $(field "$tmp/zlatency_sleep.json" p50_ms) ms, p99 $(field "$tmp/zlatency_sleep.json" p99_ms) ms, max $(field "$tmp/zlatency_sleep.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
 echo "| same, spin, the peer polling every 200 µs instead, $(field "$tmp/latency_spin_poll.json" measured) of $samples samples | p50 $(field "$tmp/latency_spin_poll.json" p50_ms) ms, p99 $(field "$tmp/latency_spin_poll.json" p99_ms) ms, max $(field "$tmp/latency_spin_poll.json" max_ms) ms | (the peer's own share) |"
 echo "| capacity at 1 kHz (spin, no iceoryx2; work per step p99 under 500 µs; ${capacity_s} s each) | $best surfaces (open-file limit $(ulimit -Hn): about 1900 surfaces) | ≥ 1000 (aim 10,000) |"
 echo "| recorder overhead, 1 surface, ${record_s} s, median of 3 pairs: node CPU without / with recording | $cpu_off s / $cpu_on s ($overhead; all pairs $all_overheads) | ≤ +5 % |"

@@ -10,6 +10,10 @@
 //! - A fleet sharded across the hosts: one node per host, each with its own
 //!   surfaces. One peer on host B sees and flies every surface, and
 //!   `freeplay monitor` on each host shows its own surfaces only.
+//! - Zenoh: the router (eclipse-zenoh in router mode) and an rmw_zenoh-style
+//!   client on host B, the node on host A connected to the router across
+//!   the link: the client finds the node by its tokens, reads its states
+//!   and flies it.
 //!
 //! Needs root (or CAP_NET_ADMIN and CAP_SYS_ADMIN) and iproute2, as CI has
 //! here. Bounded in time; every process is ended by PID.
@@ -33,6 +37,8 @@ fn ip(args: &[&str]) {
 struct Host {
     netns: String,
     interface: String,
+    /// Its address on the link.
+    address: String,
     holder: Child,
 }
 
@@ -88,7 +94,7 @@ impl TwoHosts {
             let mut line = String::new();
             BufReader::new(holder.stdout.take().unwrap()).read_line(&mut line).unwrap();
             assert_eq!(line.trim(), "ready", "the host's private mounts: {:?}", holder.wait_with_output().map(|o| String::from_utf8_lossy(&o.stderr).to_string()));
-            made.hosts.push(Host { netns: n.clone(), interface: l.clone(), holder });
+            made.hosts.push(Host { netns: n.clone(), interface: l.clone(), address, holder });
         }
         std::mem::forget(guard);
         made
@@ -258,4 +264,46 @@ fn a_fleet_sharded_across_two_hosts_is_seen_whole_and_monitored_per_host() {
     }
     drop(net);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn over_zenoh_the_router_on_one_host_and_the_node_on_the_other() {
+    let py = python();
+    let net = TwoHosts::new("z");
+    let dir = std::env::temp_dir().join(format!("freeplay-two-hosts-zenoh-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let domain = (30 + (std::process::id() + 11) % 150).to_string();
+    let router = format!("tcp/{}:7447", net.hosts[1].address);
+    let ready = dir.join("ready");
+    let mut peer = spawn_peer(
+        &net.hosts[1],
+        &py,
+        "zenoh_peer.py",
+        &["--endpoint", &router, "--domain", &domain, "--surface", "stabilator", "--airspeed-m-s", "42.5", "--seconds", "60", "--ready-file", ready.to_str().unwrap()],
+        &dir,
+        "peer",
+    );
+    let start = std::time::Instant::now();
+    while !ready.exists() {
+        assert!(start.elapsed() < Duration::from_secs(20), "the router on host B never listened: {}", read(&dir, "peer.err"));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let config = dir.join("zenoh.toml");
+    std::fs::write(&config, format!("[node]\nname = \"freeplay\"\nrmw = \"zenoh\"\nzenoh_connect = [\"{router}\"]\n")).unwrap();
+    let node = freeplay_in(&net.hosts[0]).args(["run", "--no-record", "--config"]).arg(&config).env("ROS_DOMAIN_ID", &domain).env_remove("RMW_IMPLEMENTATION").stdout(log(&dir, "node.out")).stderr(log(&dir, "node.err")).spawn().unwrap();
+    let mut node = Guard(node);
+    let status = wait_bounded(&mut peer.0, Duration::from_secs(90), "the Zenoh peer on host B");
+    assert!(status.success(), "peer: {}\nnode: {}", read(&dir, "peer.err"), read(&dir, "node.err"));
+    interrupt(&node.0);
+    let node_status = wait_bounded(&mut node.0, Duration::from_secs(20), "the node on host A, after SIGINT,");
+    assert!(node_status.success(), "node: {}", read(&dir, "node.err"));
+    let r: serde_json::Value = serde_json::from_str(&read(&dir, "peer.json")).unwrap();
+    assert_eq!(r["airspeed_subscription_found"], true, "the node's token crossed the link");
+    let states = r["states"].as_array().unwrap();
+    assert!(states.len() > 100, "{} states crossed from host A", states.len());
+    assert_eq!(r["followed"], true, "the airspeed from host B is flown on host A");
+    assert!(states.iter().any(|s| s["true_airspeed_m_s"] == 42.5));
+    drop(net);
+    let _ = std::fs::remove_dir_all(&dir);
 }

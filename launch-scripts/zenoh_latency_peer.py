@@ -1,0 +1,102 @@
+#!/usr/bin/env python3
+"""Latency peer over Zenoh for launch-scripts/bench-node.sh (eclipse-zenoh
+from PyPI, rmw_zenoh's keys and attachments). It is also the router: a
+session in router mode on --endpoint, standing in for rmw_zenohd, then a
+client session that publishes distinct airspeeds at --rate Hz and measures,
+on the same clock, the time until the first /<surface>/state carrying each
+one comes back (Zenoh in, the next step boundary, the step, Zenoh out). The
+states arrive in a callback on Zenoh's thread, which timestamps them at
+once. Prints one JSON object with p50/p99/max in ms.
+
+Start it first (it writes --ready-file when the router listens), then the
+node with RMW_IMPLEMENTATION=rmw_zenoh_cpp and its router endpoint.
+"""
+import argparse
+import json
+import os
+import sys
+import threading
+import time
+
+import zenoh
+from zenoh.ext import Int64, UInt8, z_serialize
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "interop"))
+from cyclone_peer import AeroelasticState, Airspeed, Header, Time  # noqa: E402
+from zenoh_peer import local_config  # noqa: E402
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--endpoint", default="tcp/127.0.0.1:7447")
+    p.add_argument("--domain", type=int, default=0)
+    p.add_argument("--surface", default="stabilator")
+    p.add_argument("--samples", type=int, default=1000)
+    p.add_argument("--rate", type=float, default=100.0)
+    p.add_argument("--ready-file")
+    a = p.parse_args()
+    zenoh.init_log_from_env_or("error")
+    router = zenoh.open(local_config("router", listen=[a.endpoint]))
+    if a.ready_file:
+        open(a.ready_file, "w").write("ready\n")
+    peer = zenoh.open(local_config("client", connect=[a.endpoint]))
+    lock = threading.Lock()
+    arrived = []  # (perf_counter_ns, airspeed) of every state
+
+    def on_state(sample):
+        t = time.perf_counter_ns()
+        s = AeroelasticState.deserialize(bytes(sample.payload.to_bytes()))
+        with lock:
+            arrived.append((t, s.true_airspeed_m_s))
+
+    sub = peer.declare_subscriber(f"{a.domain}/{a.surface}/state/freeplay_msgs::msg::dds_::AeroelasticState_/*", on_state)
+    # The node's airspeed key, from its subscription's liveliness token.
+    air_key = None
+    deadline = time.monotonic() + 30
+    while air_key is None and time.monotonic() < deadline:
+        for reply in peer.liveliness().get(f"@ros2_lv/{a.domain}/**", timeout=1.0):
+            parts = str(reply.ok.key_expr).split("/") if reply.ok is not None else []
+            if len(parts) >= 12 and parts[5] == "MS" and parts[10] == "freeplay_msgs::msg::dds_::Airspeed_":
+                air_key = f"{a.domain}/{parts[9].replace('%', '/').strip('/')}/{parts[10]}/{parts[11]}"
+        time.sleep(0.1)
+    while not arrived and time.monotonic() < deadline:
+        time.sleep(0.01)
+    if air_key is None or not arrived:
+        print(json.dumps({"sent": 0, "measured": 0, "error": "no node found on Zenoh"}))
+        return 1
+    time.sleep(1.0)
+    pub = peer.declare_publisher(air_key)
+    gid = tuple(UInt8(b) for b in b"freeplay-zlat\x00\x00\x01")
+    sent = {}
+    period = 1.0 / a.rate
+    start = time.monotonic()
+    for i in range(a.samples):
+        value = 30.0 + 0.001 * (i + 1)
+        sent[value] = time.perf_counter_ns()
+        pub.put(Airspeed(Header(Time(0, 0), "latency"), value, 0.0).serialize(), attachment=z_serialize((Int64(i + 1), Int64(time.time_ns()), gid)))
+        left = start + (i + 1) * period - time.monotonic()
+        if left > 0:
+            time.sleep(left)
+    time.sleep(0.5)
+    sub.undeclare()
+    latencies = []
+    with lock:
+        for t, u in arrived:
+            t0 = sent.pop(u, None)
+            if t0 is not None and t > t0:
+                latencies.append((t - t0) / 1e6)
+    latencies.sort()
+    n = len(latencies)
+    print(json.dumps({
+        "sent": a.samples, "measured": n, "peer": "zenoh callback",
+        "p50_ms": latencies[n // 2] if n else None,
+        "p99_ms": latencies[min(n - 1, int(n * 0.99))] if n else None,
+        "max_ms": latencies[-1] if n else None,
+    }))
+    peer.close()
+    router.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
