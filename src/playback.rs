@@ -1,5 +1,6 @@
-//! `freeplay replay --publish`: plays a recording's topics back over DDS with
-//! their original spacing (or faster/slower with `rate`), like `ros2 bag
+//! `freeplay replay --publish`: plays a recording's topics back over DDS (or
+//! Zenoh, in rmw_zenoh's conventions, with `RMW_IMPLEMENTATION=rmw_zenoh_cpp`)
+//! with their original spacing (or faster/slower with `rate`), like `ros2 bag
 //! play`, for monitoring tools. Inputs (air data, commands) are left out
 //! unless asked for, so that a playback next to a live node cannot fly it.
 
@@ -11,9 +12,10 @@ use std::time::{Duration, Instant};
 use ros2_client::Publisher;
 use thiserror::Error;
 
-use crate::config::NodeSettings;
+use crate::config::{NodeSettings, Rmw};
 use crate::msgs::{AeroelasticState, Airspeed, Bool, DiagnosticArray, FlutterStatus, InputEvent, SurfaceCommand};
 use crate::node::dds::{self, DdsError};
+use crate::node::rmw_zenoh::{ZenohError, ZenohNode, ZenohPublisher};
 use crate::record::format::decode;
 use crate::record::replay::{Recording, ReplayError};
 use crate::topics::{Role, TopicTable};
@@ -25,6 +27,8 @@ pub enum PlaybackError {
     Rate(f64),
     #[error("DDS")]
     Dds(#[from] DdsError),
+    #[error("Zenoh")]
+    Zenoh(#[from] ZenohError),
     #[error("reading the recording")]
     Read(#[from] ReplayError),
     #[error("publishing on {topic}: {reason}")]
@@ -39,6 +43,22 @@ enum AnyPublisher {
     Status(Publisher<FlutterStatus>),
     Flag(Publisher<Bool>),
     Diagnostics(Publisher<DiagnosticArray>),
+}
+
+/// One topic's way out: a typed DDS publisher (ros2-client serialises), or
+/// a Zenoh one (the recorded CDR goes out as it is).
+enum Out {
+    Dds(AnyPublisher),
+    Zenoh(ZenohPublisher),
+}
+
+impl Out {
+    fn publish(&mut self, data: &[u8], stamp_ns: i64) -> Result<(), String> {
+        match self {
+            Out::Dds(p) => p.publish(data),
+            Out::Zenoh(p) => p.publish_cdr(data, stamp_ns),
+        }
+    }
 }
 
 impl AnyPublisher {
@@ -71,24 +91,33 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
         return Err(PlaybackError::Rate(rate));
     }
     let names = recording.config.fleet.surface_names();
-    let ctx = dds::context(settings)?;
-    let mut node = dds::node(&ctx, "freeplay_replay", false)?;
-    let mut publishers: HashMap<String, AnyPublisher> = HashMap::new();
+    let mut publishers: HashMap<String, Out> = HashMap::new();
     let table = TopicTable::new(&names, &recording.config.node.airspeed_topic);
-    for spec in table.specs() {
-        if spec.role.is_input() && !with_inputs {
-            continue;
+    // The middleware's session and node outlive the publishers made of them.
+    let mut _dds = None;
+    let mut _zenoh = None;
+    if settings.rmw() == Rmw::Zenoh {
+        let mut node = ZenohNode::open(&NodeSettings { name: "freeplay_replay".into(), ..settings.clone() }, dds::domain_id(settings))?;
+        for spec in table.specs().iter().filter(|s| with_inputs || !s.role.is_input()) {
+            publishers.insert(spec.topic.clone(), Out::Zenoh(node.publisher(&spec.topic, spec.type_name, spec.qos)?));
         }
-        let p = match spec.role {
-            Role::AirData => AnyPublisher::Airspeed(dds::publisher(&ctx, &mut node, spec)?),
-            Role::Command(_) => AnyPublisher::Command(dds::publisher(&ctx, &mut node, spec)?),
-            Role::InputEvents => AnyPublisher::Input(dds::publisher(&ctx, &mut node, spec)?),
-            Role::State(_) => AnyPublisher::State(dds::publisher(&ctx, &mut node, spec)?),
-            Role::Status(_) => AnyPublisher::Status(dds::publisher(&ctx, &mut node, spec)?),
-            Role::Flag(_) => AnyPublisher::Flag(dds::publisher(&ctx, &mut node, spec)?),
-            Role::Diagnostics => AnyPublisher::Diagnostics(dds::publisher(&ctx, &mut node, spec)?),
-        };
-        publishers.insert(spec.topic.clone(), p);
+        _zenoh = Some(node);
+    } else {
+        let ctx = dds::context(settings)?;
+        let mut node = dds::node(&ctx, "freeplay_replay", false)?;
+        for spec in table.specs().iter().filter(|s| with_inputs || !s.role.is_input()) {
+            let p = match spec.role {
+                Role::AirData => AnyPublisher::Airspeed(dds::publisher(&ctx, &mut node, spec)?),
+                Role::Command(_) => AnyPublisher::Command(dds::publisher(&ctx, &mut node, spec)?),
+                Role::InputEvents => AnyPublisher::Input(dds::publisher(&ctx, &mut node, spec)?),
+                Role::State(_) => AnyPublisher::State(dds::publisher(&ctx, &mut node, spec)?),
+                Role::Status(_) => AnyPublisher::Status(dds::publisher(&ctx, &mut node, spec)?),
+                Role::Flag(_) => AnyPublisher::Flag(dds::publisher(&ctx, &mut node, spec)?),
+                Role::Diagnostics => AnyPublisher::Diagnostics(dds::publisher(&ctx, &mut node, spec)?),
+            };
+            publishers.insert(spec.topic.clone(), Out::Dds(p));
+        }
+        _dds = Some((ctx, node));
     }
     // Give discovery a moment, as `ros2 bag play` does with its delay.
     std::thread::sleep(Duration::from_millis(500));
@@ -106,7 +135,7 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
         if stop.load(Ordering::Relaxed) {
             return false;
         }
-        let Some(p) = publishers.get(&*m.topic) else {
+        let Some(p) = publishers.get_mut(&*m.topic) else {
             report.skipped_inputs += 1;
             return true;
         };
@@ -122,7 +151,7 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
         }
-        match p.publish(&m.data) {
+        match p.publish(&m.data, m.publish_time_ns as i64) {
             Ok(()) => report.published += 1,
             Err(reason) => {
                 failure = Some(PlaybackError::Publish { topic: m.topic.to_string(), reason });

@@ -127,7 +127,8 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     // Everything over Zenoh: the node at 10x real time publishes /clock,
     // `freeplay drive` follows it and flies a profile with a stick rap,
     // through the eclipse-zenoh router; the recording (read by the Python
-    // mcap reader) shows the profile in simulated seconds and replays.
+    // mcap reader) shows the profile in simulated seconds, replays, and
+    // plays back over Zenoh with `replay --publish`.
     let py = python();
     let dir = std::env::temp_dir().join(format!("freeplay-zenoh-drive-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -185,5 +186,44 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     assert!(!rap.is_empty() && rap[0] >= 2.5 && rap[0] < 2.7, "the rap at 2.5 s of simulated time: {:?}", rap.first());
     let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
     assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
+
+    // And `replay --publish` plays it back over Zenoh: the same states, in
+    // order, from a node of its own, to a peer behind another router.
+    let endpoint2 = format!("tcp/127.0.0.1:{}", free_port());
+    let ready2 = dir.join("listen");
+    let listener = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
+        .args(["--listen-only", "--endpoint", &endpoint2, "--domain", &domain, "--surface", "wing", "--seconds", "60", "--ready-file"])
+        .arg(&ready2)
+        .arg("--out")
+        .arg(dir.join("listen.json"))
+        .stdout(log("listen.out"))
+        .stderr(log("listen.err"))
+        .spawn()
+        .expect("the listener starts");
+    let mut listener = Guard(listener);
+    let listening = dir.join("listen.listening");
+    let start = Instant::now();
+    while !listening.exists() {
+        assert!(start.elapsed() < Duration::from_secs(20), "the listener never subscribed: {}", std::fs::read_to_string(dir.join("listen.err")).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let play = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["replay", "--publish", "--rate", "5"])
+        .arg(&files[0])
+        .env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp")
+        .env("ROS_DOMAIN_ID", &domain)
+        .env("ZENOH_CONFIG_OVERRIDE", format!("connect/endpoints=[\"{endpoint2}\"]"))
+        .output()
+        .unwrap();
+    assert!(play.status.success(), "replay --publish over Zenoh: {}", String::from_utf8_lossy(&play.stderr));
+    let status = wait_bounded(&mut listener.0, Duration::from_secs(30), "the listener");
+    assert!(status.success(), "listener: {}", std::fs::read_to_string(dir.join("listen.err")).unwrap_or_default());
+    let l: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("listen.json")).unwrap()).unwrap();
+    let played = l["states"].as_array().unwrap();
+    assert!(played.len() * 10 >= states.len() * 9, "{} of {} recorded states played back", played.len(), states.len());
+    assert!(played.windows(2).all(|w| w[1]["step"].as_u64() > w[0]["step"].as_u64()), "in order");
+    let tokens: Vec<&str> = l["tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
+    assert!(tokens.iter().any(|t| t.contains("/MP/%/%/freeplay_replay/%wing%state/")), "the playback's own publisher token: {tokens:#?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

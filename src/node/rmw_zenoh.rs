@@ -24,7 +24,8 @@
 //!   loopback only; `ZENOH_CONFIG_OVERRIDE` (`key=value;…`, JSON5 values)
 //!   on top, as rmw_zenoh reads it.
 //!
-//! Not here yet: services (rmw_zenoh queryables), and the history cache
+//! Used by the node ([`ZenohTransport`]), `drive` and `replay --publish`.
+//! Not here yet: services (rmw_zenoh queryables), `watch`, and the history cache
 //! rmw_zenoh keeps for transient-local publishers (a late subscriber gets
 //! the next status, not the last one).
 
@@ -225,6 +226,13 @@ impl ZenohPublisher {
         self.sequence += 1;
         let attachment = attachment(self.sequence, stamp_ns, &self.gid);
         self.publisher.put(self.buffer.as_slice()).attachment(attachment.as_slice()).wait().map_err(|e| e.to_string())
+    }
+
+    /// Puts an already serialised message (a recording's CDR, played back).
+    pub fn publish_cdr(&mut self, cdr: &[u8], stamp_ns: i64) -> Result<(), String> {
+        self.sequence += 1;
+        let attachment = attachment(self.sequence, stamp_ns, &self.gid);
+        self.publisher.put(cdr).attachment(attachment.as_slice()).wait().map_err(|e| e.to_string())
     }
 }
 

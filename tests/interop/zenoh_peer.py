@@ -40,6 +40,36 @@ def local_config(mode, listen=None, connect=None):
     return c
 
 
+STATE_TYPE = "freeplay_msgs::msg::dds_::AeroelasticState_"
+
+
+def listen(a, peer, router, out, deadline):
+    """The states of a playback (`replay --publish`), and the tokens seen while they come."""
+    last = [None]
+
+    def on_state(sample):
+        s = AeroelasticState.deserialize(bytes(sample.payload.to_bytes()))
+        out["states"].append({"step": s.step, "true_airspeed_m_s": s.true_airspeed_m_s})
+        key = str(sample.key_expr)
+        if key not in out["state_keys"]:
+            out["state_keys"].append(key)
+        last[0] = time.monotonic()
+
+    sub = peer.declare_subscriber(f"{a.domain}/{a.surface}/state/{STATE_TYPE}/*", on_state)
+    if a.ready_file:
+        with open(a.ready_file + ".listening", "w") as f:
+            f.write("ready\n")
+    while time.monotonic() < deadline and (last[0] is None or time.monotonic() - last[0] < 2.0):
+        if last[0] is not None and not out["tokens"]:
+            out["tokens"] = [str(r.ok.key_expr) for r in peer.liveliness().get(f"@ros2_lv/{a.domain}/**", timeout=1.0) if r.ok is not None]
+        time.sleep(0.05)
+    sub.undeclare()
+    json.dump(out, open(a.out, "w"))
+    peer.close()
+    router.close()
+    return 0
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--endpoint", required=True, help="the router's endpoint, e.g. tcp/127.0.0.1:7447")
@@ -51,6 +81,7 @@ def main():
     p.add_argument("--ready-file", help="written once the router listens")
     p.add_argument("--out", help="the JSON report (required unless --router-only)")
     p.add_argument("--router-only", action="store_true", help="only the router, until --seconds have passed or the process is ended")
+    p.add_argument("--listen-only", action="store_true", help="only read the states (a playback), until 2 s after the last")
     a = p.parse_args()
     zenoh.init_log_from_env_or("error")
     deadline = time.monotonic() + a.seconds
@@ -65,6 +96,9 @@ def main():
         router.close()
         return 0
     peer = zenoh.open(local_config("client", connect=[a.endpoint]))
+
+    if a.listen_only:
+        return listen(a, peer, router, out, deadline)
 
     # 1. Liveliness: wait for the node's subscription to the airspeed topic.
     air_type = "freeplay_msgs::msg::dds_::Airspeed_"
