@@ -46,7 +46,9 @@ enum AnyPublisher {
 }
 
 /// One topic's way out: a typed DDS publisher (ros2-client serialises), or
-/// a Zenoh one (the recorded CDR goes out as it is).
+/// a Zenoh one (the recorded CDR goes out as it is). One per topic, made
+/// once: the difference in their sizes costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum Out {
     Dds(AnyPublisher),
     Zenoh(ZenohPublisher),
