@@ -9,9 +9,10 @@
 //!   the key to publish on);
 //! - publishes its states on `<domain>/<topic>/<DDS type>/<RIHS01>`, the
 //!   hash freeplay's own, as CDR the peer decodes, with 32-byte attachments
-//!   whose sequence numbers count up by one;
+//!   whose sequence numbers go up;
 //! - flies the airspeed the peer publishes (with an rmw_zenoh attachment):
-//!   the states follow it;
+//!   the states follow it; payloads that are no Airspeed and a NaN one are
+//!   refused and counted in `/diagnostics`, read over Zenoh;
 //! - and records the run, which replays bit for bit.
 //!
 //! Loopback only (the router listens on 127.0.0.1, no scouting), in a
@@ -107,13 +108,23 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
             freeplay::node::rmw_zenoh::read_attachment(&bytes).unwrap().0
         })
         .collect();
-    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "sequence numbers count up by one: {seqs:?}");
+    // States are best effort (dropped, not queued, under congestion): the
+    // numbers go up, by one but where a sample was dropped.
+    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "sequence numbers go up: {seqs:?}");
+    assert!(seqs.windows(2).filter(|w| w[1] == w[0] + 1).count() * 10 >= (seqs.len() - 1) * 8, "mostly by one: {seqs:?}");
 
     // The peer flew it: states at its airspeed, after states at the initial one.
     assert_eq!(r["followed"], true, "the states never showed the peer's airspeed: {}", node_err());
     assert!(states.iter().any(|s| s["true_airspeed_m_s"] == 20.0), "states before the peer's airspeed");
     let err = node_err();
     assert!(err.contains("middleware Zenoh"), "{err}");
+    // The two payloads that are no Airspeed and the NaN: refused, counted
+    // (in /diagnostics, over Zenoh), never flown; the node stepped on.
+    let d = &r["diagnostics"];
+    let count = |k: &str| d[k].as_str().and_then(|v| v.parse::<u64>().ok()).unwrap_or_else(|| panic!("no {k} in /diagnostics: {d}"));
+    assert!(count("inputs_malformed") >= 2, "{d}");
+    assert!(count("rejected_airspeed_not_finite") >= 1, "the NaN refused: {d}");
+    assert!(states.iter().all(|s| s["true_airspeed_m_s"].as_f64().is_some_and(f64::is_finite)), "no NaN airspeed flown");
 
     // Recorded, and the recording replays bit for bit.
     let recording = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|x| x == "mcap")).expect("a recording");
@@ -155,12 +166,15 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
         c.env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp").env("ROS_DOMAIN_ID", &domain).env("ZENOH_CONFIG_OVERRIDE", format!("connect/endpoints=[\"{endpoint}\"]"));
     };
     let mut drive = Command::new(env!("CARGO_BIN_EXE_freeplay"));
-    drive.args(["drive", "--use-sim-time", "true", "--surface", "wing", "--profile", "hold:30:1,ramp:30:45:10,hold:45:3", "--command", "pulse:2.5:0.05:1"]).stdout(log("drive.out")).stderr(log("drive.err"));
+    drive.args(["drive", "--use-sim-time", "true", "--surface", "wing", "--profile", "hold:30:10,ramp:30:45:10,hold:45:3", "--command", "pulse:11.5:0.05:1"]).stdout(log("drive.out")).stderr(log("drive.err"));
     zenoh_env(&mut drive);
     let mut drive = Guard(drive.spawn().expect("the driver starts"));
     let config = dir.join("wing.toml");
     std::fs::write(&config, "[node]\nname = \"zenoh_sim\"\nlocal_samples = false\n[[fleet.surfaces]]\nname = \"wing\"\nstiffness = \"linear\"\n").unwrap();
-    let sim_s = 5.0;
+    // 14 simulated seconds, 1.4 s of wall time: the first 10 at 30 m/s, as
+    // long as Zenoh peers take to open their direct links (gossip through
+    // the router; until then the driver's samples wait).
+    let sim_s = 14.0;
     let mut node = Command::new(env!("CARGO_BIN_EXE_freeplay"));
     node.args(["run", "--config"]).arg(&config).args(["--real-time-factor", "10", "--start-on-input", "--duration", &sim_s.to_string(), "--record-dir"]).arg(dir.join("rec")).stdout(log("node.out")).stderr(log("node.err"));
     zenoh_env(&mut node);
@@ -179,11 +193,11 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     let states = rec["states"].as_array().unwrap();
     let at = |t: f64| states.iter().rfind(|s| s["sim_time_s"].as_f64().unwrap() <= t).map(|s| s["true_airspeed_m_s"].as_f64().unwrap());
     assert_eq!(at(0.9), Some(30.0), "the hold at 30 m/s");
-    assert_eq!(at(4.9), Some(45.0), "45 m/s after the ramp");
-    let mid: Vec<f64> = states.iter().filter(|s| (1.4..2.0).contains(&s["sim_time_s"].as_f64().unwrap())).map(|s| s["true_airspeed_m_s"].as_f64().unwrap()).collect();
+    assert_eq!(at(13.9), Some(45.0), "45 m/s after the ramp");
+    let mid: Vec<f64> = states.iter().filter(|s| (10.4..11.0).contains(&s["sim_time_s"].as_f64().unwrap())).map(|s| s["true_airspeed_m_s"].as_f64().unwrap()).collect();
     assert!(mid.iter().any(|&u| u > 33.0 && u < 42.0), "mid-ramp airspeeds in simulated time: {:?}", &mid[..mid.len().min(5)]);
     let rap: Vec<f64> = states.iter().filter(|s| s["commanded_deflection_rad"].as_f64().unwrap() != 0.0).map(|s| s["sim_time_s"].as_f64().unwrap()).collect();
-    assert!(!rap.is_empty() && rap[0] >= 2.5 && rap[0] < 2.7, "the rap at 2.5 s of simulated time: {:?}", rap.first());
+    assert!(!rap.is_empty() && rap[0] >= 11.5 && rap[0] < 11.7, "the rap at 11.5 s of simulated time: {:?}", rap.first());
     let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
     assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
 
@@ -225,5 +239,78 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     assert!(played.windows(2).all(|w| w[1]["step"].as_u64() > w[0]["step"].as_u64()), "in order");
     let tokens: Vec<&str> = l["tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
     assert!(tokens.iter().any(|t| t.contains("/MP/%/%/freeplay_replay/%wing%state/")), "the playback's own publisher token: {tokens:#?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn watch_flags_a_measured_oscillation_over_zenoh() {
+    // A rig's Float64 signal over Zenoh (noise, two decays, then a
+    // sustained oscillation); `freeplay watch` on Zenoh raises the flag on
+    // the oscillation, not on the decays, and records what it saw.
+    let py = python();
+    let dir = std::env::temp_dir().join(format!("freeplay-zenoh-watch-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let domain = (20 + (std::process::id() + 71) % 150).to_string();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let router = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
+        .args(["--router-only", "--endpoint", &endpoint, "--domain", &domain, "--surface", "rig", "--seconds", "60", "--ready-file"])
+        .arg(dir.join("ready"))
+        .stdout(log("router.out"))
+        .stderr(log("router.err"))
+        .spawn()
+        .expect("the router starts");
+    let _router = Guard(router);
+    let start = Instant::now();
+    while !dir.join("ready").exists() {
+        assert!(start.elapsed() < Duration::from_secs(20), "the router never listened");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let watch = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+        .args(["watch", "--topic", "/rig/pitch", "--duration", "30", "--record-dir"])
+        .arg(dir.join("watch"))
+        .env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp")
+        .env("ROS_DOMAIN_ID", &domain)
+        .env("ZENOH_CONFIG_OVERRIDE", format!("connect/endpoints=[\"{endpoint}\"]"))
+        .stdout(log("watch.out"))
+        .stderr(log("watch.err"))
+        .spawn()
+        .expect("watch starts");
+    let mut watch = Guard(watch);
+    // The signal comes from a client of the same router (routed at once).
+    std::thread::sleep(Duration::from_millis(1500));
+    let signal = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
+        .args(["--signal", "/rig/pitch", "--float64-hash", &freeplay::typehash::rihs01("std_msgs/msg/Float64").unwrap()])
+        .args(["--no-router", "--endpoint", &endpoint, "--domain", &domain, "--surface", "rig", "--seconds", "40", "--out"])
+        .arg(dir.join("signal.json"))
+        .stdout(log("signal.out"))
+        .stderr(log("signal.err"))
+        .spawn()
+        .expect("the signal starts");
+    let mut signal = Guard(signal);
+    let status = wait_bounded(&mut signal.0, Duration::from_secs(60), "the signal");
+    assert!(status.success(), "signal: {}", std::fs::read_to_string(dir.join("signal.err")).unwrap_or_default());
+    interrupt(&watch.0);
+    let status = wait_bounded(&mut watch.0, Duration::from_secs(30), "watch, after SIGINT,");
+    let err = std::fs::read_to_string(dir.join("watch.err")).unwrap_or_default();
+    assert!(status.success() && err.contains("middleware Zenoh"), "watch: {err}");
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("signal.json")).unwrap()).unwrap();
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("watch")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let (messages, _) = freeplay::record::foreign::read_log(&files[0]).unwrap();
+    let inputs = messages.iter().filter(|m| m.topic == "/rig/pitch").count();
+    assert!(inputs as u64 >= report["samples"].as_u64().unwrap() * 9 / 10, "{inputs} samples recorded");
+    let statuses: Vec<freeplay::msgs::FlutterStatus> = messages.iter().filter(|m| m.topic.ends_with("/flutter_status")).filter_map(|m| freeplay::record::decode(&m.data)).collect();
+    let from = report["sustained_from_wall_ns"].as_i64().unwrap();
+    let raised: Vec<i64> = statuses.iter().filter(|s| s.flag).map(|s| s.header.stamp.to_nanos()).collect();
+    let first = *raised.first().unwrap_or_else(|| panic!("the flag never rose: {err}"));
+    assert!(first >= from, "the flag rose {:.2} s before the oscillation, during the decays", (from - first) as f64 * 1e-9);
+    let cycles = (first - from) as f64 / 0.2e9;
+    // As over DDS: within 5 cycles, plus the hop (the watcher times a Float64 by arrival).
+    assert!(cycles <= 5.5, "flag after {cycles:.2} cycles");
+    assert!(statuses.last().unwrap().flag, "the flag stays up");
     let _ = std::fs::remove_dir_all(&dir);
 }

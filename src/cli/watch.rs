@@ -20,11 +20,12 @@ use clap::{Args, ValueEnum};
 
 use super::node::stop_flag;
 use super::UsageError;
-use freeplay::config::NodeSettings;
+use freeplay::config::{NodeSettings, Rmw};
 use freeplay::detect::measured::MeasuredSignal;
 use freeplay::detect::DetectorConfig;
 use freeplay::msgs::{AeroelasticState, Bool, DiagnosticArray, DiagnosticStatus, Float64, FlutterStatus, Header, Imu, KeyValue, Time};
 use freeplay::node::dds;
+use freeplay::node::rmw_zenoh::{stamp_ns, ZenohNode, ZenohPublisher};
 use freeplay::record::foreign::{FieldReader, LogMessage};
 use freeplay::topics::Qos;
 
@@ -101,6 +102,8 @@ enum Source {
     Float64(ros2_client::Subscription<Float64>),
     Imu(ros2_client::Subscription<Imu>),
     State(ros2_client::Subscription<AeroelasticState>),
+    /// Over Zenoh: the payloads (CDR) the subscriber's callback handed over.
+    Zenoh(std::sync::mpsc::Receiver<Vec<u8>>),
 }
 
 impl Source {
@@ -123,7 +126,41 @@ impl Source {
             Source::Float64(s) => pick(s.take(), buf),
             Source::Imu(s) => pick(s.take(), buf),
             Source::State(s) => pick(s.take(), buf),
+            // As it came: the field reader decodes it (or counts it undecodable).
+            Source::Zenoh(rx) => rx.try_recv().ok().map(|payload| {
+                *buf = payload;
+                true
+            }),
         }
+    }
+}
+
+/// Where the watcher's status, flag and diagnostics go.
+// One per process: the size of its variants is no cost.
+#[allow(clippy::large_enum_variant)]
+enum Outputs {
+    Dds { status: ros2_client::Publisher<FlutterStatus>, flag: ros2_client::Publisher<Bool>, diagnostics: ros2_client::Publisher<DiagnosticArray> },
+    Zenoh { status: ZenohPublisher, flag: ZenohPublisher, diagnostics: ZenohPublisher },
+}
+
+impl Outputs {
+    fn status(&mut self, m: FlutterStatus) {
+        let _ = match self {
+            Outputs::Dds { status, .. } => status.publish(m).map_err(|e| e.to_string()),
+            Outputs::Zenoh { status, .. } => status.publish(&m, stamp_ns(&m.header.stamp)),
+        };
+    }
+    fn flag(&mut self, m: Bool, stamp: Time) {
+        let _ = match self {
+            Outputs::Dds { flag, .. } => flag.publish(m).map_err(|e| e.to_string()),
+            Outputs::Zenoh { flag, .. } => flag.publish(&m, stamp_ns(&stamp)),
+        };
+    }
+    fn diagnostics(&mut self, m: DiagnosticArray) {
+        let _ = match self {
+            Outputs::Dds { diagnostics, .. } => diagnostics.publish(m).map_err(|e| e.to_string()),
+            Outputs::Zenoh { diagnostics, .. } => diagnostics.publish(&m, stamp_ns(&m.header.stamp)),
+        };
     }
 }
 
@@ -184,19 +221,43 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<()> {
     }
     let settings = NodeSettings { name: format!("freeplay_watch_{name}"), discovery_range: args.discovery_range.clone(), ..NodeSettings::default() };
     settings.validate().map_err(|e| UsageError(format!("--discovery-range: {e}")))?;
-    let ctx = dds::context(&settings)?;
-    let mut node = dds::node(&ctx, &settings.name, false)?;
-    let (package, ty) = type_name.split_once("/msg/").expect("pkg/msg/Type");
-    let source = match args.signal_type {
-        SignalType::Float64 => Source::Float64(dds::subscription_named(&mut node, &args.topic, package, ty, Qos::BestEffort)?),
-        SignalType::Imu => Source::Imu(dds::subscription_named(&mut node, &args.topic, package, ty, Qos::BestEffort)?),
-        SignalType::AeroelasticState => Source::State(dds::subscription_named(&mut node, &args.topic, package, ty, Qos::BestEffort)?),
-    };
     let status_topic = format!("/{name}/flutter_status");
     let flag_topic = format!("/{name}/lco_flag");
-    let status_pub = dds::publisher_named::<FlutterStatus>(&ctx, &mut node, &status_topic, "freeplay_msgs", "FlutterStatus", Qos::Latched)?;
-    let flag_pub = dds::publisher_named::<Bool>(&ctx, &mut node, &flag_topic, "std_msgs", "Bool", Qos::Latched)?;
-    let diag_pub = dds::publisher_named::<DiagnosticArray>(&ctx, &mut node, "/diagnostics", "diagnostic_msgs", "DiagnosticArray", Qos::Reliable)?;
+    // The middleware's participant or session outlives the endpoints made of it.
+    let (mut _dds, mut _zenoh) = (None, None);
+    let (source, mut outputs) = match settings.rmw() {
+        Rmw::Dds => {
+            let ctx = dds::context(&settings)?;
+            let mut node = dds::node(&ctx, &settings.name, false)?;
+            let (package, ty) = type_name.split_once("/msg/").expect("pkg/msg/Type");
+            let source = match args.signal_type {
+                SignalType::Float64 => Source::Float64(dds::subscription_named(&mut node, &args.topic, package, ty, Qos::BestEffort)?),
+                SignalType::Imu => Source::Imu(dds::subscription_named(&mut node, &args.topic, package, ty, Qos::BestEffort)?),
+                SignalType::AeroelasticState => Source::State(dds::subscription_named(&mut node, &args.topic, package, ty, Qos::BestEffort)?),
+            };
+            let outputs = Outputs::Dds {
+                status: dds::publisher_named::<FlutterStatus>(&ctx, &mut node, &status_topic, "freeplay_msgs", "FlutterStatus", Qos::Latched)?,
+                flag: dds::publisher_named::<Bool>(&ctx, &mut node, &flag_topic, "std_msgs", "Bool", Qos::Latched)?,
+                diagnostics: dds::publisher_named::<DiagnosticArray>(&ctx, &mut node, "/diagnostics", "diagnostic_msgs", "DiagnosticArray", Qos::Reliable)?,
+            };
+            _dds = Some((ctx, node));
+            (source, outputs)
+        }
+        Rmw::Zenoh => {
+            eprintln!("freeplay watch: middleware Zenoh (rmw_zenoh conventions)");
+            let mut node = ZenohNode::open(&settings, dds::domain_id(&settings))?;
+            // A bounded hand-over from Zenoh's thread; what it cannot take is dropped.
+            let (tx, rx) = std::sync::mpsc::sync_channel(4096);
+            let subscriber = node.subscriber(&args.topic, type_name, Qos::BestEffort, move |payload| drop(tx.try_send(payload)))?;
+            let outputs = Outputs::Zenoh {
+                status: node.publisher(&status_topic, "freeplay_msgs/msg/FlutterStatus", Qos::Latched)?,
+                flag: node.publisher(&flag_topic, "std_msgs/msg/Bool", Qos::Latched)?,
+                diagnostics: node.publisher("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos::Reliable)?,
+            };
+            _zenoh = Some((node, subscriber));
+            (Source::Zenoh(rx), outputs)
+        }
+    };
     let mut log = if args.no_record {
         None
     } else {
@@ -234,14 +295,14 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<()> {
             let Some(status) = signal.push(r.stamp_ns, r.value).copied() else { continue };
             if last_flag != Some(status.flag) {
                 last_flag = Some(status.flag);
-                publish(&flag_pub, &status_pub, log.as_mut(), &mut out, &status, latest_stamp, signal.counters().samples, true);
+                publish(&mut outputs, log.as_mut(), &mut out, &status, latest_stamp, signal.counters().samples, true);
             }
         }
         let now = Instant::now();
         if now >= next_status {
             next_status += status_period;
             if signal.counters().samples > 0 {
-                publish(&flag_pub, &status_pub, log.as_mut(), &mut out, signal.status(), latest_stamp, signal.counters().samples, false);
+                publish(&mut outputs, log.as_mut(), &mut out, signal.status(), latest_stamp, signal.counters().samples, false);
             }
         }
         if now >= next_diag {
@@ -273,7 +334,7 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<()> {
                     l.write(3, now_ns(), &out);
                 }
             }
-            let _ = diag_pub.publish(d);
+            outputs.diagnostics(d);
         }
         if now >= next_flush {
             next_flush += Duration::from_secs(1);
@@ -306,8 +367,7 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<()> {
 
 #[allow(clippy::too_many_arguments)]
 fn publish(
-    flag_pub: &ros2_client::Publisher<Bool>,
-    status_pub: &ros2_client::Publisher<FlutterStatus>,
+    outputs: &mut Outputs,
     log: Option<&mut Log>,
     out: &mut Vec<u8>,
     s: &freeplay::detect::Status,
@@ -340,8 +400,8 @@ fn publish(
             l.write(2, stamp.to_nanos(), out);
         }
     }
-    let _ = status_pub.publish(status);
+    outputs.status(status);
     if flag_too {
-        let _ = flag_pub.publish(flag);
+        outputs.flag(flag, stamp);
     }
 }

@@ -11,6 +11,8 @@
 //!   `0/wing/state/freeplay_msgs::msg::dds_::AeroelasticState_/RIHS01_…`;
 //!   the payload is the CDR a DDS sample carries (encapsulation header and
 //!   all). The hash is [`crate::typehash::rihs01`] of the `.msg` text.
+//!   Publishers put on that key; subscriptions take any hash under the
+//!   type's name (see [`ZenohNode::subscriber`]).
 //! - **Attachment** on every sample: `sequence_number` (i64), `source_timestamp`
 //!   (i64, ns), `source_gid` (16 bytes), in zenoh-ext serialization (little
 //!   endian, the array without a length). Received attachments are not
@@ -24,8 +26,8 @@
 //!   loopback only; `ZENOH_CONFIG_OVERRIDE` (`key=value;…`, JSON5 values)
 //!   on top, as rmw_zenoh reads it.
 //!
-//! Used by the node ([`ZenohTransport`]), `drive` and `replay --publish`.
-//! Not here yet: services (rmw_zenoh queryables), `watch`, and the history cache
+//! Used by the node ([`ZenohTransport`]), `drive`, `watch` and `replay
+//! --publish`. Not here yet: services (rmw_zenoh queryables), and the history cache
 //! rmw_zenoh keeps for transient-local publishers (a late subscriber gets
 //! the next status, not the last one).
 
@@ -192,7 +194,7 @@ impl ZenohNode {
     pub fn publisher(&mut self, topic: &str, type_name: &str, qos: Qos) -> Result<ZenohPublisher, ZenohError> {
         let k = keyed(self.domain, topic, type_name, qos)?;
         let congestion = if matches!(qos, Qos::BestEffort | Qos::Clock) { zenoh::qos::CongestionControl::Drop } else { zenoh::qos::CongestionControl::Block };
-        let publisher = self.session.declare_publisher(k.data_key).congestion_control(congestion).wait().map_err(|e| declare_err(topic, &e))?;
+        let publisher = self.session.declare_publisher(k.data_key).congestion_control(congestion).express(true).wait().map_err(|e| declare_err(topic, &e))?;
         let key = self.token("MP", Some(&k.token_tail), topic)?;
         // rmw_zenoh's gid is a hash of the entity's liveliness key.
         let digest = <sha2::Sha256 as sha2::Digest>::digest(key.as_bytes());
@@ -203,7 +205,11 @@ impl ZenohNode {
     /// to `on_payload` (on a Zenoh thread; it must not block).
     pub fn subscriber(&mut self, topic: &str, type_name: &str, qos: Qos, on_payload: impl Fn(Vec<u8>) + Send + Sync + 'static) -> Result<zenoh::pubsub::Subscriber<()>, ZenohError> {
         let k = keyed(self.domain, topic, type_name, qos)?;
-        let subscriber = self.session.declare_subscriber(k.data_key).callback(move |sample| on_payload(sample.payload().to_bytes().into_owned())).wait().map_err(|e| declare_err(topic, &e))?;
+        // Any hash under the type's name: as DDS matches on the name alone, a
+        // publisher whose definition hashes differently still reaches the
+        // decoder, which counts what does not decode. The token says ours.
+        let any_hash = format!("{}/*", k.data_key.rsplit_once('/').map_or(k.data_key.as_str(), |(head, _)| head));
+        let subscriber = self.session.declare_subscriber(any_hash).callback(move |sample| on_payload(sample.payload().to_bytes().into_owned())).wait().map_err(|e| declare_err(topic, &e))?;
         self.token("MS", Some(&k.token_tail), topic)?;
         Ok(subscriber)
     }

@@ -24,11 +24,16 @@ import os
 import sys
 import time
 
+from dataclasses import dataclass
+
+import cyclonedds.idl.types as types
 import zenoh
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl import annotations as annotate
 from zenoh.ext import Int64, UInt8, z_serialize
 
 sys.path.insert(0, os.path.dirname(__file__))
-from cyclone_peer import AeroelasticState, Airspeed, Header, Time  # noqa: E402
+from cyclone_peer import AeroelasticState, Airspeed, DiagnosticArray, Header, Time  # noqa: E402
 
 
 def local_config(mode, listen=None, connect=None):
@@ -41,6 +46,12 @@ def local_config(mode, listen=None, connect=None):
 
 
 STATE_TYPE = "freeplay_msgs::msg::dds_::AeroelasticState_"
+
+
+@dataclass
+@annotate.final
+class Float64(IdlStruct, typename="std_msgs::msg::dds_::Float64_"):
+    data: types.float64
 
 
 def listen(a, peer, router, out, deadline):
@@ -66,7 +77,42 @@ def listen(a, peer, router, out, deadline):
     sub.undeclare()
     json.dump(out, open(a.out, "w"))
     peer.close()
-    router.close()
+    if router is not None:
+        router.close()
+    return 0
+
+
+def signal(a, peer, router, out):
+    """A rig's signal at 200 Hz in real time, as tests/interop/signal_peer.py
+    sends it over DDS: noise, three 5 Hz stick-rap decays (damping ratio
+    0.05) at 1, 3.5 and 6 s, then from 10 s a sustained 5 Hz oscillation to 14 s."""
+    import random
+    rng = random.Random(3)
+    pub = peer.declare_publisher(f"{a.domain}/{a.signal.strip('/')}/std_msgs::msg::dds_::Float64_/{a.float64_hash}")
+    gid = tuple(UInt8(b) for b in b"freeplay-zsig\x00\x00\x01")
+    w = 2 * math.pi * 5.0
+    wd = w * math.sqrt(1 - 0.05 ** 2)
+    start = time.monotonic()
+    n = int(14.0 * 200)
+    for k in range(n):
+        t = k / 200.0
+        x = rng.gauss(0.0, 5e-5)
+        for r in (1.0, 3.5, 6.0):
+            if t >= r:
+                x += 0.02 * math.exp(-0.05 * w * (t - r)) * math.sin(wd * (t - r))
+        if t >= 10.0:
+            if "sustained_from_wall_ns" not in out:
+                out["sustained_from_wall_ns"] = time.time_ns()
+            x += 0.02 * math.sin(w * (t - 10.0))
+        pub.put(Float64(data=x).serialize(), attachment=z_serialize((Int64(k + 1), Int64(time.time_ns()), gid)))
+        left = start + (k + 1) / 200.0 - time.monotonic()
+        if left > 0:
+            time.sleep(left)
+    out["samples"] = n
+    json.dump(out, open(a.out, "w"))
+    peer.close()
+    if router is not None:
+        router.close()
     return 0
 
 
@@ -82,23 +128,30 @@ def main():
     p.add_argument("--out", help="the JSON report (required unless --router-only)")
     p.add_argument("--router-only", action="store_true", help="only the router, until --seconds have passed or the process is ended")
     p.add_argument("--listen-only", action="store_true", help="only read the states (a playback), until 2 s after the last")
+    p.add_argument("--no-router", action="store_true", help="connect to the router at --endpoint instead of being it")
+    p.add_argument("--float64-hash", help="RIHS01 hash of std_msgs/msg/Float64 (with --signal)")
+    p.add_argument("--signal", metavar="TOPIC", help="publish a measured signal (std_msgs/Float64) on TOPIC for `freeplay watch`: noise, two decays, then a sustained oscillation")
     a = p.parse_args()
     zenoh.init_log_from_env_or("error")
     deadline = time.monotonic() + a.seconds
     out = {"tokens": [], "states": [], "state_keys": [], "attachments": [], "published": 0}
-    router = zenoh.open(local_config("router", listen=[a.endpoint]))
+    # The stand-in for rmw_zenohd, unless one is already there (--no-router).
+    router = None if a.no_router else zenoh.open(local_config("router", listen=[a.endpoint]))
     if a.ready_file:
         with open(a.ready_file, "w") as f:
             f.write("ready\n")
     if a.router_only:
         while time.monotonic() < deadline:
             time.sleep(0.1)
-        router.close()
+        if router is not None:
+            router.close()
         return 0
     peer = zenoh.open(local_config("client", connect=[a.endpoint]))
 
     if a.listen_only:
         return listen(a, peer, router, out, deadline)
+    if a.signal:
+        return signal(a, peer, router, out)
 
     # 1. Liveliness: wait for the node's subscription to the airspeed topic.
     air_type = "freeplay_msgs::msg::dds_::Airspeed_"
@@ -138,6 +191,15 @@ def main():
 
     sub = peer.declare_subscriber(f"{a.domain}/{a.surface}/state/{state_type}/*", on_state)
 
+    def on_diagnostics(sample):
+        d = DiagnosticArray.deserialize(bytes(sample.payload.to_bytes()))
+        for st in d.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if "inputs_malformed" in values:
+                out["diagnostics"] = values
+
+    diag = peer.declare_subscriber(f"{a.domain}/diagnostics/diagnostic_msgs::msg::dds_::DiagnosticArray_/*", on_diagnostics)
+
     # The node's own states first (the subscription has reached the router).
     while time.monotonic() < deadline and not out["states"]:
         time.sleep(0.02)
@@ -147,6 +209,14 @@ def main():
     pub = peer.declare_publisher(air_key)
     gid = tuple(UInt8(b) for b in b"freeplay-zpeer\x00\x01")
     seq = 0
+    # What the node must refuse, count and survive: two payloads that are
+    # not an Airspeed, then a NaN airspeed (well formed, invalid).
+    for bad in (b"\x00\x01\x00\x00garbage", b"\x01"):
+        seq += 1
+        pub.put(bad, attachment=z_serialize((Int64(seq), Int64(time.time_ns()), gid)))
+    seq += 1
+    nan = Airspeed(header=Header(stamp=Time(sec=0, nanosec=0), frame_id="air_data"), true_airspeed_m_s=float("nan"), air_density_kg_m3=1.225)
+    pub.put(nan.serialize(), attachment=z_serialize((Int64(seq), Int64(time.time_ns()), gid)))
     followed_at = None
     while time.monotonic() < deadline:
         seq += 1
@@ -159,11 +229,17 @@ def main():
         if followed_at is not None and time.monotonic() - followed_at > 1.0:
             break
         time.sleep(0.02)
+    # The node's /diagnostics (1 Hz) after the bad inputs.
+    until = time.monotonic() + 2.5
+    while time.monotonic() < min(until, deadline) and int(out.get("diagnostics", {}).get("inputs_malformed", "0")) < 2:
+        time.sleep(0.1)
     sub.undeclare()
+    diag.undeclare()
     out["followed"] = followed_at is not None
     json.dump(out, open(a.out, "w"))
     peer.close()
-    router.close()
+    if router is not None:
+        router.close()
     return 0
 
 
