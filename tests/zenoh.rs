@@ -25,6 +25,28 @@ use std::time::{Duration, Instant};
 mod common;
 use common::{interrupt, python, wait_bounded, Guard};
 
+/// `tests/interop/zenoh_peer.py ARGS`, logging to `<name>.out` and `<name>.err` in `dir`.
+fn zenoh_peer(py: &std::path::Path, dir: &std::path::Path, name: &str, args: &[&str]) -> Guard {
+    let log = |ext: &str| Stdio::from(std::fs::File::create(dir.join(format!("{name}.{ext}"))).unwrap());
+    let child = Command::new(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
+        .args(args)
+        .stdout(log("out"))
+        .stderr(log("err"))
+        .spawn()
+        .unwrap_or_else(|e| panic!("{name} starts: {e}"));
+    Guard(child)
+}
+
+/// Waits (at most 20 s) for the file a peer writes once it is ready.
+fn wait_ready(path: &std::path::Path, dir: &std::path::Path, name: &str) {
+    let start = Instant::now();
+    while !path.exists() {
+        assert!(start.elapsed() < Duration::from_secs(20), "{name} never got ready: {}", std::fs::read_to_string(dir.join(format!("{name}.err"))).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
@@ -40,22 +62,9 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let air_hash = freeplay::typehash::rihs01("freeplay_msgs/msg/Airspeed").unwrap();
     let state_hash = freeplay::typehash::rihs01("freeplay_msgs/msg/AeroelasticState").unwrap();
-    let peer = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
-        .args(["--endpoint", &endpoint, "--domain", &domain, "--surface", "wing", "--airspeed-m-s", "31.25", "--seconds", "40", "--ready-file"])
-        .arg(dir.join("ready"))
-        .arg("--out")
-        .arg(dir.join("peer.json"))
-        .stdout(log("peer.out"))
-        .stderr(log("peer.err"))
-        .spawn()
-        .expect("the peer starts");
-    let mut peer = Guard(peer);
-    let start = Instant::now();
-    while !dir.join("ready").exists() {
-        assert!(start.elapsed() < Duration::from_secs(20), "the router never listened: {}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let (ready, out) = (dir.join("ready"), dir.join("peer.json"));
+    let mut peer = zenoh_peer(&py, &dir, "peer", &["--endpoint", &endpoint, "--domain", &domain, "--surface", "wing", "--airspeed-m-s", "31.25", "--seconds", "40", "--ready-file", ready.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    wait_ready(&ready, &dir, "peer");
     let config = dir.join("zenoh.toml");
     std::fs::write(
         &config,
@@ -147,20 +156,9 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
     let domain = (20 + (std::process::id() + 53) % 150).to_string();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let router = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
-        .args(["--router-only", "--endpoint", &endpoint, "--domain", &domain, "--surface", "wing", "--seconds", "90", "--ready-file"])
-        .arg(dir.join("ready"))
-        .stdout(log("router.out"))
-        .stderr(log("router.err"))
-        .spawn()
-        .expect("the router starts");
-    let _router = Guard(router);
-    let start = Instant::now();
-    while !dir.join("ready").exists() {
-        assert!(start.elapsed() < Duration::from_secs(20), "the router never listened: {}", std::fs::read_to_string(dir.join("router.err")).unwrap_or_default());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let ready = dir.join("ready");
+    let _router = zenoh_peer(&py, &dir, "router", &["--router-only", "--endpoint", &endpoint, "--domain", &domain, "--surface", "wing", "--seconds", "90", "--ready-file", ready.to_str().unwrap()]);
+    wait_ready(&ready, &dir, "router");
     // Both find the router through rmw_zenoh's own override variable.
     let zenoh_env = |c: &mut Command| {
         c.env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp").env("ROS_DOMAIN_ID", &domain).env("ZENOH_CONFIG_OVERRIDE", format!("connect/endpoints=[\"{endpoint}\"]"));
@@ -205,23 +203,9 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     // order, from a node of its own, to a peer behind another router.
     let endpoint2 = format!("tcp/127.0.0.1:{}", free_port());
     let ready2 = dir.join("listen");
-    let listener = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
-        .args(["--listen-only", "--endpoint", &endpoint2, "--domain", &domain, "--surface", "wing", "--seconds", "60", "--ready-file"])
-        .arg(&ready2)
-        .arg("--out")
-        .arg(dir.join("listen.json"))
-        .stdout(log("listen.out"))
-        .stderr(log("listen.err"))
-        .spawn()
-        .expect("the listener starts");
-    let mut listener = Guard(listener);
-    let listening = dir.join("listen.listening");
-    let start = Instant::now();
-    while !listening.exists() {
-        assert!(start.elapsed() < Duration::from_secs(20), "the listener never subscribed: {}", std::fs::read_to_string(dir.join("listen.err")).unwrap_or_default());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let listen_out = dir.join("listen.json");
+    let mut listener = zenoh_peer(&py, &dir, "listen", &["--listen-only", "--endpoint", &endpoint2, "--domain", &domain, "--surface", "wing", "--seconds", "60", "--ready-file", ready2.to_str().unwrap(), "--out", listen_out.to_str().unwrap()]);
+    wait_ready(&dir.join("listen.listening"), &dir, "listen");
     let play = Command::new(env!("CARGO_BIN_EXE_freeplay"))
         .args(["replay", "--publish", "--rate", "5"])
         .arg(&files[0])
@@ -254,20 +238,9 @@ fn watch_flags_a_measured_oscillation_over_zenoh() {
     let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
     let domain = (20 + (std::process::id() + 71) % 150).to_string();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let router = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
-        .args(["--router-only", "--endpoint", &endpoint, "--domain", &domain, "--surface", "rig", "--seconds", "60", "--ready-file"])
-        .arg(dir.join("ready"))
-        .stdout(log("router.out"))
-        .stderr(log("router.err"))
-        .spawn()
-        .expect("the router starts");
-    let _router = Guard(router);
-    let start = Instant::now();
-    while !dir.join("ready").exists() {
-        assert!(start.elapsed() < Duration::from_secs(20), "the router never listened");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let ready = dir.join("ready");
+    let _router = zenoh_peer(&py, &dir, "router", &["--router-only", "--endpoint", &endpoint, "--domain", &domain, "--surface", "rig", "--seconds", "60", "--ready-file", ready.to_str().unwrap()]);
+    wait_ready(&ready, &dir, "router");
     let watch = Command::new(env!("CARGO_BIN_EXE_freeplay"))
         .args(["watch", "--topic", "/rig/pitch", "--duration", "30", "--record-dir"])
         .arg(dir.join("watch"))
@@ -281,16 +254,8 @@ fn watch_flags_a_measured_oscillation_over_zenoh() {
     let mut watch = Guard(watch);
     // The signal comes from a client of the same router (routed at once).
     std::thread::sleep(Duration::from_millis(1500));
-    let signal = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_peer.py"))
-        .args(["--signal", "/rig/pitch", "--float64-hash", &freeplay::typehash::rihs01("std_msgs/msg/Float64").unwrap()])
-        .args(["--no-router", "--endpoint", &endpoint, "--domain", &domain, "--surface", "rig", "--seconds", "40", "--out"])
-        .arg(dir.join("signal.json"))
-        .stdout(log("signal.out"))
-        .stderr(log("signal.err"))
-        .spawn()
-        .expect("the signal starts");
-    let mut signal = Guard(signal);
+    let (hash, signal_out) = (freeplay::typehash::rihs01("std_msgs/msg/Float64").unwrap(), dir.join("signal.json"));
+    let mut signal = zenoh_peer(&py, &dir, "signal", &["--signal", "/rig/pitch", "--float64-hash", &hash, "--no-router", "--endpoint", &endpoint, "--domain", &domain, "--surface", "rig", "--seconds", "40", "--out", signal_out.to_str().unwrap()]);
     let status = wait_bounded(&mut signal.0, Duration::from_secs(60), "the signal");
     assert!(status.success(), "signal: {}", std::fs::read_to_string(dir.join("signal.err")).unwrap_or_default());
     interrupt(&watch.0);
