@@ -6,8 +6,9 @@
 #  1. loop timing at 1 kHz over 60 s, idle: step period p50/p99/max, overruns,
 #     with `[node] wait = "spin"` (pinned busy-wait) and the default "sleep";
 #  2. latency from an airspeed published by an Eclipse Cyclone DDS peer to
-#     the first state reflecting it, received by the peer (1000 samples), in
-#     both wait modes, the peer blocking on a WaitSet (as a user's peer
+#     the first state reflecting it, received by the peer (1000 samples, each
+#     at a random phase of the 1 ms step), split at the node's publication
+#     (the source timestamp) into in and out, in both wait modes, the peer blocking on a WaitSet (as a user's peer
 #     would); then, in spin mode, the same peer polling every 200 µs (its
 #     former way), to show the peer's own share;
 #     Then the same over Zenoh, in both wait modes (an eclipse-zenoh peer,
@@ -42,6 +43,11 @@ if [ "${1:-}" = "--quick" ]; then timing_s=5; samples=200; capacity="10 100"; ca
 printf '[node]\nwait = "spin"\n' > "$tmp/spin.toml"
 
 field() { python3 -c "import json,sys; print(json.load(open('$1'))['$2'])"; }
+# A latency row's cell: the total, then its two parts by the state's source
+# timestamp (the node's time of publication): in = the peer's write to the
+# node's publication (transport in, the wait for the next step boundary,
+# uniform over 0-1 ms, the step), out = publication to the peer's receipt.
+lat() { python3 -c "import json; d=json.load(open('$1')); f=lambda k: f\"{d[k]:.2f}\" if d.get(k) is not None else 'n/a'; print(f\"p50 {f('p50_ms')} ms, p99 {f('p99_ms')} ms, max {f('max_ms')} ms (in: p50 {f('in_p50_ms')}, p99 {f('in_p99_ms')}; out: p50 {f('out_p50_ms')}, p99 {f('out_p99_ms')} ms)\")"; }
 
 # 0. The machine, then 1. loop timing in both wait modes, back to back.
 $bin bench --stall-probe "$timing_s" > "$tmp/probe.json"
@@ -151,11 +157,11 @@ echo "|---|---|---|"
 echo "| the machine: a bare spin loop on the loop's CPU, ${timing_s} s (\`freeplay bench --stall-probe\`) | $(field "$tmp/probe.json" gaps_over_1ms) gaps over 1 ms, $(field "$tmp/probe.json" gaps_over_100us) over 100 µs, worst $(field "$tmp/probe.json" worst_gap_us) µs | (the floor under the rows below) |"
 echo "| loop at 1 kHz, ${timing_s} s idle, \`wait = \"spin\"\`: step period p50 / p99 / max | $(field "$tmp/timing_spin.json" period_p50_us) / $(field "$tmp/timing_spin.json" period_p99_us) / $(field "$tmp/timing_spin.json" period_max_us) µs, $(field "$tmp/timing_spin.json" overruns) overruns, worst lateness $(field "$tmp/timing_spin.json" worst_lateness_us) µs | p99 ≤ 100 µs error, no overrun |"
 echo "| same, default \`wait = \"sleep\"\` | $(field "$tmp/timing.json" period_p50_us) / $(field "$tmp/timing.json" period_p99_us) / $(field "$tmp/timing.json" period_max_us) µs, $(field "$tmp/timing.json" overruns) overruns, worst lateness $(field "$tmp/timing.json" worst_lateness_us) µs | |"
-echo "| airspeed (Cyclone peer on a WaitSet) → first state reflecting it, spin, $(field "$tmp/latency_spin.json" measured) of $samples samples | p50 $(field "$tmp/latency_spin.json" p50_ms) ms, p99 $(field "$tmp/latency_spin.json" p99_ms) ms, max $(field "$tmp/latency_spin.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
-echo "| same, sleep, $(field "$tmp/latency_sleep.json" measured) of $samples samples | p50 $(field "$tmp/latency_sleep.json" p50_ms) ms, p99 $(field "$tmp/latency_sleep.json" p99_ms) ms, max $(field "$tmp/latency_sleep.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
-echo "| same over Zenoh (rmw_zenoh keys and attachments; eclipse-zenoh peer, its callback timestamping), spin, $(field "$tmp/zlatency_spin.json" measured) of $samples samples | p50 $(field "$tmp/zlatency_spin.json" p50_ms) ms, p99 $(field "$tmp/zlatency_spin.json" p99_ms) ms, max $(field "$tmp/zlatency_spin.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
-echo "| same over Zenoh, sleep, $(field "$tmp/zlatency_sleep.json" measured) of $samples samples | p50 $(field "$tmp/zlatency_sleep.json" p50_ms) ms, p99 $(field "$tmp/zlatency_sleep.json" p99_ms) ms, max $(field "$tmp/zlatency_sleep.json" max_ms) ms | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
-echo "| same, spin, the peer polling every 200 µs instead, $(field "$tmp/latency_spin_poll.json" measured) of $samples samples | p50 $(field "$tmp/latency_spin_poll.json" p50_ms) ms, p99 $(field "$tmp/latency_spin_poll.json" p99_ms) ms, max $(field "$tmp/latency_spin_poll.json" max_ms) ms | (the peer's own share) |"
+echo "| airspeed (Cyclone peer on a WaitSet, sent at a random phase of the step) → first state reflecting it, spin, $(field "$tmp/latency_spin.json" measured) of $samples samples | $(lat "$tmp/latency_spin.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| same, sleep, $(field "$tmp/latency_sleep.json" measured) of $samples samples | $(lat "$tmp/latency_sleep.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| same over Zenoh (rmw_zenoh keys and attachments; an eclipse-zenoh peer-mode session linked to the node directly, as an rmw_zenoh node is, its callback timestamping), spin, $(field "$tmp/zlatency_spin.json" measured) of $samples samples | $(lat "$tmp/zlatency_spin.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| same over Zenoh, sleep, $(field "$tmp/zlatency_sleep.json" measured) of $samples samples | $(lat "$tmp/zlatency_sleep.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| same, spin, the peer polling every 200 µs instead, $(field "$tmp/latency_spin_poll.json" measured) of $samples samples | $(lat "$tmp/latency_spin_poll.json") | (the peer's own share) |"
 echo "| capacity at 1 kHz (spin, no iceoryx2; work per step p99 under 500 µs; ${capacity_s} s each) | $best surfaces (open-file limit $(ulimit -Hn): about 1900 surfaces) | ≥ 1000 (aim 10,000) |"
 echo "| recorder overhead, 1 surface, ${record_s} s, median of 3 pairs: node CPU without / with recording | $cpu_off s / $cpu_on s ($overhead; all pairs $all_overheads) | ≤ +5 % |"
 echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"

@@ -12,6 +12,7 @@ arrival), as a user's peer would; `--poll-us N` polls every N µs instead
 import argparse
 import json
 import os
+import random
 import sys
 import time
 
@@ -24,6 +25,15 @@ from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
+
+
+def summary(values, prefix=""):
+    """min/p50/p99/max (ms) of `values`, keys prefixed ("in_": the peer's
+    write to the node's publication of the state reflecting it, "out_":
+    that publication to the peer's receipt, by the source timestamp)."""
+    v, n = sorted(values), len(values)
+    return {f"{prefix}min_ms": v[0] if n else None, f"{prefix}p50_ms": v[n // 2] if n else None,
+            f"{prefix}p99_ms": v[min(n - 1, int(n * 0.99))] if n else None, f"{prefix}max_ms": v[-1] if n else None}
 
 
 def main():
@@ -49,33 +59,38 @@ def main():
         waitset = WaitSet(dp)
         waitset.attach(ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any))
     sent = {}
-    latencies = []
+    latencies, ins, outs = [], [], []
     period = 1.0 / args.rate
+    # Each sample goes out at a random phase of the node's 1 ms step (a
+    # 100 Hz grid alone would meet every step at the same phase, and one
+    # run's figures would depend on where that phase fell).
+    rng = random.Random(17)
     start = time.monotonic()
     for i in range(args.samples):
         value = 30.0 + 0.001 * (i + 1)
-        sent[value] = time.perf_counter_ns()
-        writer.write(Airspeed(Header(Time(0, 0), "latency"), value, 0.0))
+        message = Airspeed(Header(Time(0, 0), "latency"), value, 0.0)
+        sent[value] = (time.perf_counter_ns(), time.time_ns())
+        writer.write(message)
+        next_send = start + (i + 1) * period + rng.uniform(0.0, 0.001)
         while True:
-            left = start + (i + 1) * period - time.monotonic()
+            left = next_send - time.monotonic()
             if left <= 0:
                 break
             if waitset is not None:
                 waitset.wait(duration(seconds=left))
             for m in real(reader.take(N=1000)):
-                t = sent.pop(m.true_airspeed_m_s, None)
-                if t is not None:
-                    latencies.append((time.perf_counter_ns() - t) / 1e6)
+                t, wall = time.perf_counter_ns(), time.time_ns()
+                t0, wall0 = sent.pop(m.true_airspeed_m_s, (None, None))
+                if t0 is not None:
+                    latencies.append((t - t0) / 1e6)
+                    # The DDS source timestamp: the node's time of publication.
+                    published = m.sample_info.source_timestamp
+                    ins.append((published - wall0) / 1e6)
+                    outs.append((wall - published) / 1e6)
             if waitset is None:
                 time.sleep(args.poll_us * 1e-6)
-    latencies.sort()
-    n = len(latencies)
-    print(json.dumps({
-        "sent": args.samples, "measured": n, "peer": f"polls every {args.poll_us:g} µs" if args.poll_us else "waitset",
-        "p50_ms": latencies[n // 2] if n else None,
-        "p99_ms": latencies[min(n - 1, int(n * 0.99))] if n else None,
-        "max_ms": latencies[-1] if n else None,
-    }))
+    print(json.dumps({"sent": args.samples, "measured": len(latencies), "peer": f"polls every {args.poll_us:g} µs" if args.poll_us else "waitset",
+                      **summary(latencies), **summary(ins, "in_"), **summary(outs, "out_")}))
 
 
 if __name__ == "__main__":

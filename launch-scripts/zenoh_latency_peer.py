@@ -2,11 +2,15 @@
 """Latency peer over Zenoh for launch-scripts/bench-node.sh (eclipse-zenoh
 from PyPI, rmw_zenoh's keys and attachments). It is also the router: a
 session in router mode on --endpoint, standing in for rmw_zenohd, then a
-client session that publishes distinct airspeeds at --rate Hz and measures,
-on the same clock, the time until the first /<surface>/state carrying each
-one comes back (Zenoh in, the next step boundary, the step, Zenoh out). The
-states arrive in a callback on Zenoh's thread, which timestamps them at
-once. Prints one JSON object with p50/p99/max in ms.
+peer session (as an rmw_zenoh node is: the router introduces it to the node
+and they link directly; `--mode client` routes every sample through the
+router instead) that publishes distinct airspeeds at --rate Hz, each at a
+random phase of the node's step, and measures, on the same clock, the time
+until the first /<surface>/state carrying each one comes back (Zenoh in,
+the next step boundary, the step, Zenoh out). The states arrive in a
+callback on Zenoh's thread, which timestamps them at once; their
+attachment's source timestamp (the node's time of publication) splits the
+total into in and out. Prints one JSON object with min/p50/p99/max in ms.
 
 Start it first (it writes --ready-file when the router listens), then the
 node with RMW_IMPLEMENTATION=rmw_zenoh_cpp and its router endpoint.
@@ -14,6 +18,7 @@ node with RMW_IMPLEMENTATION=rmw_zenoh_cpp and its router endpoint.
 import argparse
 import json
 import os
+import random
 import sys
 import threading
 import time
@@ -26,6 +31,13 @@ from cyclone_peer import AeroelasticState, Airspeed, Header, Time  # noqa: E402
 from zenoh_peer import local_config  # noqa: E402
 
 
+def summary(values, prefix=""):
+    """p50/p99/max (ms) of `values`, keys prefixed."""
+    v, n = sorted(values), len(values)
+    return {f"{prefix}min_ms": v[0] if n else None, f"{prefix}p50_ms": v[n // 2] if n else None, f"{prefix}p99_ms": v[min(n - 1, int(n * 0.99))] if n else None,
+            f"{prefix}max_ms": v[-1] if n else None}
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--endpoint", default="tcp/127.0.0.1:7447")
@@ -34,20 +46,26 @@ def main():
     p.add_argument("--samples", type=int, default=1000)
     p.add_argument("--rate", type=float, default=100.0)
     p.add_argument("--ready-file")
+    p.add_argument("--mode", choices=("peer", "client"), default="peer",
+                   help="peer (as an rmw_zenoh node: a direct link to the node once the router has introduced them) or client (every sample through the router)")
     a = p.parse_args()
     zenoh.init_log_from_env_or("error")
     router = zenoh.open(local_config("router", listen=[a.endpoint]))
     if a.ready_file:
         open(a.ready_file, "w").write("ready\n")
-    peer = zenoh.open(local_config("client", connect=[a.endpoint]))
+    peer = zenoh.open(local_config(a.mode, connect=[a.endpoint], listen=["tcp/127.0.0.1:0"] if a.mode == "peer" else []))
     lock = threading.Lock()
-    arrived = []  # (perf_counter_ns, airspeed) of every state
+    arrived = []  # (perf_counter_ns, unix ns, airspeed, publication unix ns) of every state
 
     def on_state(sample):
-        t = time.perf_counter_ns()
+        t, wall = time.perf_counter_ns(), time.time_ns()
         s = AeroelasticState.deserialize(bytes(sample.payload.to_bytes()))
+        # rmw_zenoh's attachment: sequence number, then the source
+        # timestamp (the node's time of publication), little-endian i64s.
+        att = bytes(sample.attachment.to_bytes()) if sample.attachment is not None else b""
+        published = int.from_bytes(att[8:16], "little", signed=True) if len(att) >= 16 else wall
         with lock:
-            arrived.append((t, s.true_airspeed_m_s))
+            arrived.append((t, wall, s.true_airspeed_m_s, published))
 
     sub = peer.declare_subscriber(f"{a.domain}/{a.surface}/state/freeplay_msgs::msg::dds_::AeroelasticState_/*", on_state)
     # The node's airspeed key, from its subscription's liveliness token.
@@ -69,30 +87,29 @@ def main():
     gid = tuple(UInt8(b) for b in b"freeplay-zlat\x00\x00\x01")
     sent = {}
     period = 1.0 / a.rate
+    # Each sample goes out at a random phase of the node's 1 ms step (a
+    # 100 Hz grid alone would meet every step at the same phase).
+    rng = random.Random(17)
     start = time.monotonic()
     for i in range(a.samples):
-        value = 30.0 + 0.001 * (i + 1)
-        sent[value] = time.perf_counter_ns()
-        pub.put(Airspeed(Header(Time(0, 0), "latency"), value, 0.0).serialize(), attachment=z_serialize((Int64(i + 1), Int64(time.time_ns()), gid)))
-        left = start + (i + 1) * period - time.monotonic()
+        left = start + i * period + rng.uniform(0.0, 0.001) - time.monotonic()
         if left > 0:
             time.sleep(left)
+        value = 30.0 + 0.001 * (i + 1)
+        sent[value] = (time.perf_counter_ns(), time.time_ns())
+        pub.put(Airspeed(Header(Time(0, 0), "latency"), value, 0.0).serialize(), attachment=z_serialize((Int64(i + 1), Int64(time.time_ns()), gid)))
     time.sleep(0.5)
     sub.undeclare()
-    latencies = []
+    latencies, ins, outs = [], [], []
     with lock:
-        for t, u in arrived:
-            t0 = sent.pop(u, None)
+        for t, wall, u, published in arrived:
+            t0, wall0 = sent.pop(u, (None, None))
             if t0 is not None and t > t0:
                 latencies.append((t - t0) / 1e6)
-    latencies.sort()
+                ins.append((published - wall0) / 1e6)
+                outs.append((wall - published) / 1e6)
     n = len(latencies)
-    print(json.dumps({
-        "sent": a.samples, "measured": n, "peer": "zenoh callback",
-        "p50_ms": latencies[n // 2] if n else None,
-        "p99_ms": latencies[min(n - 1, int(n * 0.99))] if n else None,
-        "max_ms": latencies[-1] if n else None,
-    }))
+    print(json.dumps({"sent": a.samples, "measured": n, "peer": "zenoh callback", **summary(latencies), **summary(ins, "in_"), **summary(outs, "out_")}))
     peer.close()
     router.close()
     return 0

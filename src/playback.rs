@@ -55,10 +55,10 @@ enum Out {
 }
 
 impl Out {
-    fn publish(&mut self, data: &[u8], stamp_ns: i64) -> Result<(), String> {
+    fn publish(&mut self, data: &[u8]) -> Result<(), String> {
         match self {
             Out::Dds(p) => p.publish(data),
-            Out::Zenoh(p) => p.publish_cdr(data, stamp_ns),
+            Out::Zenoh(p) => p.publish_cdr(data),
         }
     }
 }
@@ -153,7 +153,7 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
         }
-        match p.publish(&m.data, m.publish_time_ns as i64) {
+        match p.publish(&m.data) {
             Ok(()) => report.published += 1,
             Err(reason) => {
                 failure = Some(PlaybackError::Publish { topic: m.topic.to_string(), reason });

@@ -58,43 +58,7 @@ fn an_independent_client_reads_sets_and_resets_and_the_run_replays() {
     assert!(status.success(), "the node stops cleanly: {node_err}");
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("client.json")).unwrap()).unwrap();
 
-    // Read: every parameter is listed, with its value, type and description.
-    let names: Vec<&str> = r["list"]["names"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
-    assert_eq!(names.len(), 6 + 22 + 1, "{names:?}");
-    for n in ["use_sim_time", "state_decimation", "limits.max_airspeed_m_s", "stabilator.detector.hysteresis_rad", "stabilator.detector.max_period", "stabilator.stiffness.delta_deg"] {
-        assert!(names.contains(&n), "{n} listed: {names:?}");
-    }
-    assert_eq!(r["get"], serde_json::json!([5e-4, 0.3, 1, false, null]));
-    assert_eq!(r["types"], serde_json::json!([3, 3, 2, 1, 0]), "double, double, integer, bool, not set");
-    let d = r["describe"].as_array().unwrap();
-    assert_eq!((d[0]["name"].as_str(), d[0]["type"].as_u64(), d[0]["read_only"].as_bool()), (Some("stabilator.stiffness.delta_deg"), Some(3), Some(false)));
-    assert!(d[0]["description"].as_str().unwrap().contains("freeplay:0.3"), "{}", d[0]);
-    assert_eq!(d[1]["read_only"], true, "use_sim_time is read only");
-
-    // Set: the valid ones take, the refused ones say why and change nothing.
-    let set = r["set"].as_array().unwrap();
-    let ok: Vec<bool> = set.iter().map(|s| s["successful"].as_bool().unwrap()).collect();
-    assert_eq!(ok, [true, false, true, false], "{set:?}");
-    assert!(set[1]["reason"].as_str().unwrap().contains("from 1 to 10"), "{}", set[1]);
-    assert!(set[3]["reason"].as_str().unwrap().contains("wrong parameter type"), "{}", set[3]);
-    assert_eq!(r["set_atomically"]["successful"], false);
-    assert!(r["set_atomically"]["reason"].as_str().unwrap().contains("divergence_limit_rad"), "{}", r["set_atomically"]);
-    assert_eq!(r["get_after"], serde_json::json!([5, 8, 0.5, 10.0, 1.0]), "only the valid changes took; the atomic pair neither");
-    // The decimation shows in the states from its step on (those in flight
-    // at the set excepted: 0.3 s of margin).
-    let states = r["states"].as_array().unwrap();
-    let late: Vec<u64> = states.iter().filter(|s| s["phase"] == "after_set" && s["after_set_s"].as_f64().unwrap() > 0.3).map(|s| s["step"].as_u64().unwrap()).collect();
-    assert!(late.len() > 100, "states after the set: {}", late.len());
-    assert!(late.iter().all(|s| s % 5 == 0), "every 5th step only: {:?}", &late[..10.min(late.len())]);
-    assert!(states.iter().any(|s| s["phase"] == "before" && s["step"].as_u64().unwrap() % 5 != 0), "every step before");
-
-    // Reset: back at the initial pitch (1°), which the decayed response had left.
-    assert_eq!(r["reset"]["success"], true, "{}", r["reset"]);
-    let theta0 = 1f64.to_radians();
-    let at = |phase: &str| states.iter().filter(|s| s["phase"] == phase).map(|s| s["pitch"].as_f64().unwrap()).collect::<Vec<_>>();
-    let before = at("before");
-    assert!(before.iter().rev().take(100).all(|p| (p - theta0).abs() > 1e-3), "the response had moved off 1°");
-    assert!(at("after_reset").contains(&theta0), "a state at exactly the initial pitch after the reset");
+    common::check_parameter_session(&r);
 
     // /parameter_events: the one request's two accepted changes.
     let events = r["events"].as_array().unwrap();

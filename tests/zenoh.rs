@@ -47,6 +47,34 @@ fn wait_ready(path: &std::path::Path, dir: &std::path::Path, name: &str) {
     }
 }
 
+/// How the node is put on Zenoh: `RMW_IMPLEMENTATION=rmw_zenoh_cpp`, or
+/// `[node] rmw = "zenoh"` in its configuration (with no such variable).
+enum Selected {
+    ByEnvironment,
+    ByConfiguration,
+}
+
+/// Runs the node with `config` on Zenoh, recording into `dir/rec`, until
+/// the Python `peer` (`name`, at most `limit_s`) exits and succeeds; then
+/// stops it by SIGINT and checks it stopped cleanly. Returns its stderr.
+fn fly_until_peer_exits(dir: &std::path::Path, config: &std::path::Path, domain: &str, selected: Selected, peer: &mut Guard, name: &str, limit_s: u64) -> String {
+    let log = |file: &str| Stdio::from(std::fs::File::create(dir.join(file)).unwrap());
+    let mut command = Command::new(env!("CARGO_BIN_EXE_freeplay"));
+    command.args(["run", "--duration", "60", "--config"]).arg(config).arg("--record-dir").arg(dir.join("rec")).env("ROS_DOMAIN_ID", domain).env_remove("ZENOH_CONFIG_OVERRIDE");
+    match selected {
+        Selected::ByEnvironment => command.env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp"),
+        Selected::ByConfiguration => command.env_remove("RMW_IMPLEMENTATION"),
+    };
+    let mut node = Guard(command.stdout(log("node.out")).stderr(log("node.err")).spawn().expect("the node starts"));
+    let status = wait_bounded(&mut peer.0, Duration::from_secs(limit_s), name);
+    let node_err = || std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
+    assert!(status.success(), "{name} failed: {}\nnode: {}", std::fs::read_to_string(dir.join(format!("{name}.err"))).unwrap_or_default(), node_err());
+    interrupt(&node.0);
+    let status = wait_bounded(&mut node.0, Duration::from_secs(30), "the node, after SIGINT,");
+    assert!(status.success(), "the node stops cleanly: {}", node_err());
+    node_err()
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
@@ -57,7 +85,6 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
     let dir = std::env::temp_dir().join(format!("freeplay-zenoh-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
     let domain = (20 + (std::process::id() + 31) % 150).to_string();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let air_hash = freeplay::typehash::rihs01("freeplay_msgs/msg/Airspeed").unwrap();
@@ -71,25 +98,7 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
         format!("[node]\nname = \"zenoh_wing\"\nlocal_samples = false\nzenoh_connect = [\"{endpoint}\"]\n[fleet]\ninitial_airspeed_m_s = 20.0\n[[fleet.surfaces]]\nname = \"wing\"\nstiffness = \"linear\"\n"),
     )
     .unwrap();
-    let node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
-        .args(["run", "--duration", "60", "--config"])
-        .arg(&config)
-        .arg("--record-dir")
-        .arg(dir.join("rec"))
-        .env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp")
-        .env("ROS_DOMAIN_ID", &domain)
-        .env_remove("ZENOH_CONFIG_OVERRIDE")
-        .stdout(log("node.out"))
-        .stderr(log("node.err"))
-        .spawn()
-        .expect("the node starts");
-    let mut node = Guard(node);
-    let status = wait_bounded(&mut peer.0, Duration::from_secs(60), "the peer");
-    let node_err = || std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
-    assert!(status.success(), "peer failed: {}\nnode: {}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default(), node_err());
-    interrupt(&node.0);
-    let status = wait_bounded(&mut node.0, Duration::from_secs(30), "the node, after SIGINT,");
-    assert!(status.success(), "the node stops cleanly: {}", node_err());
+    let node_err = fly_until_peer_exits(&dir, &config, &domain, Selected::ByEnvironment, &mut peer, "peer", 60);
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("peer.json")).unwrap()).unwrap();
 
     // Liveliness: the node and its endpoints, in rmw_zenoh's layout.
@@ -123,9 +132,9 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
     assert!(seqs.windows(2).filter(|w| w[1] == w[0] + 1).count() * 10 >= (seqs.len() - 1) * 8, "mostly by one: {seqs:?}");
 
     // The peer flew it: states at its airspeed, after states at the initial one.
-    assert_eq!(r["followed"], true, "the states never showed the peer's airspeed: {}", node_err());
+    assert_eq!(r["followed"], true, "the states never showed the peer's airspeed: {node_err}");
     assert!(states.iter().any(|s| s["true_airspeed_m_s"] == 20.0), "states before the peer's airspeed");
-    let err = node_err();
+    let err = node_err.clone();
     assert!(err.contains("middleware Zenoh"), "{err}");
     // The two payloads that are no Airspeed and the NaN: refused, counted
     // (in /diagnostics, over Zenoh), never flown; the node stepped on.
@@ -278,4 +287,59 @@ fn watch_flags_a_measured_oscillation_over_zenoh() {
     assert!(cycles <= 5.5, "flag after {cycles:.2} cycles");
     assert!(statuses.last().unwrap().flag, "the flag stays up");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The parameter services and `/<surface>/reset` over Zenoh, called as
+/// rmw_zenoh calls them (tests/interop/zenoh_param_client.py): found by
+/// their `SS` tokens, queried under a hash freeplay never computed, each
+/// reply matched to its call by the attachment's sequence number and gid.
+/// The same calls and checks as tests/services.rs over DDS; then a request
+/// that does not decode and one without an attachment are answered with
+/// errors, and the node answers the next one. The run replays bit for bit.
+#[test]
+fn an_rmw_zenoh_client_reads_sets_and_resets_the_node() {
+    let py = python();
+    let dir = std::env::temp_dir().join(format!("freeplay-zenoh-services-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let domain = (20 + (std::process::id() + 53) % 150).to_string();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (ready, out) = (dir.join("ready"), dir.join("client.json"));
+    let client = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/zenoh_param_client.py"))
+        .args(["--endpoint", &endpoint, "--domain", &domain, "--ready-file", ready.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .stdout(log("client.out"))
+        .stderr(log("client.err"))
+        .spawn()
+        .expect("the client starts");
+    let mut client = Guard(client);
+    wait_ready(&ready, &dir, "client");
+    let config = dir.join("zenoh.toml");
+    std::fs::write(&config, format!("[node]\nrmw = \"zenoh\"\nlocal_samples = false\nzenoh_connect = [\"{endpoint}\"]\n")).unwrap();
+    let node_err = fly_until_peer_exits(&dir, &config, &domain, Selected::ByConfiguration, &mut client, "client", 90);
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+
+    // The services' tokens, in rmw_zenoh's layout (entity kind SS).
+    let tokens: Vec<&str> = r["tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
+    for (service, srv) in [("%freeplay%set_parameters", "rcl_interfaces::srv::dds_::SetParameters_"), ("%stabilator%reset", "std_srvs::srv::dds_::Trigger_")] {
+        assert!(
+            tokens.iter().any(|t| t.starts_with(&format!("@ros2_lv/{domain}/")) && t.split('/').nth(5) == Some("SS") && t.contains(&format!("/%/%/freeplay/{service}/{srv}/"))),
+            "{service}'s token: {tokens:#?}"
+        );
+    }
+    common::check_parameter_session(&r);
+    // The bad requests: each refused with the reason; the node answered on.
+    assert!(r["malformed_error"].as_str().unwrap_or_default().contains("does not decode"), "{}", r["malformed_error"]);
+    assert!(r["unattached_error"].as_str().unwrap_or_default().contains("attachment"), "{}", r["unattached_error"]);
+    assert_eq!(r["get_last"], serde_json::json!([5]));
+    assert!(node_err.contains("parameter stabilator.stiffness.delta_deg = 0.5"), "logged: {node_err}");
+
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check", "--json"]).arg(&files[0]).output().unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&replay.stdout).unwrap_or_default();
+    assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
+    assert_eq!((report["identical"].as_bool(), report["input_events"].as_u64()), (Some(true), Some(3)), "the reset and the two changes: {report}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }

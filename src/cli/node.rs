@@ -14,7 +14,7 @@ use freeplay::excitation::{Excitation, LatchedSchedule};
 use freeplay::msgs::{Airspeed, Clock, Header, SurfaceCommand, Time};
 use freeplay::config::Rmw;
 use freeplay::node::dds;
-use freeplay::node::rmw_zenoh::{stamp_ns, ZenohNode, ZenohPublisher};
+use freeplay::node::rmw_zenoh::{ZenohNode, ZenohPublisher};
 use std::sync::mpsc::Receiver;
 use freeplay::topics::{Qos, Role, TopicTable, CLOCK_TOPIC};
 
@@ -420,14 +420,14 @@ impl DriveLink {
     fn publish_air(&mut self, m: Airspeed) -> Result<(), String> {
         match self {
             DriveLink::Dds { air, .. } => air.publish(m).map_err(|e| e.to_string()),
-            DriveLink::Zenoh { air, .. } => air.publish(&m, stamp_ns(&m.header.stamp)),
+            DriveLink::Zenoh { air, .. } => air.publish(&m),
         }
     }
 
     fn publish_command(&mut self, m: SurfaceCommand) -> Result<(), String> {
         match self {
             DriveLink::Dds { command, .. } => command.publish(m).map_err(|e| e.to_string()),
-            DriveLink::Zenoh { command, .. } => command.publish(&m, stamp_ns(&m.header.stamp)),
+            DriveLink::Zenoh { command, .. } => command.publish(&m),
         }
     }
 

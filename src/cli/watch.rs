@@ -25,7 +25,7 @@ use freeplay::detect::measured::MeasuredSignal;
 use freeplay::detect::DetectorConfig;
 use freeplay::msgs::{AeroelasticState, Bool, DiagnosticArray, DiagnosticStatus, Float64, FlutterStatus, Header, Imu, KeyValue, Time};
 use freeplay::node::dds;
-use freeplay::node::rmw_zenoh::{stamp_ns, ZenohNode, ZenohPublisher};
+use freeplay::node::rmw_zenoh::{ZenohNode, ZenohPublisher};
 use freeplay::record::foreign::{FieldReader, LogMessage};
 use freeplay::topics::Qos;
 
@@ -147,19 +147,19 @@ impl Outputs {
     fn status(&mut self, m: FlutterStatus) {
         let _ = match self {
             Outputs::Dds { status, .. } => status.publish(m).map_err(|e| e.to_string()),
-            Outputs::Zenoh { status, .. } => status.publish(&m, stamp_ns(&m.header.stamp)),
+            Outputs::Zenoh { status, .. } => status.publish(&m),
         };
     }
-    fn flag(&mut self, m: Bool, stamp: Time) {
+    fn flag(&mut self, m: Bool) {
         let _ = match self {
             Outputs::Dds { flag, .. } => flag.publish(m).map_err(|e| e.to_string()),
-            Outputs::Zenoh { flag, .. } => flag.publish(&m, stamp_ns(&stamp)),
+            Outputs::Zenoh { flag, .. } => flag.publish(&m),
         };
     }
     fn diagnostics(&mut self, m: DiagnosticArray) {
         let _ = match self {
             Outputs::Dds { diagnostics, .. } => diagnostics.publish(m).map_err(|e| e.to_string()),
-            Outputs::Zenoh { diagnostics, .. } => diagnostics.publish(&m, stamp_ns(&m.header.stamp)),
+            Outputs::Zenoh { diagnostics, .. } => diagnostics.publish(&m),
         };
     }
 }
@@ -402,6 +402,6 @@ fn publish(
     }
     outputs.status(status);
     if flag_too {
-        outputs.flag(flag, stamp);
+        outputs.flag(flag);
     }
 }

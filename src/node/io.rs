@@ -57,6 +57,14 @@ pub struct IoLoop<C: Clock, T: Transport> {
     control: Option<Control>,
 }
 
+/// The step the idle loop waits for: the number of steps ended when the
+/// wait began, and when its events are due (monotonic ns).
+#[derive(Debug, Clone, Copy)]
+struct PendingStep {
+    steps: u64,
+    due_ns: u64,
+}
+
 /// Most events taken in one pass before inputs and diagnostics get a turn.
 const EVENTS_PER_PASS: usize = 4096;
 
@@ -308,23 +316,44 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         received
     }
 
-    /// How long the loop may wait, idle, for an input: until just after the
-    /// real-time thread's next deadline, when that step's events will be in
-    /// the queue (its work per step, p99, plus 50 µs), at most 2 ms. An input
-    /// ends the wait at once (see [`Transport::wait_for_input`]). With no
-    /// deadline known (`max`, or before the first step), a transport that
-    /// cannot wake on input, or a deadline already passed (the step is
-    /// still under way), 100-200 µs, as a poll.
-    fn idle_wait(&self) -> Duration {
+    /// How long the loop may wait, idle, for an input: until the real-time
+    /// thread's next deadline plus its work per step (p99), when that
+    /// step's events are usually in the queue, at most 2 ms; and that
+    /// deadline's step (see [`Self::await_step`]). An input ends the wait at
+    /// once (see [`Transport::wait_for_input`]). With no deadline known
+    /// (`max`, or before the first step), a transport that cannot wake on
+    /// input, a deadline already passed or a step that just ended, a short
+    /// poll and no step to wait for.
+    fn idle_wait(&self) -> (Duration, Option<PendingStep>) {
+        let steps = self.shared.steps.load(Ordering::Acquire);
         let next = self.shared.next_deadline_ns.load(Ordering::Relaxed);
         if next == 0 || !self.transport.wakes_on_input() {
-            return Duration::from_micros(200);
+            return (Duration::from_micros(200), None);
         }
-        let slack_ns = self.shared.busy_p99_us.load(Ordering::Relaxed).min(2_000) * 1_000 + 50_000;
+        if self.shared.steps.load(Ordering::Acquire) != steps {
+            return (Duration::ZERO, None); // a step just ended: route it
+        }
+        let due_ns = next + self.shared.busy_p99_us.load(Ordering::Relaxed).min(2_000) * 1_000;
         let now = crate::local::monotonic_ns();
-        match (next + slack_ns).checked_sub(now) {
-            Some(ns) if ns > 0 => Duration::from_nanos(ns.min(2_000_000)),
-            _ => Duration::from_micros(100),
+        match due_ns.checked_sub(now) {
+            Some(ns) if ns > 0 => (Duration::from_nanos(ns.min(2_000_000)), Some(PendingStep { steps, due_ns })),
+            _ => (Duration::from_micros(100), None),
+        }
+    }
+
+    /// Woken at a step's due time (not by an input): yields until that
+    /// step has ended, so its events go out within microseconds of it
+    /// rather than at the next wait's end. Bounded: a step late by more
+    /// than 200 µs is picked up by the next pass. Only the I/O thread
+    /// spins; the real-time thread is told nothing.
+    fn await_step(&self, pending: PendingStep) {
+        let now = crate::local::monotonic_ns();
+        if now < pending.due_ns {
+            return; // an input woke the loop: take it first
+        }
+        let give_up = now + 200_000;
+        while self.shared.steps.load(Ordering::Acquire) == pending.steps && crate::local::monotonic_ns() < give_up {
+            std::thread::yield_now();
         }
     }
 
@@ -337,8 +366,11 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
                 break;
             }
             if received == 0 {
-                let wait = self.idle_wait();
+                let (wait, pending) = self.idle_wait();
                 self.transport.wait_for_input(wait);
+                if let Some(pending) = pending {
+                    self.await_step(pending);
+                }
             }
         }
         let names = self.router.names().to_vec();

@@ -12,8 +12,10 @@
 //! - [`control`]: parameters and resets, apart from DDS; [`services`]: their
 //!   DDS servers and `/parameter_events`;
 //! - [`security`]: SROS2 on the ROS 2 environment variables;
-//! - [`rmw_zenoh`]: the same node over Zenoh, in rmw_zenoh's conventions
+//! - [`rmw_zenoh`]: Zenoh in rmw_zenoh's conventions (session, keys,
+//!   attachments, tokens, publishers); [`zenoh_transport`]: the node over it
 //!   (`RMW_IMPLEMENTATION=rmw_zenoh_cpp` or `[node] rmw = "zenoh"`);
+//!   [`zenoh_services`]: the parameter services and resets as queryables;
 //! - [`dds`]: the participant, QoS and endpoints; [`os`]: scheduling and
 //!   affinity; [`diagnostics`]: the `/diagnostics` message;
 //! - this file: wiring them into [`run`].
@@ -32,6 +34,8 @@ pub mod rmw_zenoh;
 pub mod rt;
 pub mod security;
 pub mod services;
+pub mod zenoh_services;
+pub mod zenoh_transport;
 pub mod sink;
 pub mod transport;
 
@@ -115,6 +119,9 @@ struct DdsTransport {
     /// The input subscriptions, registered for readiness: the I/O thread
     /// wakes when a sample arrives instead of polling.
     poll: Option<(rustdds::mio1::Poll, rustdds::mio1::Events)>,
+    /// Registered in that poll: ends a wait to the microsecond (an epoll
+    /// timeout alone is rounded up to whole milliseconds).
+    timer: Option<os::WakeTimer>,
     /// Parameter services and resets.
     services: services::Services,
 }
@@ -137,6 +144,7 @@ impl DdsTransport {
             diagnostics: dds::publisher(ctx, node, table.spec(Role::Diagnostics))?,
             clock: if sim_time { Some(dds::publisher_named(ctx, node, CLOCK_TOPIC, "rosgraph_msgs", "Clock", Qos::Clock)?) } else { None },
             poll: None,
+            timer: None,
             services: services::Services::new(ctx, node, node_name, names)?,
         }
         .with_readiness())
@@ -155,7 +163,18 @@ impl DdsTransport {
             Ok(poll)
         });
         match registered {
-            Ok(poll) => self.poll = Some((poll, Events::with_capacity(64))),
+            Ok(poll) => {
+                let timer = os::WakeTimer::new().map_err(std::io::Error::other).and_then(|timer| {
+                    let fd = timer.raw_fd();
+                    poll.registry().register(&mut rustdds::mio1::unix::SourceFd(&fd), Token(usize::MAX), Interest::READABLE)?;
+                    Ok(timer)
+                });
+                match timer {
+                    Ok(timer) => self.timer = Some(timer),
+                    Err(e) => eprintln!("freeplay: note: the I/O thread's waits end to the millisecond, not the microsecond ({e})"),
+                }
+                self.poll = Some((poll, Events::with_capacity(64)));
+            }
             Err(e) => {
                 eprintln!("freeplay: note: inputs are polled every 200 µs, not waited for ({e})")
             }
@@ -207,9 +226,17 @@ impl Transport for DdsTransport {
             // Readiness only wakes the loop; `take` drains every sample
             // (and RustDDS's notifications) on the next pass. An error
             // (EINTR) is a wake-up like any other.
-            Some((poll, events)) => {
-                let _ = poll.poll(events, Some(timeout));
-            }
+            Some((poll, events)) => match &self.timer {
+                Some(timer) => {
+                    timer.arm(timeout);
+                    // The timer ends the wait; epoll's own timeout, a
+                    // millisecond later, only bounds it should the timer fail.
+                    let _ = poll.poll(events, Some(timeout + std::time::Duration::from_millis(1)));
+                }
+                None => {
+                    let _ = poll.poll(events, Some(timeout));
+                }
+            },
             None => std::thread::sleep(timeout),
         }
     }
@@ -242,7 +269,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let transport: Box<dyn Transport> = match settings.rmw() {
         crate::config::Rmw::Zenoh => {
             eprintln!("freeplay: middleware Zenoh (rmw_zenoh conventions), connecting to {}", settings.zenoh_connect.join(", "));
-            Box::new(rmw_zenoh::ZenohTransport::new(&settings, dds::domain_id(&settings), &table, sim_time)?)
+            Box::new(zenoh_transport::ZenohTransport::new(&settings, dds::domain_id(&settings), &names, &table, sim_time)?)
         }
         crate::config::Rmw::Dds => {
             let ctx = context(&settings)?;
@@ -324,6 +351,8 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let io = IoLoop::new(SystemClock::default(), transport, shared.clone(), rx, router, recorder, validator, settings.name.clone(), settings.diagnostics_rate_hz);
     let io = io.with_control(control);
     let io = if sim_time { io.with_sim_time(SimTime { start_unix_ns: start_ns, clock_every: settings.clock_every(step_s) }) } else { io };
+    // The I/O thread (this one) wakes at each step's end: no timer slack.
+    let _ = os::minimal_timer_slack();
     let (recorder, report) = io.run();
     rt.join().map_err(|_| NodeError::RealTime("panicked"))?;
     // Finish the file (summary, index). A recorder that stopped during the

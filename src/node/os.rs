@@ -139,3 +139,59 @@ pub fn keep_off_cpu(rt_cpu: usize, rt_tid: i32) -> Result<(), String> {
         Err("not supported on this platform".into())
     }
 }
+
+/// A one-shot timer with a file descriptor (Linux `timerfd`), for a poll
+/// that must wake at a time finer than a millisecond: epoll's own timeout
+/// (and so mio's) counts whole milliseconds, rounded up, which held a
+/// step's events in the queue for up to a millisecond after the step.
+#[cfg(target_os = "linux")]
+pub struct WakeTimer(nix::sys::timerfd::TimerFd);
+
+#[cfg(target_os = "linux")]
+impl WakeTimer {
+    pub fn new() -> Result<Self, String> {
+        use nix::sys::timerfd::{ClockId, TimerFd, TimerFlags};
+        TimerFd::new(ClockId::CLOCK_MONOTONIC, TimerFlags::TFD_NONBLOCK | TimerFlags::TFD_CLOEXEC).map(Self).map_err(|e| e.to_string())
+    }
+
+    /// Fires once, `after` from now (replacing any earlier setting; a
+    /// setting also clears an expiry not yet read).
+    pub fn arm(&self, after: Duration) {
+        use nix::sys::time::TimeSpec;
+        use nix::sys::timerfd::{Expiration, TimerSetTimeFlags};
+        // A zero setting would disarm: fire after a nanosecond instead.
+        let after = after.max(Duration::from_nanos(1));
+        let _ = self.0.set(Expiration::OneShot(TimeSpec::from_duration(after)), TimerSetTimeFlags::empty());
+    }
+
+    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+        use std::os::fd::{AsFd, AsRawFd};
+        self.0.as_fd().as_raw_fd()
+    }
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    use super::*;
+    use rustdds::mio1::{unix::SourceFd, Events, Interest, Poll, Token};
+
+    #[test]
+    fn the_wake_timer_ends_a_poll_before_its_own_timeout_and_rearms() {
+        let timer = WakeTimer::new().unwrap();
+        let mut poll = Poll::new().unwrap();
+        let fd = timer.raw_fd();
+        poll.registry().register(&mut SourceFd(&fd), Token(7), Interest::READABLE).unwrap();
+        let mut events = Events::with_capacity(4);
+        // Three rounds without reading the timer: each setting clears the
+        // last expiry, so each wake-up is the new one's (edge-triggered).
+        for _ in 0..3 {
+            let start = std::time::Instant::now();
+            timer.arm(Duration::from_micros(300));
+            poll.poll(&mut events, Some(Duration::from_secs(5))).unwrap();
+            let woke = start.elapsed();
+            assert!(events.iter().any(|e| e.token() == Token(7)), "the timer woke the poll");
+            assert!(woke >= Duration::from_micros(300), "not before its time: {woke:?}");
+            assert!(woke < Duration::from_secs(5), "before the poll's own timeout: {woke:?}");
+        }
+    }
+}

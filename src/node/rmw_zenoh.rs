@@ -1,4 +1,5 @@
-//! The node over Zenoh, as rmw_zenoh speaks it ([`ZenohTransport`]).
+//! Zenoh as rmw_zenoh speaks it: the session, keys, attachments, liveliness
+//! tokens and publishers, for the node (`zenoh_transport`) and the tools.
 //!
 //! Written here, not through ros2-client's zenoh backend: in 0.12.1 that
 //! backend is crate-private and keys custom types with a placeholder hash,
@@ -26,24 +27,15 @@
 //!   loopback only; `ZENOH_CONFIG_OVERRIDE` (`key=value;…`, JSON5 values)
 //!   on top, as rmw_zenoh reads it.
 //!
-//! Used by the node ([`ZenohTransport`]), `drive`, `watch` and `replay
-//! --publish`. Not here yet: services (rmw_zenoh queryables), and the history cache
-//! rmw_zenoh keeps for transient-local publishers (a late subscriber gets
-//! the next status, not the last one).
-
-use std::collections::VecDeque;
-use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, TrySendError};
-use std::sync::Arc;
-use std::time::Duration;
+//! Used by the node (`zenoh_transport`; services in `zenoh_services`),
+//! `drive`, `watch`, `replay --publish`. Not here: rmw_zenoh's history cache
+//! for transient-local publishers (a late subscriber gets the next status).
 
 use serde::Serialize;
 use zenoh::Wait;
 
 use crate::config::NodeSettings;
-use crate::msgs::{Airspeed, Clock, DiagnosticArray, SurfaceCommand, Time};
-use crate::node::transport::Transport;
-use crate::step::Output;
-use crate::topics::{Qos, Role, TopicSpec, TopicTable, CLOCK_TOPIC};
+use crate::topics::Qos;
 
 /// Why the Zenoh session or an endpoint could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -57,11 +49,6 @@ pub enum ZenohError {
     #[error("no RIHS01 type hash for {0} (freeplay has no definition of it)")]
     UnknownType(String),
 }
-
-/// Samples the subscriber callbacks may hold before the I/O thread takes
-/// them; beyond that they are dropped and counted (the callbacks run on
-/// Zenoh's threads and never block).
-const INBOX: usize = 4096;
 
 /// The session configuration: rmw_zenoh's defaults for a node, then
 /// `ZENOH_CONFIG_OVERRIDE`.
@@ -90,7 +77,7 @@ pub fn dds_type_name(full_name: &str) -> String {
 }
 
 /// A name in a liveliness key: `/` written `%` (an empty one is `%`).
-fn mangle(name: &str) -> String {
+pub(crate) fn mangle(name: &str) -> String {
     if name.is_empty() {
         "%".into()
     } else {
@@ -101,7 +88,7 @@ fn mangle(name: &str) -> String {
 /// rmw_zenoh's QoS field of a liveliness key: reliability, durability,
 /// history and depth, deadline, lifespan, liveliness; a value equal to the
 /// default profile (reliable, volatile, keep last 10) is left empty.
-fn qos_key(qos: Qos) -> &'static str {
+pub(crate) fn qos_key(qos: Qos) -> &'static str {
     match qos {
         Qos::BestEffort => "2::,:,:,:,,",
         Qos::Latched => "1:1:,1:,:,:,,",
@@ -148,9 +135,9 @@ pub fn read_attachment(bytes: &[u8]) -> Option<(i64, i64)> {
 /// the endpoints declared through it (each with a token of its own). The
 /// node (`run`) and the tools (`drive`) both make theirs here.
 pub struct ZenohNode {
-    session: zenoh::Session,
+    pub(crate) session: zenoh::Session,
     tokens: Vec<zenoh::liveliness::LivelinessToken>,
-    domain: u16,
+    pub(crate) domain: u16,
     /// `@ros2_lv/<domain>/<zid>/0`.
     prefix: String,
     /// `<enclave>/<namespace>/<node name>`.
@@ -158,7 +145,7 @@ pub struct ZenohNode {
     next_id: usize,
 }
 
-fn declare_err(what: &str, e: &dyn std::fmt::Display) -> ZenohError {
+pub(crate) fn declare_err(what: &str, e: &dyn std::fmt::Display) -> ZenohError {
     ZenohError::Declare { what: what.into(), reason: e.to_string() }
 }
 
@@ -180,7 +167,7 @@ impl ZenohNode {
     }
 
     /// Declares the next entity's liveliness token; returns its key.
-    fn token(&mut self, kind: &str, tail: Option<&str>, what: &str) -> Result<String, ZenohError> {
+    pub(crate) fn token(&mut self, kind: &str, tail: Option<&str>, what: &str) -> Result<String, ZenohError> {
         let key = match tail {
             Some(tail) => format!("{}/{}/{kind}/{}/{tail}", self.prefix, self.next_id, self.node_part),
             None => format!("{}/{}/{kind}/{}", self.prefix, self.next_id, self.node_part),
@@ -225,123 +212,22 @@ pub struct ZenohPublisher {
 
 impl ZenohPublisher {
     /// Serialises `message` (CDR, as DDS carries it) and puts it with its
-    /// attachment, `stamp_ns` as the source timestamp.
-    pub fn publish<M: Serialize>(&mut self, message: &M, stamp_ns: i64) -> Result<(), String> {
-        self.buffer.clear();
-        crate::record::format::encode(message, &mut self.buffer).map_err(|e| e.to_string())?;
-        self.sequence += 1;
-        let attachment = attachment(self.sequence, stamp_ns, &self.gid);
-        self.publisher.put(self.buffer.as_slice()).attachment(attachment.as_slice()).wait().map_err(|e| e.to_string())
+    /// attachment.
+    pub fn publish<M: Serialize>(&mut self, message: &M) -> Result<(), String> {
+        let mut buffer = std::mem::take(&mut self.buffer);
+        buffer.clear();
+        let result = crate::record::format::encode(message, &mut buffer).map_err(|e| e.to_string()).and_then(|()| self.publish_cdr(&buffer));
+        self.buffer = buffer;
+        result
     }
 
     /// Puts an already serialised message (a recording's CDR, played back).
-    pub fn publish_cdr(&mut self, cdr: &[u8], stamp_ns: i64) -> Result<(), String> {
+    /// The attachment's source timestamp is the host's time of publication,
+    /// as rmw_zenoh's (and DDS's) is, whatever the header's stamp says.
+    pub fn publish_cdr(&mut self, cdr: &[u8]) -> Result<(), String> {
         self.sequence += 1;
-        let attachment = attachment(self.sequence, stamp_ns, &self.gid);
+        let attachment = attachment(self.sequence, crate::node::clock::unix_now_ns(), &self.gid);
         self.publisher.put(cdr).attachment(attachment.as_slice()).wait().map_err(|e| e.to_string())
-    }
-}
-
-/// The node's [`Transport`] over Zenoh.
-pub struct ZenohTransport {
-    /// Kept for the endpoints below: closed when dropped.
-    _node: ZenohNode,
-    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
-    /// (input index: 0 = airspeed, 1 + i = surface i's command, payload).
-    inbox: Receiver<(usize, Vec<u8>)>,
-    pending: Vec<VecDeque<Vec<u8>>>,
-    /// Per surface: state, status, flag.
-    outputs: Vec<[ZenohPublisher; 3]>,
-    diagnostics: ZenohPublisher,
-    clock: Option<ZenohPublisher>,
-    /// Samples the inbox had no room for.
-    pub inbox_drops: Arc<std::sync::atomic::AtomicU64>,
-}
-
-impl ZenohTransport {
-    /// Opens the session and declares the node's endpoints and tokens.
-    pub fn new(settings: &NodeSettings, domain: u16, table: &TopicTable, sim_time: bool) -> Result<Self, ZenohError> {
-        let mut node = ZenohNode::open(settings, domain)?;
-        let (tx, inbox) = sync_channel::<(usize, Vec<u8>)>(INBOX);
-        let inbox_drops = Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let inputs: Vec<&TopicSpec> = std::iter::once(table.spec(Role::AirData)).chain((0..table.surfaces()).map(|i| table.spec(Role::Command(i)))).collect();
-        let mut subscribers = Vec::new();
-        for (index, spec) in inputs.iter().enumerate() {
-            let (tx, drops) = (tx.clone(), inbox_drops.clone());
-            subscribers.push(node.subscriber(&spec.topic, spec.type_name, spec.qos, move |payload| {
-                if let Err(TrySendError::Full(_)) = tx.try_send((index, payload)) {
-                    drops.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                }
-            })?);
-        }
-        let mut publisher = |role: Role| {
-            let spec = table.spec(role);
-            node.publisher(&spec.topic, spec.type_name, spec.qos)
-        };
-        let mut outputs = Vec::new();
-        for i in 0..table.surfaces() {
-            outputs.push([publisher(Role::State(i))?, publisher(Role::Status(i))?, publisher(Role::Flag(i))?]);
-        }
-        let diagnostics = publisher(Role::Diagnostics)?;
-        let clock = if sim_time { Some(node.publisher(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", Qos::Clock)?) } else { None };
-        let pending = vec![VecDeque::new(); inputs.len()];
-        Ok(Self { _node: node, _subscribers: subscribers, inbox, pending, outputs, diagnostics, clock, inbox_drops })
-    }
-
-    fn drain(&mut self) {
-        while let Ok((index, payload)) = self.inbox.try_recv() {
-            self.pending[index].push_back(payload);
-        }
-    }
-
-    fn take<M: serde::de::DeserializeOwned>(&mut self, index: usize, type_name: &str) -> Option<Result<M, String>> {
-        self.drain();
-        let payload = self.pending[index].pop_front()?;
-        Some(crate::record::format::decode::<M>(&payload).ok_or_else(|| format!("a {}-byte sample that does not decode as {type_name}", payload.len())))
-    }
-}
-
-/// A stamp as rmw_zenoh's source timestamp, ns.
-pub fn stamp_ns(t: &Time) -> i64 {
-    t.sec as i64 * 1_000_000_000 + t.nanosec as i64
-}
-
-impl Transport for ZenohTransport {
-    fn take_air(&mut self) -> Option<Result<Airspeed, String>> {
-        self.take(0, "freeplay_msgs/msg/Airspeed")
-    }
-    fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>> {
-        self.take(1 + surface, "freeplay_msgs/msg/SurfaceCommand")
-    }
-    fn publish(&mut self, output: Output) -> Result<(), String> {
-        match output {
-            Output::InputEvent(_) => Ok(()),
-            Output::State(i, m) => self.outputs[i][0].publish(&m, stamp_ns(&m.header.stamp)),
-            Output::Status(i, m) => self.outputs[i][1].publish(&m, stamp_ns(&m.header.stamp)),
-            Output::Flag(i, m, stamp) => self.outputs[i][2].publish(&m, stamp_ns(&stamp)),
-        }
-    }
-    fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String> {
-        self.diagnostics.publish(&array, stamp_ns(&array.header.stamp))
-    }
-    fn publish_clock(&mut self, time: Time) -> Result<(), String> {
-        match &mut self.clock {
-            Some(clock) => clock.publish(&Clock { clock: time }, stamp_ns(&time)),
-            None => Ok(()),
-        }
-    }
-    fn wait_for_input(&mut self, timeout: Duration) {
-        self.drain();
-        if self.pending.iter().any(|p| !p.is_empty()) {
-            return;
-        }
-        match self.inbox.recv_timeout(timeout) {
-            Ok((index, payload)) => self.pending[index].push_back(payload),
-            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {}
-        }
-    }
-    fn wakes_on_input(&self) -> bool {
-        true
     }
 }
 

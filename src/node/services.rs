@@ -145,6 +145,111 @@ fn params_in(params: Vec<raw::Parameter>) -> Vec<(String, Option<Value>)> {
     params.into_iter().map(|p| (p.name, value_in(&p.value))).collect()
 }
 
+// Each service's request in, and reply out, in the terms of
+// `crate::node::control`: shared by the DDS servers here and the Zenoh
+// queryables (`crate::node::zenoh_services`).
+fn list_in(r: rcl::ListParametersRequest) -> Request {
+    Request::List { prefixes: r.prefixes, depth: r.depth }
+}
+fn list_out(a: Reply) -> Option<rcl::ListParametersResponse> {
+    match a {
+        Reply::List { names, prefixes } => Some(rcl::ListParametersResponse { result: rcl::ListParametersResult { names, prefixes } }),
+        _ => None,
+    }
+}
+fn get_in(r: rcl::GetParametersRequest) -> Request {
+    Request::Get(r.names)
+}
+fn get_out(a: Reply) -> Option<rcl::GetParametersResponse> {
+    match a {
+        Reply::Get(values) => Some(rcl::GetParametersResponse { values: values.into_iter().map(value_out).collect() }),
+        _ => None,
+    }
+}
+fn types_in(r: rcl::GetParameterTypesRequest) -> Request {
+    Request::Types(r.names)
+}
+fn types_out(a: Reply) -> Option<rcl::GetParameterTypesResponse> {
+    match a {
+        Reply::Types(kinds) => Some(rcl::GetParameterTypesResponse { values: kinds.into_iter().map(type_out).collect() }),
+        _ => None,
+    }
+}
+fn set_in(r: rcl::SetParametersRequest) -> Request {
+    Request::Set(params_in(r.parameter))
+}
+fn set_out(a: Reply) -> Option<rcl::SetParametersResponse> {
+    match a {
+        Reply::Set(results) => Some(rcl::SetParametersResponse { results: results.into_iter().map(result_out).collect() }),
+        _ => None,
+    }
+}
+fn set_atomically_in(r: SetParametersAtomicallyRequest) -> Request {
+    Request::SetAtomically(params_in(r.parameters))
+}
+fn set_atomically_out(a: Reply) -> Option<rcl::SetParametersAtomicallyResponse> {
+    match a {
+        Reply::SetAtomically(r) => Some(rcl::SetParametersAtomicallyResponse { result: result_out(r) }),
+        _ => None,
+    }
+}
+fn describe_in(r: rcl::DescribeParametersRequest) -> Request {
+    Request::Describe(r.names)
+}
+fn describe_out(a: Reply) -> Option<rcl::DescribeParametersResponse> {
+    match a {
+        Reply::Describe(ds) => Some(rcl::DescribeParametersResponse { values: ds.into_iter().map(|(n, d)| descriptor_out(&n, d)).collect() }),
+        _ => None,
+    }
+}
+fn reset_out(a: Reply) -> Option<TriggerResponse> {
+    match a {
+        Reply::Reset(Ok(message)) => Some(TriggerResponse { success: true, message }),
+        Reply::Reset(Err(message)) => Some(TriggerResponse { success: false, message }),
+        _ => None,
+    }
+}
+
+/// The parameter services under `/<node>/`, in the order of
+/// [`answer_cdr`]'s index: (name, `rcl_interfaces` service type). Then a
+/// `/<surface>/reset` (`std_srvs/srv/Trigger`) per surface.
+pub const PARAMETER_SERVICES: [(&str, &str); 6] = [
+    ("list_parameters", "ListParameters"),
+    ("get_parameters", "GetParameters"),
+    ("get_parameter_types", "GetParameterTypes"),
+    ("set_parameters", "SetParameters"),
+    ("set_parameters_atomically", "SetParametersAtomically"),
+    ("describe_parameters", "DescribeParameters"),
+];
+
+/// A request to service `index` (see [`PARAMETER_SERVICES`]; 6 + i is
+/// surface i's reset) as CDR in, its reply as CDR out, answered by
+/// `handle`: what a transport without typed servers (Zenoh) calls.
+pub fn answer_cdr(index: usize, request: &[u8], handle: &mut dyn FnMut(Request) -> Reply) -> Result<Vec<u8>, String> {
+    use crate::record::format::{decode, encode};
+    fn run<Req: serde::de::DeserializeOwned, Resp: Serialize>(
+        request: &[u8],
+        decode_in: impl FnOnce(Req) -> Request,
+        encode_out: impl FnOnce(Reply) -> Option<Resp>,
+        handle: &mut dyn FnMut(Request) -> Reply,
+    ) -> Result<Vec<u8>, String> {
+        let req: Req = decode(request).ok_or_else(|| format!("a {}-byte request that does not decode", request.len()))?;
+        let reply = encode_out(handle(decode_in(req))).ok_or("no reply of this service's type")?;
+        let mut out = Vec::new();
+        encode(&reply, &mut out).map_err(|e| e.to_string())?;
+        Ok(out)
+    }
+    match index {
+        0 => run(request, list_in, list_out, handle),
+        1 => run(request, get_in, get_out, handle),
+        2 => run(request, types_in, types_out, handle),
+        3 => run(request, set_in, set_out, handle),
+        4 => run(request, set_atomically_in, set_atomically_out, handle),
+        5 => run(request, describe_in, describe_out, handle),
+        i => run(request, |_: TriggerRequest| Request::Reset(i - 6), reset_out, handle),
+    }
+}
+
 /// Takes one request of `server`, has it answered, sends the reply.
 /// Returns whether there was one. A request that does not decode is
 /// dropped by RustDDS (reported here, once per occurrence).
@@ -215,78 +320,14 @@ impl Services {
         // Bounded: a flood of requests waits for the next pass.
         for _ in 0..64 {
             let mut any = false;
-            any |= serve_one(
-                &self.list,
-                "list_parameters",
-                |r| Request::List { prefixes: r.prefixes, depth: r.depth },
-                |a| match a {
-                    Reply::List { names, prefixes } => Some(rcl::ListParametersResponse { result: rcl::ListParametersResult { names, prefixes } }),
-                    _ => None,
-                },
-                handle,
-            );
-            any |= serve_one(
-                &self.get,
-                "get_parameters",
-                |r| Request::Get(r.names),
-                |a| match a {
-                    Reply::Get(values) => Some(rcl::GetParametersResponse { values: values.into_iter().map(value_out).collect() }),
-                    _ => None,
-                },
-                handle,
-            );
-            any |= serve_one(
-                &self.types,
-                "get_parameter_types",
-                |r| Request::Types(r.names),
-                |a| match a {
-                    Reply::Types(kinds) => Some(rcl::GetParameterTypesResponse { values: kinds.into_iter().map(type_out).collect() }),
-                    _ => None,
-                },
-                handle,
-            );
-            any |= serve_one(
-                &self.set,
-                "set_parameters",
-                |r| Request::Set(params_in(r.parameter)),
-                |a| match a {
-                    Reply::Set(results) => Some(rcl::SetParametersResponse { results: results.into_iter().map(result_out).collect() }),
-                    _ => None,
-                },
-                handle,
-            );
-            any |= serve_one(
-                &self.set_atomically,
-                "set_parameters_atomically",
-                |r| Request::SetAtomically(params_in(r.parameters)),
-                |a| match a {
-                    Reply::SetAtomically(r) => Some(rcl::SetParametersAtomicallyResponse { result: result_out(r) }),
-                    _ => None,
-                },
-                handle,
-            );
-            any |= serve_one(
-                &self.describe,
-                "describe_parameters",
-                |r| Request::Describe(r.names),
-                |a| match a {
-                    Reply::Describe(ds) => Some(rcl::DescribeParametersResponse { values: ds.into_iter().map(|(n, d)| descriptor_out(&n, d)).collect() }),
-                    _ => None,
-                },
-                handle,
-            );
+            any |= serve_one(&self.list, "list_parameters", list_in, list_out, handle);
+            any |= serve_one(&self.get, "get_parameters", get_in, get_out, handle);
+            any |= serve_one(&self.types, "get_parameter_types", types_in, types_out, handle);
+            any |= serve_one(&self.set, "set_parameters", set_in, set_out, handle);
+            any |= serve_one(&self.set_atomically, "set_parameters_atomically", set_atomically_in, set_atomically_out, handle);
+            any |= serve_one(&self.describe, "describe_parameters", describe_in, describe_out, handle);
             for (i, server) in self.reset.iter().enumerate() {
-                any |= serve_one(
-                    server,
-                    "reset",
-                    |_| Request::Reset(i),
-                    |a| match a {
-                        Reply::Reset(Ok(message)) => Some(TriggerResponse { success: true, message }),
-                        Reply::Reset(Err(message)) => Some(TriggerResponse { success: false, message }),
-                        _ => None,
-                    },
-                    handle,
-                );
+                any |= serve_one(server, "reset", |_| Request::Reset(i), reset_out, handle);
             }
             if !any {
                 break;

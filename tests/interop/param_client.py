@@ -125,15 +125,16 @@ class ParameterEvent(IdlStruct, typename=RCL + "msg::dds_::ParameterEvent_"):
     deleted_parameters: types.sequence[Parameter]
 
 
-# Requests and replies: rmw_cyclonedds' header first (client_guid, sequence_number).
-def service_types(srv, request_fields, response_fields):
+# Requests and replies: rmw_cyclonedds' header first (client_guid,
+# sequence_number); with header=False the plain types (rmw_zenoh's payload).
+def service_types(srv, request_fields, response_fields, header=True):
     pkg, name = srv.split("/")
     full = f"{pkg}::srv::dds_::{name}"
-    return (make_typed(full, "Request", request_fields), make_typed(full, "Response", response_fields))
+    return (make_typed(full, "Request", request_fields, header), make_typed(full, "Response", response_fields, header))
 
 
-def make_typed(full, suffix, fields):
-    annotations = {"client_guid": types.uint64, "sequence_number": types.int64}
+def make_typed(full, suffix, fields, header=True):
+    annotations = {"client_guid": types.uint64, "sequence_number": types.int64} if header else {}
     annotations.update(fields)
     def body(ns):
         ns["__annotations__"] = annotations
@@ -186,6 +187,39 @@ class Client:
         raise TimeoutError(f"no reply from {self.service} within {timeout} s")
 
 
+def read_parameters(clients, surface):
+    """What `ros2 param list/get/describe` ask: list, get, types, describe.
+    `clients` maps a service name to anything with `call(**fields)`."""
+    r = clients["list_parameters"].call(prefixes=[], depth=0)
+    asked = [f"{surface}.detector.hysteresis_rad", f"{surface}.stiffness.delta_deg", "state_decimation", "use_sim_time", "nosuch"]
+    return {
+        "list": {"names": list(r.names), "prefixes": list(r.result_prefixes)},
+        "get": [plain(v) for v in clients["get_parameters"].call(names=asked).values],
+        "types": list(clients["get_parameter_types"].call(names=asked).types),
+        "describe": [{"name": d.name, "type": d.type, "description": d.description, "read_only": d.read_only}
+                     for d in clients["describe_parameters"].call(names=[f"{surface}.stiffness.delta_deg", "use_sim_time"]).descriptors],
+    }
+
+
+def set_parameters(clients, surface, after_set):
+    """Sets (valid, refused, of the wrong type), an atomic set with one bad
+    value, and a get of them all after; `after_set()` is called once the
+    first set is answered."""
+    r = clients["set_parameters"].call(parameters=[
+        Parameter("state_decimation", value(5)),
+        Parameter(f"{surface}.detector.max_period", value(50)),
+        Parameter(f"{surface}.stiffness.delta_deg", value(0.5)),
+        Parameter(f"{surface}.detector.hysteresis_rad", value(1)),
+    ])
+    after_set()
+    out = {"set": [{"successful": x.successful, "reason": x.reason} for x in r.results]}
+    r = clients["set_parameters_atomically"].call(parameters=[Parameter("status_rate_hz", value(20.0)), Parameter("divergence_limit_rad", value(-1.0))])
+    out["set_atomically"] = {"successful": r.result.successful, "reason": r.result.reason}
+    out["get_after"] = [plain(v) for v in clients["get_parameters"].call(
+        names=["state_decimation", f"{surface}.detector.max_period", f"{surface}.stiffness.delta_deg", "status_rate_hz", "divergence_limit_rad"]).values]
+    return out
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--domain", type=int, default=0)
@@ -219,13 +253,7 @@ def main():
     out = {}
     # Let the response side match too (our readers to their writers, seen from the node).
     time.sleep(0.5)
-    r = clients["list_parameters"].call(prefixes=[], depth=0)
-    out["list"] = {"names": list(r.names), "prefixes": list(r.result_prefixes)}
-    asked = [f"{args.surface}.detector.hysteresis_rad", f"{args.surface}.stiffness.delta_deg", "state_decimation", "use_sim_time", "nosuch"]
-    out["get"] = [plain(v) for v in clients["get_parameters"].call(names=asked).values]
-    out["types"] = list(clients["get_parameter_types"].call(names=asked).types)
-    out["describe"] = [{"name": d.name, "type": d.type, "description": d.description, "read_only": d.read_only}
-                       for d in clients["describe_parameters"].call(names=[f"{args.surface}.stiffness.delta_deg", "use_sim_time"]).descriptors]
+    out.update(read_parameters(clients, args.surface))
 
     # The reset, between two stretches of states.
     t_end = time.monotonic() + 1.0
@@ -239,24 +267,14 @@ def main():
         drain_states("after_reset")
         time.sleep(0.01)
 
-    r = clients["set_parameters"].call(parameters=[
-        Parameter("state_decimation", value(5)),
-        Parameter(f"{args.surface}.detector.max_period", value(50)),
-        Parameter(f"{args.surface}.stiffness.delta_deg", value(0.5)),
-        Parameter(f"{args.surface}.detector.hysteresis_rad", value(1)),
-    ])
-    out["set"] = [{"successful": x.successful, "reason": x.reason} for x in r.results]
-    set_at = time.monotonic()
-    r = clients["set_parameters_atomically"].call(parameters=[Parameter("status_rate_hz", value(20.0)), Parameter("divergence_limit_rad", value(-1.0))])
-    out["set_atomically"] = {"successful": r.result.successful, "reason": r.result.reason}
-    out["get_after"] = [plain(v) for v in clients["get_parameters"].call(
-        names=["state_decimation", f"{args.surface}.detector.max_period", f"{args.surface}.stiffness.delta_deg", "status_rate_hz", "divergence_limit_rad"]).values]
+    set_at = [0.0]
+    out.update(set_parameters(clients, args.surface, lambda: set_at.__setitem__(0, time.monotonic())))
     t_end = time.monotonic() + 1.5
     while time.monotonic() < t_end:
         drain_states("after_set")
         time.sleep(0.01)
     for s in states:
-        s["after_set_s"] = s.pop("received") - set_at
+        s["after_set_s"] = s.pop("received") - set_at[0]
     out["states"] = states
     out["events"] = [{"node": e.node, "changed": [(p.name, plain(p.value)) for p in e.changed_parameters],
                       "new": len(e.new_parameters), "deleted": len(e.deleted_parameters)} for e in events.take(N=1000) if isinstance(e, ParameterEvent)]
