@@ -38,6 +38,7 @@ struct FakeTransport {
     requests: VecDeque<Request>,
     replies: Vec<Reply>,
     parameter_events: Vec<Vec<(String, Value)>>,
+    input_drops: u64,
 }
 
 impl Transport for FakeTransport {
@@ -63,6 +64,9 @@ impl Transport for FakeTransport {
     fn publish_parameter_event(&mut self, changed: &[(String, Value)], _stamp: freeplay::msgs::Time) -> Result<(), String> {
         self.parameter_events.push(changed.to_vec());
         Ok(())
+    }
+    fn input_drops(&self) -> u64 {
+        self.input_drops
     }
 }
 
@@ -104,13 +108,17 @@ fn bad_inputs_are_counted_and_never_reach_the_slots() {
     assert_eq!(value(&d[0], "inputs_rejected"), "4");
     assert_eq!(value(&d[0], "rejected_deflection_out_of_range"), "1");
     assert_eq!(value(&d[0], "inputs_malformed"), "2");
+    assert_eq!(value(&d[0], "inputs_dropped"), "0");
     assert_eq!(d[0].status[0].level, 1, "refused inputs raise the level to WARN");
     clock.0.set(Duration::from_millis(999));
     io.poll();
     assert_eq!(io.transport().diagnostics.len(), 1);
+    // Samples the transport itself dropped show in the next diagnostics.
+    io.transport_mut().input_drops = 7;
     clock.0.set(Duration::from_millis(1000));
     io.poll();
     assert_eq!(io.transport().diagnostics.len(), 2);
+    assert_eq!(value(&io.transport().diagnostics[1], "inputs_dropped"), "7");
 }
 
 #[test]

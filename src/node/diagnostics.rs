@@ -17,6 +17,9 @@ pub struct InputCounters {
     /// Samples that arrived but did not decode (wrong layout, too short or
     /// too long for the type).
     pub malformed: u64,
+    /// Samples the transport received but had no room to hold for the I/O
+    /// thread (the Zenoh inbox; DDS keeps its own history): lost unseen.
+    pub dropped: u64,
     /// Warnings printed (at most one a second per cause).
     pub warnings_logged: u64,
     last_warning: [Option<Duration>; InputError::CAUSES.len()],
@@ -110,6 +113,7 @@ pub fn diagnostic_array(
                 kv("inputs_accepted", inputs.accepted.to_string()),
                 kv("inputs_rejected", rejected_total.to_string()),
                 kv("inputs_malformed", inputs.malformed.to_string()),
+                kv("inputs_dropped", inputs.dropped.to_string()),
                 kv("queue_drops", load(&shared.queue_drops)),
                 kv("recorder", recorder.value()),
                 kv("record_drops", record_drops.to_string()),
@@ -125,7 +129,7 @@ pub fn diagnostic_array(
                 values.push(kv("state", s.status.state.name().into()));
                 values.push(kv("resets", s.resets.to_string()));
             }
-            let warn = rejected_total > 0 || inputs.malformed > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 || local_off.is_some();
+            let warn = rejected_total > 0 || inputs.malformed > 0 || inputs.dropped > 0 || shared.queue_drops.load(Ordering::Relaxed) > 0 || local_off.is_some();
             let (level, message) = match recorder {
                 // The run goes on unrecorded: the operator has to know now.
                 RecorderHealth::Stopped(why) => (ERROR, format!("{}; recorder stopped: {why}", last_states[i])),

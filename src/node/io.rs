@@ -278,6 +278,13 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
     /// Publishes `/diagnostics` when due.
     fn diagnostics(&mut self) {
         self.note_recorder_stop();
+        let dropped = self.transport.input_drops();
+        if dropped > self.inputs.dropped {
+            if self.inputs.dropped == 0 {
+                eprintln!("freeplay: warning: inputs dropped before the I/O thread could take them ({dropped} so far; /diagnostics inputs_dropped)");
+            }
+            self.inputs.dropped = dropped;
+        }
         let now = self.clock.monotonic();
         if now < self.next_diagnostics {
             return;

@@ -109,6 +109,10 @@ struct SurfacePublishers {
 }
 
 /// The node's [`Transport`]: its DDS endpoints.
+/// The longest a service request waits for the servers to be polled when
+/// its readiness went unseen (the I/O thread busy routing, not waiting).
+const SERVE_EVERY: std::time::Duration = std::time::Duration::from_millis(50);
+
 struct DdsTransport {
     air: Subscription<Airspeed>,
     commands: Vec<Subscription<SurfaceCommand>>,
@@ -122,6 +126,12 @@ struct DdsTransport {
     /// Registered in that poll: ends a wait to the microsecond (an epoll
     /// timeout alone is rounded up to whole milliseconds).
     timer: Option<os::WakeTimer>,
+    /// A service request has been signalled since the last serve (or the
+    /// poll cannot tell): the servers are polled only then, or every
+    /// [`SERVE_EVERY`], not on every pass (a fleet has a reset server per
+    /// surface, and polling a thousand of them each pass starved routing).
+    service_ready: bool,
+    last_serve: std::time::Instant,
     /// Parameter services and resets.
     services: services::Services,
 }
@@ -145,6 +155,8 @@ impl DdsTransport {
             clock: if sim_time { Some(dds::publisher_named(ctx, node, CLOCK_TOPIC, "rosgraph_msgs", "Clock", Qos::Clock)?) } else { None },
             poll: None,
             timer: None,
+            service_ready: true,
+            last_serve: std::time::Instant::now(),
             services: services::Services::new(ctx, node, node_name, names)?,
         }
         .with_readiness())
@@ -232,9 +244,12 @@ impl Transport for DdsTransport {
                     // The timer ends the wait; epoll's own timeout, a
                     // millisecond later, only bounds it should the timer fail.
                     let _ = poll.poll(events, Some(timeout + std::time::Duration::from_millis(1)));
+                    let first = self.commands.len() + 1;
+                    self.service_ready |= events.iter().any(|e| (first..usize::MAX).contains(&e.token().0));
                 }
                 None => {
                     let _ = poll.poll(events, Some(timeout));
+                    self.service_ready = true;
                 }
             },
             None => std::thread::sleep(timeout),
@@ -244,7 +259,10 @@ impl Transport for DdsTransport {
         self.poll.is_some()
     }
     fn serve(&mut self, handle: &mut dyn FnMut(control::Request) -> control::Reply) {
-        self.services.serve(handle);
+        if self.service_ready || self.last_serve.elapsed() >= SERVE_EVERY {
+            self.services.serve(handle);
+            (self.service_ready, self.last_serve) = (self.poll.is_none(), std::time::Instant::now());
+        }
     }
     fn publish_parameter_event(&mut self, changed: &[(String, crate::step::Value)], stamp: crate::msgs::Time) -> Result<(), String> {
         self.services.publish_event(changed, stamp)

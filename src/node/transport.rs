@@ -32,6 +32,11 @@ pub trait Transport {
     fn wakes_on_input(&self) -> bool {
         false
     }
+    /// Input samples received but dropped before the I/O thread could take
+    /// them (a transport's own buffer full), since the start.
+    fn input_drops(&self) -> u64 {
+        0
+    }
     /// Answers the service requests that have arrived (parameters, resets)
     /// with `handle`. Transports without services have none.
     fn serve(&mut self, _handle: &mut dyn FnMut(Request) -> Reply) {}
@@ -63,6 +68,9 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     }
     fn wakes_on_input(&self) -> bool {
         (**self).wakes_on_input()
+    }
+    fn input_drops(&self) -> u64 {
+        (**self).input_drops()
     }
     fn serve(&mut self, handle: &mut dyn FnMut(Request) -> Reply) {
         (**self).serve(handle)

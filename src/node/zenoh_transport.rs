@@ -126,6 +126,9 @@ impl Transport for ZenohTransport {
     fn wakes_on_input(&self) -> bool {
         true
     }
+    fn input_drops(&self) -> u64 {
+        self.inbox_drops.load(std::sync::atomic::Ordering::Relaxed)
+    }
     fn serve(&mut self, handle: &mut dyn FnMut(crate::node::control::Request) -> crate::node::control::Reply) {
         self.services.serve(handle);
     }
