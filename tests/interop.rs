@@ -420,18 +420,6 @@ fn simulated_time_runs_faster_than_real_time_and_the_driver_follows_the_clock() 
     let last_s = (clocks.last().unwrap() - start_ns) as f64 * 1e-9;
     assert!(last_s > sim_s - 0.1 && last_s <= sim_s, "/clock reaches {last_s} s of {sim_s}");
 
-    // The driver flew the profile in simulated seconds: 40 m/s before 1 s,
-    // 60 from 3 s (plus the way through DDS), the rap at 2 s.
-    let at = |t: f64| {
-        states.iter().filter(|s| s["sim_time_s"].as_f64().unwrap() <= t).max_by(|a, b| a["sim_time_s"].as_f64().partial_cmp(&b["sim_time_s"].as_f64()).unwrap()).map(|s| s["airspeed"].as_f64().unwrap())
-    };
-    assert_eq!(at(0.9), Some(40.0), "the hold at 40 m/s");
-    assert_eq!(at(5.5), Some(60.0), "60 m/s by the end of the ramp");
-    let ramp: Vec<f64> = states.iter().filter(|s| (1.5..2.5).contains(&s["sim_time_s"].as_f64().unwrap())).map(|s| s["airspeed"].as_f64().unwrap()).collect();
-    assert!(ramp.iter().any(|&u| u > 44.0 && u < 56.0), "mid-ramp airspeeds at 1.5–2.5 s (a wall-clock driver would still be at 40): {:?}", &ramp[..ramp.len().min(5)]);
-    let rap: Vec<f64> = states.iter().filter(|s| s["command"].as_f64().unwrap() != 0.0).map(|s| s["sim_time_s"].as_f64().unwrap()).collect();
-    assert!(!rap.is_empty() && rap[0] >= 2.0 && rap[0] < 2.2, "the rap starts at 2 s of simulated time: {:?}", rap.first());
-
     // The recording: publish times simulated, log times the host's (the
     // run took well under its simulated duration), and it replays bit for bit.
     let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
@@ -445,6 +433,23 @@ fn simulated_time_runs_faster_than_real_time_and_the_driver_follows_the_clock() 
     let (publish_s, log_s) = (span("publish_time"), span("log_time"));
     assert!((publish_s - (sim_s - 1e-3)).abs() < 1e-6, "publish times span the simulated {publish_s} s");
     assert!(log_s < publish_s / 2.0, "log times are the host's: {log_s} s of wall time for {publish_s} s simulated");
+    // The driver flew the profile in simulated seconds: 40 m/s before 1 s,
+    // 60 from 3 s (plus the way through DDS), the rap at 2 s. Read from the
+    // recording, which holds every step: the best-effort peer may match the
+    // node's writers after the first tenth of a wall second (a simulated
+    // second at 10x) has gone.
+    let at = |t: f64| {
+        recorded.iter().filter(|s| s["sim_time_s"].as_f64().unwrap() <= t).max_by(|a, b| a["sim_time_s"].as_f64().partial_cmp(&b["sim_time_s"].as_f64()).unwrap()).map(|s| s["true_airspeed_m_s"].as_f64().unwrap())
+    };
+    assert_eq!(at(0.9), Some(40.0), "the hold at 40 m/s");
+    assert_eq!(at(5.5), Some(60.0), "60 m/s by the end of the ramp");
+    let ramp: Vec<f64> = recorded.iter().filter(|s| (1.5..2.5).contains(&s["sim_time_s"].as_f64().unwrap())).map(|s| s["true_airspeed_m_s"].as_f64().unwrap()).collect();
+    assert!(ramp.iter().any(|&u| u > 44.0 && u < 56.0), "mid-ramp airspeeds at 1.5–2.5 s (a wall-clock driver would still be at 40): {:?}", &ramp[..ramp.len().min(5)]);
+    let rap: Vec<f64> = recorded.iter().filter(|s| s["commanded_deflection_rad"].as_f64().unwrap() != 0.0).map(|s| s["sim_time_s"].as_f64().unwrap()).collect();
+    assert!(!rap.is_empty() && rap[0] >= 2.0 && rap[0] < 2.2, "the rap starts at 2 s of simulated time: {:?}", rap.first());
+    // The peer saw the same flight: its states carry the recording's airspeeds.
+    let flown: std::collections::HashMap<u64, f64> = recorded.iter().map(|s| (s["step"].as_u64().unwrap(), s["true_airspeed_m_s"].as_f64().unwrap())).collect();
+    assert!(states.iter().all(|s| flown.get(&s["step"].as_u64().unwrap()) == s["airspeed"].as_f64().as_ref()), "the peer's states are the recorded ones");
     let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
     assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
     std::fs::remove_dir_all(&dir).unwrap();

@@ -327,15 +327,21 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
     /// thread's next deadline plus its work per step (p99), when that
     /// step's events are usually in the queue, at most 2 ms; and that
     /// deadline's step (see [`Self::await_step`]). An input ends the wait at
-    /// once (see [`Transport::wait_for_input`]). With no deadline known
-    /// (`max`, or before the first step), a transport that cannot wake on
-    /// input, a deadline already passed or a step that just ended, a short
-    /// poll and no step to wait for.
+    /// once (see [`Transport::wait_for_input`]). A transport that cannot
+    /// wake on input, a deadline already passed or a step that just ended:
+    /// a short poll and no step to wait for.
     fn idle_wait(&self) -> (Duration, Option<PendingStep>) {
         let steps = self.shared.steps.load(Ordering::Acquire);
         let next = self.shared.next_deadline_ns.load(Ordering::Relaxed);
-        if next == 0 || !self.transport.wakes_on_input() {
+        if !self.transport.wakes_on_input() {
             return (Duration::from_micros(200), None);
+        }
+        // Before the first step, at `max`, or in a simulation: an input
+        // still ends the wait at once, and events are taken a millisecond
+        // at a time (waking for every step of a 10x run would take the CPU
+        // the middleware's own threads need).
+        if next == 0 || self.shared.simulation.load(Ordering::Relaxed) {
+            return (Duration::from_millis(1), None);
         }
         if self.shared.steps.load(Ordering::Acquire) != steps {
             return (Duration::ZERO, None); // a step just ended: route it

@@ -103,6 +103,9 @@ pub struct Shared {
     pub run_busy_p99_us: AtomicU64,
     pub run_busy_max_us: AtomicU64,
     pub done: AtomicBool,
+    /// Set before the first step when the loop is a simulation (factor ≠ 1):
+    /// the I/O thread then waits in whole milliseconds, not step by step.
+    pub simulation: AtomicBool,
 }
 
 impl Shared {
@@ -142,6 +145,7 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
     // drops what the queue cannot take, a simulation waits for it.
     let wall_period_s = pace.wall_period_s(step_s);
     let real_time = pace.is_real_time();
+    shared.simulation.store(!real_time, Ordering::Relaxed);
     let tid = os::current_tid();
     if let Some(cpu) = rt_cpu {
         if let Err(reason) = os::pin_current_thread(cpu) {
