@@ -74,7 +74,9 @@ if [ "$status" -ne 0 ]; then
 fi
 
 log "benchmark smoke: every benchmark, quick (figures not meaningful)"
-timeout 600 bash launch-scripts/bench-all.sh --quick
+# A hang catcher: at 462b98d the quick run outgrew 600 s in CI (killed while
+# progressing, in the node section's recorder step), not a timing gate.
+timeout 900 bash launch-scripts/bench-all.sh --quick
 
 log "recording generator smoke (one recording, to a temporary directory)"
 rec_tmp=$(mktemp -d)
