@@ -32,8 +32,6 @@ const QUERIES: usize = 64;
 pub struct ZenohServices {
     _queryables: Vec<zenoh::query::Queryable<()>>,
     queries: Receiver<(usize, zenoh::query::Query)>,
-    /// Answered requests whose reply could not be sent, or that did not decode.
-    pub failed: u64,
 }
 
 /// rmw_zenoh's DDS-style name of a service type: `pkg::srv::dds_::Name_`.
@@ -70,7 +68,7 @@ impl ZenohServices {
             node.token("SS", Some(&format!("{}/{dds_type}/TypeHashNotSupported/{}", mangle(&service), qos_key(Qos::Reliable))), &service)?;
             queryables.push(queryable);
         }
-        Ok(Self { _queryables: queryables, queries, failed: 0 })
+        Ok(Self { _queryables: queryables, queries })
     }
 
     /// Answers every request waiting (at most [`QUERIES`] a pass).
@@ -83,7 +81,6 @@ impl ZenohServices {
             let (sequence, gid) = match query.attachment().map(|a| a.to_bytes().into_owned()) {
                 Some(a) if a.len() == 32 => (i64::from_le_bytes(a[..8].try_into().expect("8 bytes")), <[u8; 16]>::try_from(&a[16..]).expect("16 bytes")),
                 _ => {
-                    self.failed += 1;
                     eprintln!("freeplay: warning: a Zenoh service request without rmw_zenoh's attachment (refused)");
                     let _ = query.reply_err("freeplay: a request needs rmw_zenoh's attachment (sequence number, timestamp, gid)").wait();
                     continue;
@@ -92,13 +89,11 @@ impl ZenohServices {
             let sent = match answer_cdr(index, &request, handle) {
                 Ok(response) => query.reply(query.key_expr().clone(), response).attachment(attachment(sequence, crate::node::clock::unix_now_ns(), &gid).as_slice()).wait(),
                 Err(reason) => {
-                    self.failed += 1;
                     eprintln!("freeplay: warning: a Zenoh service request refused: {reason}");
                     query.reply_err(format!("freeplay: {reason}")).wait()
                 }
             };
             if let Err(e) = sent {
-                self.failed += 1;
                 eprintln!("freeplay: warning: answering a Zenoh service request: {e}");
             }
         }
