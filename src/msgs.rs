@@ -204,6 +204,41 @@ pub const DEFINITIONS: &[(&str, &str)] = &[
         "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values\n",
     ),
     ("diagnostic_msgs/msg/DiagnosticArray", "std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status\n"),
+    // rcl_interfaces (Jazzy): the parameter services and /parameter_events.
+    (
+        "rcl_interfaces/msg/ParameterValue",
+        "uint8 type\nbool bool_value\nint64 integer_value\nfloat64 double_value\nstring string_value\nbyte[] byte_array_value\nbool[] bool_array_value\nint64[] integer_array_value\nfloat64[] double_array_value\nstring[] string_array_value\n",
+    ),
+    ("rcl_interfaces/msg/Parameter", "string name\nParameterValue value\n"),
+    (
+        "rcl_interfaces/msg/ParameterEvent",
+        "builtin_interfaces/Time stamp\nstring node\nParameter[] new_parameters\nParameter[] changed_parameters\nParameter[] deleted_parameters\n",
+    ),
+    ("rcl_interfaces/msg/FloatingPointRange", "float64 from_value\nfloat64 to_value\nfloat64 step\n"),
+    ("rcl_interfaces/msg/IntegerRange", "int64 from_value\nint64 to_value\nuint64 step\n"),
+    (
+        "rcl_interfaces/msg/ParameterDescriptor",
+        "string name\nuint8 type\nstring description\nstring additional_constraints\nbool read_only false\nbool dynamic_typing false\nFloatingPointRange[<=1] floating_point_range\nIntegerRange[<=1] integer_range\n",
+    ),
+    ("rcl_interfaces/msg/SetParametersResult", "bool successful\nstring reason\n"),
+    ("rcl_interfaces/msg/ListParametersResult", "string[] names\nstring[] prefixes\n"),
+    // The introspection event every service type carries (Iron and later).
+    (
+        "service_msgs/msg/ServiceEventInfo",
+        "uint8 REQUEST_SENT = 0\nuint8 REQUEST_RECEIVED = 1\nuint8 RESPONSE_SENT = 2\nuint8 RESPONSE_RECEIVED = 3\nuint8 event_type\nbuiltin_interfaces/Time stamp\nchar[16] client_gid\nint64 sequence_number\n",
+    ),
+];
+
+/// The `.srv` text of every service type the node serves, by full name
+/// (`pkg/srv/Type`): the request's fields, `---`, the response's.
+pub const SERVICE_DEFINITIONS: &[(&str, &str)] = &[
+    ("rcl_interfaces/srv/ListParameters", "uint64 DEPTH_RECURSIVE=0\nstring[] prefixes\nuint64 depth\n---\nListParametersResult result\n"),
+    ("rcl_interfaces/srv/GetParameters", "string[] names\n---\nParameterValue[] values\n"),
+    ("rcl_interfaces/srv/GetParameterTypes", "string[] names\n---\nuint8[] types\n"),
+    ("rcl_interfaces/srv/SetParameters", "Parameter[] parameters\n---\nSetParametersResult[] results\n"),
+    ("rcl_interfaces/srv/SetParametersAtomically", "Parameter[] parameters\n---\nSetParametersResult result\n"),
+    ("rcl_interfaces/srv/DescribeParameters", "string[] names\n---\nParameterDescriptor[] descriptors\n"),
+    ("std_srvs/srv/Trigger", "---\nbool success\nstring message\n"),
 ];
 
 /// The `.msg` text of `full_name` (`pkg/msg/Type`).
@@ -215,10 +250,12 @@ pub fn definition(full_name: &str) -> Option<&'static str> {
 pub fn fields(text: &str) -> Vec<(String, String)> {
     text.lines()
         .map(|line| line.split('#').next().unwrap_or("").trim())
-        .filter(|line| !line.is_empty() && !line.contains('='))
         .filter_map(|line| {
-            let mut parts = line.split_whitespace();
-            Some((parts.next()?.to_string(), parts.next()?.to_string()))
+            // A constant has `=` after its type (`uint8 OK=0`); a bounded
+            // type has one in it (`string<=8`, `Range[<=1]`).
+            let (ty, rest) = line.split_once(char::is_whitespace)?;
+            let name = rest.split_whitespace().next()?;
+            (!rest.contains('=')).then(|| (ty.to_string(), name.to_string()))
         })
         .collect()
 }
@@ -231,6 +268,8 @@ pub fn resolve(package: &str, field_type: &str) -> Option<String> {
         return None;
     }
     Some(match base.split_once('/') {
+        // Already full (`pkg/srv/Type_Request`, in a service's own parts).
+        Some((_, rest)) if rest.contains('/') => base.to_string(),
         Some((pkg, ty)) => format!("{pkg}/msg/{ty}"),
         None if base == "Header" => "std_msgs/msg/Header".to_string(),
         None => format!("{package}/msg/{base}"),

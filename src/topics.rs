@@ -29,16 +29,25 @@ pub enum Qos {
 }
 
 impl Qos {
+    /// The history depth (keep last N).
+    pub fn depth(self) -> usize {
+        match self {
+            Qos::BestEffort | Qos::Reliable => 10,
+            Qos::Latched | Qos::Clock => 1,
+        }
+    }
+
     /// rosbag2's `offered_qos_profiles` YAML (Jazzy layout; enums as numbers:
     /// history 1 = keep last, reliability 1 = reliable / 2 = best effort,
     /// durability 1 = transient local / 2 = volatile).
     pub fn yaml(self) -> String {
-        let (reliability, durability, depth) = match self {
-            Qos::BestEffort => (2, 2, 10),
-            Qos::Latched => (1, 1, 1),
-            Qos::Reliable => (1, 2, 10),
-            Qos::Clock => (2, 2, 1),
+        let (reliability, durability) = match self {
+            Qos::BestEffort => (2, 2),
+            Qos::Latched => (1, 1),
+            Qos::Reliable => (1, 2),
+            Qos::Clock => (2, 2),
         };
+        let depth = self.depth();
         let infinite = "\n    sec: 2147483647\n    nsec: 4294967295";
         format!(
             "- history: 1\n  depth: {depth}\n  reliability: {reliability}\n  durability: {durability}\n  deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: 1\n  liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false\n"

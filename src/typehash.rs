@@ -12,10 +12,18 @@
 //! crate-private. It is checked against the published hashes of
 //! `std_msgs/msg/String`, `builtin_interfaces/msg/Time`,
 //! `std_msgs/msg/Header` and `geometry_msgs/msg/Vector3`.
+//!
+//! A service type (`pkg/srv/Name`, [`crate::msgs::SERVICE_DEFINITIONS`])
+//! is hashed as rosidl describes it: a type with the fields
+//! `request_message`, `response_message` and `event_message`, whose
+//! implicit types are `Name_Request` and `Name_Response` (the two halves of
+//! the `.srv`; an empty half gets rosidl's one `uint8` placeholder) and
+//! `Name_Event` (`service_msgs/ServiceEventInfo info`, then at most one
+//! request and one response). rmw_zenoh keys services by that hash.
 
 use sha2::{Digest, Sha256};
 
-use crate::msgs::{definition, fields, resolve};
+use crate::msgs::{definition, fields, resolve, SERVICE_DEFINITIONS};
 
 /// `type_description_interfaces/msg/FieldType` ids of the base types.
 fn primitive_id(t: &str) -> Option<u8> {
@@ -79,8 +87,36 @@ fn json_string(s: &str, out: &mut String) {
     out.push('"');
 }
 
-/// Where the `.msg` texts come from (the table; tests add their own).
-type Lookup<'a> = &'a dyn Fn(&str) -> Option<&'static str>;
+/// Where the `.msg` texts come from (the tables; tests add their own).
+type Lookup<'a> = &'a dyn Fn(&str) -> Option<String>;
+
+/// The `.msg`-style text of a message, or of a service type or one of its
+/// implicit parts, from the `.srv` texts `services` holds.
+fn with_services(full_name: &str, services: &dyn Fn(&str) -> Option<&'static str>) -> Option<String> {
+    if let Some(text) = definition(full_name) {
+        return Some(text.to_string());
+    }
+    let (package, rest) = full_name.split_once("/srv/")?;
+    for (suffix, part) in [("_Request", 0), ("_Response", 1)] {
+        if let Some(service) = rest.strip_suffix(suffix) {
+            let srv = services(&format!("{package}/srv/{service}"))?;
+            let (request, response) = srv.split_once("\n---").map(|(q, r)| (q, r.trim_start_matches('-'))).or_else(|| srv.strip_prefix("---").map(|r| ("", r)))?;
+            let half = if part == 0 { request } else { response };
+            return Some(if fields(half).is_empty() { "uint8 structure_needs_at_least_one_member\n".to_string() } else { half.to_string() });
+        }
+    }
+    if let Some(service) = rest.strip_suffix("_Event") {
+        services(&format!("{package}/srv/{service}"))?;
+        let name = format!("{package}/srv/{service}");
+        return Some(format!("service_msgs/ServiceEventInfo info\n{name}_Request[<=1] request\n{name}_Response[<=1] response\n"));
+    }
+    services(full_name)?;
+    Some(format!("{full_name}_Request request_message\n{full_name}_Response response_message\n{full_name}_Event event_message\n"))
+}
+
+fn table(full_name: &str) -> Option<String> {
+    with_services(full_name, &|name| SERVICE_DEFINITIONS.iter().find(|(n, _)| *n == name).map(|(_, text)| *text))
+}
 
 /// The individual description of `full_name` as JSON, and its nested types.
 fn individual(full_name: &str, lookup: Lookup) -> Option<(String, Vec<String>)> {
@@ -89,7 +125,7 @@ fn individual(full_name: &str, lookup: Lookup) -> Option<(String, Vec<String>)> 
     json_string(full_name, &mut out);
     out.push_str(", \"fields\": [");
     let mut nested = Vec::new();
-    for (i, (ty, name)) in fields(lookup(full_name)?).into_iter().enumerate() {
+    for (i, (ty, name)) in fields(&lookup(full_name)?).into_iter().enumerate() {
         let (id, capacity, string_capacity, nested_name) = field_type(package, &ty)?;
         if i > 0 {
             out.push_str(", ");
@@ -108,9 +144,10 @@ fn individual(full_name: &str, lookup: Lookup) -> Option<(String, Vec<String>)> 
 }
 
 /// The canonical JSON that is hashed (None: a type, or a type it uses,
-/// that freeplay has no definition of).
+/// that freeplay has no definition of). `full_name` is a message
+/// (`pkg/msg/Type`) or a service (`pkg/srv/Type`).
 pub fn hashable_json(full_name: &str) -> Option<String> {
-    hashable_json_from(full_name, &definition)
+    hashable_json_from(full_name, &table)
 }
 
 fn hashable_json_from(full_name: &str, lookup: Lookup) -> Option<String> {
@@ -156,7 +193,7 @@ mod tests {
 
     #[test]
     fn std_msgs_string_is_reproduced_from_its_definition() {
-        let lookup = |n: &str| if n == "std_msgs/msg/String" { Some("string data\n") } else { definition(n) };
+        let lookup = |n: &str| if n == "std_msgs/msg/String" { Some("string data\n".to_string()) } else { table(n) };
         let json = hashable_json_from("std_msgs/msg/String", &lookup).unwrap();
         assert_eq!(rihs01_of(&json).unwrap(), "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18", "{json}");
     }
@@ -168,6 +205,64 @@ mod tests {
         assert_eq!(field_type("p", "string<=8[<=3]"), Some((BOUNDED_STRING + BOUNDED_SEQUENCE, 3, 8, String::new())));
         assert_eq!(field_type("diagnostic_msgs", "diagnostic_msgs/KeyValue[]"), Some((NESTED + UNBOUNDED_SEQUENCE, 0, 0, "diagnostic_msgs/msg/KeyValue".into())));
         assert_eq!(field_type("p", "byte"), Some((16, 0, 0, String::new())));
+    }
+
+    /// Published hashes (the generated `*__description.c` of Jazzy builds)
+    /// of the parameter types, the service event info, and two services
+    /// with every part: `describe_parameters`', and
+    /// `example_interfaces/srv/Trigger`, which is `std_srvs/srv/Trigger`
+    /// under another package's name (the `.srv` text with its comments).
+    #[test]
+    fn the_published_parameter_and_service_hashes_are_reproduced() {
+        let example = |n: &str| {
+            with_services(n, &|name| match name {
+                "example_interfaces/srv/Trigger" => Some("# An example of a trigger service.\n\n---\nbool success   # indicate successful run\nstring message # informational\n"),
+                _ => SERVICE_DEFINITIONS.iter().find(|(m, _)| *m == name).map(|(_, t)| *t),
+            })
+        };
+        let of = |name: &str| rihs01_of(&hashable_json_from(name, &example).unwrap_or_else(|| panic!("{name}")));
+        for (name, hash) in [
+            ("rcl_interfaces/msg/ParameterEvent", "043e627780fcad87a22d225bc2a037361dba713fca6a6b9f4b869a5aa0393204"),
+            ("rcl_interfaces/msg/ParameterDescriptor", "52175dbfda6c51153101d33d2a9da05743f66f02d5ab2ca9ec4709b46b73d704"),
+            ("rcl_interfaces/msg/FloatingPointRange", "e6af23a23c177fee5f3075c8b1e435162a9b63c863d78c06017460b49684262d"),
+            ("rcl_interfaces/msg/IntegerRange", "f7b7fdc0f65f07702e099218e13288c3963bcb9345bde78b560e6cd19800fc5a"),
+            ("service_msgs/msg/ServiceEventInfo", "41bcbbe07a75c9b52bc96bfd5c24d7f0fc0a08c0cb7921b3373c5732345a6f45"),
+            ("example_interfaces/srv/Trigger", "cfeeee47f8105dd7685e4c92d46d4074669cb1c477402be1dea37486542a69e0"),
+            ("example_interfaces/srv/Trigger_Request", "2521571bb7fb4de94da045720b069b2859084c689ee27382f48414ebf4dd3a8d"),
+            ("example_interfaces/srv/Trigger_Response", "3faa1e36b834f5705a7e9aa990c4720c082f0630bf28abedf315cc69f01dc8fc"),
+            ("example_interfaces/srv/Trigger_Event", "37216e82646e85e9dacb76811000fc4c5e303dd4ef29b4151c189a3fa734296f"),
+            ("rcl_interfaces/srv/DescribeParameters", "845b484d71eb0673dae682f2e3ba3c4851a65a3dcfb97bddd82c5b57e91e4cff"),
+            ("rcl_interfaces/srv/DescribeParameters_Request", "05dd1c2bc87dec2627105c8070d6f9725c781a4f2ab852975bf105462b82b644"),
+            ("rcl_interfaces/srv/DescribeParameters_Response", "ad6747319613c6131589e062e095b469a46cc764f7d0f12a001a49e6cd893995"),
+            ("rcl_interfaces/srv/DescribeParameters_Event", "3deba64c035093033c690184834441551a53128ea2539f71f2596fbc4ed9de43"),
+        ] {
+            assert_eq!(of(name), Some(format!("RIHS01_{hash}")), "{name}");
+        }
+    }
+
+    /// From a Jazzy build's generated `trigger__struct.h`. (Another
+    /// generator's headers found beside them carry different values for
+    /// every type, `builtin_interfaces/msg/Time` included, so they are not
+    /// REP-2016's.)
+    #[test]
+    fn std_srvs_trigger_from_the_table_matches_jazzy() {
+        for (name, hash) in [
+            ("std_srvs/srv/Trigger", "eeff2cd6fa5ad9d27cdf4dec64818317839b62f212a91e6b5304b634b2062c5f"),
+            ("std_srvs/srv/Trigger_Request", "d010825374ce8918e72bfd826c82603e60f45419e932ea976f807b74a863a199"),
+            ("std_srvs/srv/Trigger_Response", "2d946c21e2fc3f1e9ca6986a8191d85fcc70097a8bb7771a053564bc47009cdf"),
+            ("std_srvs/srv/Trigger_Event", "ec4a1d26b0575e61906890342aba9523a2360e9845857c5590fa6e23bc39e1c2"),
+        ] {
+            assert_eq!(rihs01(name), Some(format!("RIHS01_{hash}")), "{name}: {:?}", hashable_json(name));
+        }
+    }
+
+    #[test]
+    fn every_service_the_node_serves_has_a_hash() {
+        for (name, _) in SERVICE_DEFINITIONS {
+            let h = rihs01(name).unwrap_or_else(|| panic!("{name}"));
+            assert!(h.len() == 71 && h.starts_with("RIHS01_"), "{name}: {h}");
+        }
+        assert_eq!(rihs01("std_srvs/srv/NoSuch"), None);
     }
 
     #[test]

@@ -95,7 +95,7 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
     let config = dir.join("zenoh.toml");
     std::fs::write(
         &config,
-        format!("[node]\nname = \"zenoh_wing\"\nlocal_samples = false\nzenoh_connect = [\"{endpoint}\"]\n[fleet]\ninitial_airspeed_m_s = 20.0\n[[fleet.surfaces]]\nname = \"wing\"\nstiffness = \"linear\"\n"),
+        format!("[node]\nname = \"zenoh_wing\"\nlocal_samples = false\nstatus_rate_hz = 0.05\nzenoh_connect = [\"{endpoint}\"]\n[fleet]\ninitial_airspeed_m_s = 20.0\n[[fleet.surfaces]]\nname = \"wing\"\nstiffness = \"linear\"\n"),
     )
     .unwrap();
     let node_err = fly_until_peer_exits(&dir, &config, &domain, Selected::ByEnvironment, &mut peer, "peer", 60);
@@ -143,6 +143,19 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
     assert!(count("inputs_malformed") >= 2, "{d}");
     assert!(count("rejected_airspeed_not_finite") >= 1, "the NaN refused: {d}");
     assert!(states.iter().all(|s| s["true_airspeed_m_s"].as_f64().is_some_and(f64::is_finite)), "no NaN airspeed flown");
+
+    // Transient local: the late AdvancedSubscriber got the flag at once,
+    // from the publisher's cache (published before it existed: the flag
+    // goes out every 20 s here, and the run is shorter).
+    let late = &r["late_flag"];
+    assert!(late.is_object(), "a late subscriber with history got no flag: {node_err}");
+    assert_eq!(late["key"], format!("{domain}/wing/lco_flag/std_msgs::msg::dds_::Bool_/{}", freeplay::typehash::rihs01("std_msgs/msg/Bool").unwrap()));
+    assert_eq!(late["data"], "00", "the stable wing's flag is down");
+    let bytes: Vec<u8> = late["attachment"].as_array().expect("an rmw_zenoh attachment").iter().map(|b| b.as_u64().unwrap() as u8).collect();
+    let (_, published_ns) = freeplay::node::rmw_zenoh::read_attachment(&bytes).unwrap();
+    let declared_ns = r["late_declared_ns"].as_i64().unwrap();
+    assert!(published_ns < declared_ns - 1_000_000_000, "published {} ms before the late subscriber: from the cache", (declared_ns - published_ns) / 1_000_000);
+    assert!(tokens.iter().any(|t| t.starts_with(&format!("@ros2_lv/{domain}/")) && t.split('/').nth(5) == Some("MP") && t.contains("%wing%lco_flag/std_msgs::msg::dds_::Bool_/")), "the flag's token: {tokens:#?}");
 
     // Recorded, and the recording replays bit for bit.
     let recording = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|x| x == "mcap")).expect("a recording");
@@ -322,13 +335,25 @@ fn an_rmw_zenoh_client_reads_sets_and_resets_the_node() {
 
     // The services' tokens, in rmw_zenoh's layout (entity kind SS).
     let tokens: Vec<&str> = r["tokens"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
-    for (service, srv) in [("%freeplay%set_parameters", "rcl_interfaces::srv::dds_::SetParameters_"), ("%stabilator%reset", "std_srvs::srv::dds_::Trigger_")] {
+    // Each with its type's hash: where a Jazzy build publishes the hash
+    // (generated describe_parameters__description.c, trigger__struct.h),
+    // that value, which a client's own type support computes; the others
+    // as freeplay computes them.
+    for (service, srv, hash) in [
+        ("%freeplay%describe_parameters", "rcl_interfaces::srv::dds_::DescribeParameters_", "RIHS01_845b484d71eb0673dae682f2e3ba3c4851a65a3dcfb97bddd82c5b57e91e4cff".to_string()),
+        ("%stabilator%reset", "std_srvs::srv::dds_::Trigger_", "RIHS01_eeff2cd6fa5ad9d27cdf4dec64818317839b62f212a91e6b5304b634b2062c5f".to_string()),
+        ("%freeplay%set_parameters", "rcl_interfaces::srv::dds_::SetParameters_", freeplay::typehash::rihs01("rcl_interfaces/srv/SetParameters").unwrap()),
+    ] {
         assert!(
-            tokens.iter().any(|t| t.starts_with(&format!("@ros2_lv/{domain}/")) && t.split('/').nth(5) == Some("SS") && t.contains(&format!("/%/%/freeplay/{service}/{srv}/"))),
+            tokens.iter().any(|t| t.starts_with(&format!("@ros2_lv/{domain}/")) && t.split('/').nth(5) == Some("SS") && t.contains(&format!("/%/%/freeplay/{service}/{srv}/{hash}/"))),
             "{service}'s token: {tokens:#?}"
         );
     }
     common::check_parameter_session(&r);
+    // /parameter_events over Zenoh, keyed by the hash a Jazzy build
+    // publishes for rcl_interfaces/msg/ParameterEvent (its generated
+    // parameter_event__description.c), which a Jazzy subscription asks for.
+    assert_eq!(r["event_keys"], serde_json::json!([format!("{domain}/parameter_events/rcl_interfaces::msg::dds_::ParameterEvent_/RIHS01_043e627780fcad87a22d225bc2a037361dba713fca6a6b9f4b869a5aa0393204")]));
     // The bad requests: each refused with the reason; the node answered on.
     assert!(r["malformed_error"].as_str().unwrap_or_default().contains("does not decode"), "{}", r["malformed_error"]);
     assert!(r["unattached_error"].as_str().unwrap_or_default().contains("attachment"), "{}", r["unattached_error"]);

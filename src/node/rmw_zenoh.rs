@@ -27,12 +27,20 @@
 //!   loopback only; `ZENOH_CONFIG_OVERRIDE` (`key=value;…`, JSON5 values)
 //!   on top, as rmw_zenoh reads it.
 //!
+//! - **Transient local** (status, flag): as rmw_zenoh does it since it left
+//!   zenoh-ext's deprecated PublicationCache, the publisher is an
+//!   `AdvancedPublisher` with a cache of the QoS depth and publisher
+//!   detection, so a late `AdvancedSubscriber` with history (a late
+//!   rmw_zenoh subscription) gets the last sample at once. The cache is
+//!   ordered by the samples' timestamps, so the session has timestamping on,
+//!   as rmw_zenoh's default configuration does.
+//!
 //! Used by the node (`zenoh_transport`; services in `zenoh_services`),
-//! `drive`, `watch`, `replay --publish`. Not here: rmw_zenoh's history cache
-//! for transient-local publishers (a late subscriber gets the next status).
+//! `drive`, `watch`, `replay --publish`.
 
 use serde::Serialize;
 use zenoh::Wait;
+use zenoh_ext::AdvancedPublisherBuilderExt;
 
 use crate::config::NodeSettings;
 use crate::topics::Qos;
@@ -56,7 +64,7 @@ pub fn session_config(settings: &NodeSettings) -> Result<zenoh::Config, ZenohErr
     let bad = |e: &dyn std::fmt::Display| ZenohError::Config(e.to_string());
     let mut config = zenoh::Config::default();
     let endpoints = serde_json::to_string(&settings.zenoh_connect).map_err(|e| bad(&e))?;
-    for (key, value) in [("mode", "\"peer\"".to_string()), ("connect/endpoints", endpoints), ("listen/endpoints", "[\"tcp/localhost:0\"]".into()), ("scouting/multicast/enabled", "false".into())] {
+    for (key, value) in [("mode", "\"peer\"".to_string()), ("connect/endpoints", endpoints), ("listen/endpoints", "[\"tcp/localhost:0\"]".into()), ("scouting/multicast/enabled", "false".into()), ("timestamping/enabled", "true".into())] {
         config.insert_json5(key, &value).map_err(|e| bad(&format!("{key} = {value}: {e}")))?;
     }
     if let Ok(overrides) = std::env::var("ZENOH_CONFIG_OVERRIDE") {
@@ -181,7 +189,13 @@ impl ZenohNode {
     pub fn publisher(&mut self, topic: &str, type_name: &str, qos: Qos) -> Result<ZenohPublisher, ZenohError> {
         let k = keyed(self.domain, topic, type_name, qos)?;
         let congestion = if matches!(qos, Qos::BestEffort | Qos::Clock) { zenoh::qos::CongestionControl::Drop } else { zenoh::qos::CongestionControl::Block };
-        let publisher = self.session.declare_publisher(k.data_key).congestion_control(congestion).express(true).wait().map_err(|e| declare_err(topic, &e))?;
+        let builder = self.session.declare_publisher(k.data_key).congestion_control(congestion).express(true);
+        let publisher = match qos {
+            Qos::Latched => builder.cache(zenoh_ext::CacheConfig::default().max_samples(qos.depth())).publisher_detection(),
+            _ => builder.advanced(),
+        }
+        .wait()
+        .map_err(|e| declare_err(topic, &e))?;
         let key = self.token("MP", Some(&k.token_tail), topic)?;
         // rmw_zenoh's gid is a hash of the entity's liveliness key.
         let digest = <sha2::Sha256 as sha2::Digest>::digest(key.as_bytes());
@@ -204,7 +218,7 @@ impl ZenohNode {
 
 /// A publisher with rmw_zenoh's attachment state.
 pub struct ZenohPublisher {
-    publisher: zenoh::pubsub::Publisher<'static>,
+    publisher: zenoh_ext::AdvancedPublisher<'static>,
     gid: [u8; 16],
     sequence: i64,
     buffer: Vec<u8>,

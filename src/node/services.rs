@@ -338,13 +338,19 @@ impl Services {
     /// Publishes the accepted changes (all as `changed_parameters`: every
     /// parameter is declared at start).
     pub fn publish_event(&self, changed: &[(String, Value)], stamp: Time) -> Result<(), String> {
-        let event = raw::ParameterEvent {
-            stamp: ros2_client::builtin_interfaces::Time::new(stamp.sec, stamp.nanosec),
-            node: self.node_name.clone(),
-            new_parameters: vec![],
-            changed_parameters: changed.iter().map(|(n, v)| raw::Parameter { name: n.clone(), value: value_out(Some(*v)) }).collect(),
-            deleted_parameters: vec![],
-        };
-        self.events.publish(event).map_err(|e| e.to_string())
+        self.events.publish(parameter_event(&self.node_name, changed, stamp)).map_err(|e| e.to_string())
+    }
+}
+
+/// The `/parameter_events` message announcing `changed` for node
+/// `node_name` (fully qualified, `/freeplay`): all as `changed_parameters`,
+/// since every parameter is declared at start. DDS and Zenoh send the same.
+pub fn parameter_event(node_name: &str, changed: &[(String, Value)], stamp: Time) -> raw::ParameterEvent {
+    raw::ParameterEvent {
+        stamp: ros2_client::builtin_interfaces::Time::new(stamp.sec, stamp.nanosec),
+        node: node_name.to_string(),
+        new_parameters: vec![],
+        changed_parameters: changed.iter().map(|(n, v)| raw::Parameter { name: n.clone(), value: value_out(Some(*v)) }).collect(),
+        deleted_parameters: vec![],
     }
 }

@@ -9,11 +9,8 @@
 //! [`crate::node::control`] through [`services::answer_cdr`].
 //!
 //! The queryables take any hash under the type's name, as the
-//! subscriptions do. Their tokens carry rmw_zenoh's placeholder
-//! `TypeHashNotSupported`: a service's RIHS01 hashes its request, response
-//! and event types together, and freeplay computes message hashes only.
-//! `/parameter_events` is not published over Zenoh (its types have no
-//! definition here to hash).
+//! subscriptions do; their tokens carry the service type's own RIHS01
+//! ([`crate::typehash`], checked against Jazzy's published hashes).
 
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 
@@ -45,10 +42,13 @@ impl ZenohServices {
     /// payload), so that the I/O thread's wait for input ends.
     pub fn new(node: &mut ZenohNode, node_name: &str, surfaces: &[String], wake: SyncSender<(usize, Vec<u8>)>) -> Result<Self, ZenohError> {
         let (tx, queries) = sync_channel(QUERIES);
-        let mut services: Vec<(String, String)> = PARAMETER_SERVICES.iter().map(|(name, t)| (format!("/{node_name}/{name}"), dds_service_type("rcl_interfaces", t))).collect();
-        services.extend(surfaces.iter().map(|s| (format!("/{s}/reset"), dds_service_type("std_srvs", "Trigger"))));
+        let mut services: Vec<(String, &str, &str)> = PARAMETER_SERVICES.iter().map(|(name, t)| (format!("/{node_name}/{name}"), "rcl_interfaces", *t)).collect();
+        services.extend(surfaces.iter().map(|s| (format!("/{s}/reset"), "std_srvs", "Trigger")));
         let mut queryables = Vec::new();
-        for (index, (service, dds_type)) in services.into_iter().enumerate() {
+        for (index, (service, package, name)) in services.into_iter().enumerate() {
+            let dds_type = dds_service_type(package, name);
+            let full_name = format!("{package}/srv/{name}");
+            let hash = crate::typehash::rihs01(&full_name).ok_or(ZenohError::UnknownType(full_name))?;
             let key = format!("{}/{}/{dds_type}/*", node.domain, service.trim_matches('/'));
             let (tx, wake) = (tx.clone(), wake.clone());
             let queryable = node
@@ -65,7 +65,7 @@ impl ZenohServices {
                 })
                 .wait()
                 .map_err(|e| declare_err(&service, &e))?;
-            node.token("SS", Some(&format!("{}/{dds_type}/TypeHashNotSupported/{}", mangle(&service), qos_key(Qos::Reliable))), &service)?;
+            node.token("SS", Some(&format!("{}/{dds_type}/{hash}/{}", mangle(&service), qos_key(Qos::Reliable))), &service)?;
             queryables.push(queryable);
         }
         Ok(Self { _queryables: queryables, queries })

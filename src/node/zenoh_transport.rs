@@ -33,6 +33,9 @@ pub struct ZenohTransport {
     diagnostics: ZenohPublisher,
     clock: Option<ZenohPublisher>,
     services: ZenohServices,
+    /// `/parameter_events`, and the node's fully qualified name it names.
+    events: ZenohPublisher,
+    node_name: String,
     /// Samples the inbox had no room for.
     pub inbox_drops: Arc<std::sync::atomic::AtomicU64>,
 }
@@ -65,8 +68,9 @@ impl ZenohTransport {
         let diagnostics = publisher(Role::Diagnostics)?;
         let clock = if sim_time { Some(node.publisher(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", Qos::Clock)?) } else { None };
         let services = ZenohServices::new(&mut node, &settings.name, names, tx)?;
+        let events = node.publisher("/parameter_events", "rcl_interfaces/msg/ParameterEvent", Qos::Reliable)?;
         let pending = vec![VecDeque::new(); inputs.len()];
-        Ok(Self { _node: node, _subscribers: subscribers, inbox, pending, outputs, diagnostics, clock, services, inbox_drops })
+        Ok(Self { _node: node, _subscribers: subscribers, inbox, pending, outputs, diagnostics, clock, services, events, node_name: format!("/{}", settings.name), inbox_drops })
     }
 
     /// Moves what has arrived into `pending` (a service's wake-up, index
@@ -131,5 +135,8 @@ impl Transport for ZenohTransport {
     }
     fn serve(&mut self, handle: &mut dyn FnMut(crate::node::control::Request) -> crate::node::control::Reply) {
         self.services.serve(handle);
+    }
+    fn publish_parameter_event(&mut self, changed: &[(String, crate::step::Value)], stamp: Time) -> Result<(), String> {
+        self.events.publish(&crate::node::services::parameter_event(&self.node_name, changed, stamp))
     }
 }

@@ -59,7 +59,8 @@ pub fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> ExitStatu
 /// list, get, types and describe answer from the run's settings; valid sets
 /// take effect at a step boundary (the decimation shows in the states),
 /// refused ones say why and change nothing, an atomic set with one bad
-/// value changes none; the reset puts the section back at its initial pitch.
+/// value changes none; the reset puts the section back at its initial pitch;
+/// `/parameter_events` announces the one accepted request's two changes.
 pub fn check_parameter_session(r: &serde_json::Value) {
     // Read: every parameter is listed, with its value, type and description.
     let names: Vec<&str> = r["list"]["names"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
@@ -98,4 +99,9 @@ pub fn check_parameter_session(r: &serde_json::Value) {
     let before = at("before");
     assert!(before.iter().rev().take(100).all(|p| (p - theta0).abs() > 1e-3), "the response had moved off 1°");
     assert!(at("after_reset").contains(&theta0), "a state at exactly the initial pitch after the reset");
+    // /parameter_events: the one request's two accepted changes.
+    let events = r["events"].as_array().unwrap();
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert_eq!(events[0]["node"], "/freeplay");
+    assert_eq!(events[0]["changed"], serde_json::json!([["state_decimation", 5], ["stabilator.stiffness.delta_deg", 0.5]]));
 }

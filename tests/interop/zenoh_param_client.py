@@ -10,7 +10,8 @@ mode on --endpoint, standing in for rmw_zenohd), then a peer session that
   request's CDR as payload and rmw_zenoh's attachment (sequence number,
   timestamp, gid);
 - checks that each reply's attachment carries the request's sequence
-  number and gid back (how rmw_zenoh matches a reply to its call).
+  number and gid back (how rmw_zenoh matches a reply to its call);
+- listens on `/parameter_events` by key expression and decodes them.
 
 It makes the calls param_client.py makes over DDS (list, get, types,
 describe, reset between two stretches of states, set, set atomically, get
@@ -30,10 +31,10 @@ from zenoh.ext import Int64, UInt8, z_serialize
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from cyclone_peer import AeroelasticState  # noqa: E402
-from param_client import SERVICES, plain, read_parameters, service_types, set_parameters, types  # noqa: E402
+from param_client import SERVICES, ParameterEvent, plain, read_parameters, service_types, set_parameters, types  # noqa: E402
 from zenoh_peer import STATE_TYPE, local_config  # noqa: E402
 
-# Not freeplay's (it computes none for services): any client's own hash.
+# Not freeplay's: the queryables must answer a client whatever hash it has.
 HASH = "RIHS01_" + hashlib.sha256(b"a Jazzy client's service hash").hexdigest()
 
 
@@ -95,6 +96,17 @@ def main():
             states.append({"phase": phase[0], "step": s.step, "pitch": s.pitch_rad, "received": time.monotonic()})
 
     sub = session.declare_subscriber(f"{a.domain}/{a.surface}/state/{STATE_TYPE}/*", on_state)
+    # /parameter_events, under any hash (the test checks the key's).
+    events, event_keys = [], set()
+
+    def on_event(sample):
+        e = ParameterEvent.deserialize(bytes(sample.payload.to_bytes()))
+        with lock:
+            event_keys.add(str(sample.key_expr))
+            events.append({"node": e.node, "changed": [(p.name, plain(p.value)) for p in e.changed_parameters],
+                           "new": len(e.new_parameters), "deleted": len(e.deleted_parameters)})
+
+    events_sub = session.declare_subscriber(f"{a.domain}/parameter_events/rcl_interfaces::msg::dds_::ParameterEvent_/*", on_event)
     clients = {name: Client(session, a.domain, f"{a.node}/{name}", *spec) for name, spec in SERVICES.items()}
     reset = Client(session, a.domain, f"{a.surface}/reset", "std_srvs/Trigger", {"structure_needs_at_least_one_member": types.uint8},
                    {"success": bool, "message": str})
@@ -128,10 +140,12 @@ def main():
     _, out["unattached_error"], _ = clients["list_parameters"].raw(clients["list_parameters"].Request(prefixes=[], depth=0).serialize(), attach=False)
     out["get_last"] = [plain(v) for v in clients["get_parameters"].call(names=["state_decimation"]).values]
     sub.undeclare()
+    events_sub.undeclare()
     with lock:
         for s in states:
             s["after_set_s"] = s.pop("received") - set_at[0]
         out["states"] = states
+        out["events"], out["event_keys"] = events, sorted(event_keys)
     with open(a.out, "w") as f:
         json.dump(out, f)
     session.close()

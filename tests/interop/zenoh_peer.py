@@ -11,7 +11,10 @@ rmw_zenoh. It
    Cyclone DDS's Python IDL types (the same classes as cyclone_peer.py);
 3. publishes Airspeed with an rmw_zenoh attachment (sequence number, source
    timestamp, gid, serialised with zenoh-ext's own serializer), and records
-   the states that follow.
+   the states that follow;
+4. joins late on the LCO flag (transient local) with an AdvancedSubscriber
+   and history, as an rmw_zenoh subscription does, and records the first
+   sample it gets.
 
 Everything it saw goes into one JSON file (--out). With --router-only it is
 the router and nothing else (for `freeplay drive` over Zenoh). Loopback only: the router
@@ -233,6 +236,27 @@ def main():
     until = time.monotonic() + 2.5
     while time.monotonic() < min(until, deadline) and int(out.get("diagnostics", {}).get("inputs_malformed", "0")) < 2:
         time.sleep(0.1)
+    # 4. A late joiner, as a transient-local rmw_zenoh subscription is: an
+    #    AdvancedSubscriber with history on the surface's LCO flag (latched).
+    #    The node publishes the flag at its status rate (the test sets it
+    #    slow), so a sample whose source timestamp is older than this
+    #    subscriber can only have come from the publisher's cache.
+    from zenoh.ext import HistoryConfig, declare_advanced_subscriber
+    late = []
+
+    def on_late(sample):
+        if not late:
+            late.append({"key": str(sample.key_expr), "received_ns": time.time_ns(), "data": bytes(sample.payload.to_bytes())[4:5].hex(),
+                         "attachment": list(bytes(sample.attachment.to_bytes())) if sample.attachment is not None else None})
+
+    out["late_declared_ns"] = time.time_ns()
+    adv = declare_advanced_subscriber(peer, f"{a.domain}/{a.surface}/lco_flag/std_msgs::msg::dds_::Bool_/*", on_late,
+                                      history=HistoryConfig(detect_late_publishers=True))
+    until = time.monotonic() + 3.0
+    while time.monotonic() < min(until, deadline) and not late:
+        time.sleep(0.02)
+    out["late_flag"] = late[0] if late else None
+    adv.undeclare()
     sub.undeclare()
     diag.undeclare()
     out["followed"] = followed_at is not None
