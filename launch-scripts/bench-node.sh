@@ -8,9 +8,12 @@
 #  2. latency from an airspeed published by an Eclipse Cyclone DDS peer to
 #     the first state reflecting it, received by the peer (1000 samples, each
 #     at a random phase of the 1 ms step), split at the node's publication
-#     (the source timestamp) into in and out, in both wait modes, the peer blocking on a WaitSet (as a user's peer
-#     would); then, in spin mode, the same peer polling every 200 µs (its
-#     former way), to show the peer's own share;
+#     (the source timestamp) into in and out, in both wait modes, the peer
+#     blocking on a WaitSet (as a user's peer would) and keeping Python's IDL
+#     codec off the clock (CDR serialised before the send, states timed on
+#     arrival, as a C or C++ peer's negligible codec would be); then, in spin
+#     mode, the same peer with Python's codec on the clock (a Python user's
+#     peer), to show that share;
 #     Then the same over Zenoh, in both wait modes (an eclipse-zenoh peer,
 #     also the router);
 #  3. capacity at 1 kHz (spin mode, state decimated to 1 Hz), over 10 s each:
@@ -53,10 +56,11 @@ lat() { python3 -c "import json; d=json.load(open('$1')); f=lambda k: f\"{d[k]:.
 $bin bench --stall-probe "$timing_s" > "$tmp/probe.json"
 $bin run --no-record --config "$tmp/spin.toml" --duration "$timing_s" --summary-json "$tmp/timing_spin.json" > /dev/null 2>&1
 $bin run --no-record --duration "$timing_s" --summary-json "$tmp/timing.json" > /dev/null 2>&1
-# 2. Latency, both wait modes (a WaitSet peer), then spin with a polling peer.
-for mode in spin sleep spin_poll; do
+# 2. Latency, both wait modes (a WaitSet peer, its Python codec off the
+#    clock), then spin with the peer's Python codec on the clock.
+for mode in spin sleep spin_pycodec; do
   if [ "$mode" = sleep ]; then cfg=(); else cfg=(--config "$tmp/spin.toml"); fi
-  if [ "$mode" = spin_poll ]; then peer=(--poll-us 200); else peer=(); fi
+  if [ "$mode" = spin_pycodec ]; then peer=(--python-codec); else peer=(); fi
   $bin run --no-record "${cfg[@]}" --duration $((samples / 100 + 15)) > /dev/null 2>&1 &
   node=$!
   "$py" launch-scripts/latency_peer.py --domain "$ROS_DOMAIN_ID" --samples "$samples" "${peer[@]}" > "$tmp/latency_$mode.json"
@@ -157,11 +161,11 @@ echo "|---|---|---|"
 echo "| the machine: a bare spin loop on the loop's CPU, ${timing_s} s (\`freeplay bench --stall-probe\`) | $(field "$tmp/probe.json" gaps_over_1ms) gaps over 1 ms, $(field "$tmp/probe.json" gaps_over_100us) over 100 µs, worst $(field "$tmp/probe.json" worst_gap_us) µs | (the floor under the rows below) |"
 echo "| loop at 1 kHz, ${timing_s} s idle, \`wait = \"spin\"\`: step period p50 / p99 / max | $(field "$tmp/timing_spin.json" period_p50_us) / $(field "$tmp/timing_spin.json" period_p99_us) / $(field "$tmp/timing_spin.json" period_max_us) µs, $(field "$tmp/timing_spin.json" overruns) overruns, worst lateness $(field "$tmp/timing_spin.json" worst_lateness_us) µs | p99 ≤ 100 µs error, no overrun |"
 echo "| same, default \`wait = \"sleep\"\` | $(field "$tmp/timing.json" period_p50_us) / $(field "$tmp/timing.json" period_p99_us) / $(field "$tmp/timing.json" period_max_us) µs, $(field "$tmp/timing.json" overruns) overruns, worst lateness $(field "$tmp/timing.json" worst_lateness_us) µs | |"
-echo "| airspeed (Cyclone peer on a WaitSet, sent at a random phase of the step) → first state reflecting it, spin, $(field "$tmp/latency_spin.json" measured) of $samples samples | $(lat "$tmp/latency_spin.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
+echo "| airspeed (Cyclone peer on a WaitSet, sent at a random phase of the step, its Python codec off the clock) → first state reflecting it, spin, $(field "$tmp/latency_spin.json" measured) of $samples samples | $(lat "$tmp/latency_spin.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
 echo "| same, sleep, $(field "$tmp/latency_sleep.json" measured) of $samples samples | $(lat "$tmp/latency_sleep.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
 echo "| same over Zenoh (rmw_zenoh keys and attachments; an eclipse-zenoh peer-mode session linked to the node directly, as an rmw_zenoh node is, its callback timestamping), spin, $(field "$tmp/zlatency_spin.json" measured) of $samples samples | $(lat "$tmp/zlatency_spin.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
 echo "| same over Zenoh, sleep, $(field "$tmp/zlatency_sleep.json" measured) of $samples samples | $(lat "$tmp/zlatency_sleep.json") | p50 ≤ 1.0 ms, p99 ≤ 1.5 ms |"
-echo "| same, spin, the peer polling every 200 µs instead, $(field "$tmp/latency_spin_poll.json" measured) of $samples samples | $(lat "$tmp/latency_spin_poll.json") | (the peer's own share) |"
+echo "| same, spin, the peer with Python's IDL codec on the clock (a Python user's peer), $(field "$tmp/latency_spin_pycodec.json" measured) of $samples samples | $(lat "$tmp/latency_spin_pycodec.json") | (the peer's own share) |"
 echo "| capacity at 1 kHz (spin, no iceoryx2; work per step p99 under 500 µs; ${capacity_s} s each) | $best surfaces (open-file limit $(ulimit -Hn); every surface's DDS endpoints, its reset server among them, hold descriptors) | ≥ 1000 (aim 10,000) |"
 echo "| recorder overhead, 1 surface, ${record_s} s, median of 3 pairs: node CPU without / with recording | $cpu_off s / $cpu_on s ($overhead; all pairs $all_overheads) | ≤ +5 % |"
 echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"

@@ -8,23 +8,43 @@ Prints one JSON object with p50/p99/max in ms.
 By default the peer blocks on a Cyclone WaitSet (woken by the state's
 arrival), as a user's peer would; `--poll-us N` polls every N µs instead
 (the peer's former way, which adds up to N µs to every sample).
+
+By default, too, the peer keeps its Python work off the clock, as a C or
+C++ peer's would be negligible: each airspeed is serialised before its
+send time and written as CDR (Cyclone's own write path), and each state is
+taken as CDR and timed on arrival, its airspeed read from the CDR after.
+Python's IDL codec costs some 30 µs a write and 60 µs a state here, which
+`--python-codec` puts back on the clock (Cyclone's `write` and `take`).
 """
 import argparse
 import json
 import os
 import random
+import struct
 import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "interop"))
 from cyclone_peer import Airspeed, AeroelasticState, Header, Time, real  # noqa: E402
 
-from cyclonedds.core import Policy, Qos  # noqa: E402
+from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
+from cyclonedds._clayer import ddspy_take, ddspy_write  # noqa: E402
+
+
+def cdr_airspeed(data):
+    """`true_airspeed_m_s` of an AeroelasticState's CDR (little endian, as
+    the node writes it): after the 4-byte encapsulation, Header (stamp: two
+    4-byte words; frame_id: u32 length and bytes), `step` (u64, aligned to
+    8), `sim_time_s`, then the airspeed (f64)."""
+    (n,) = struct.unpack_from("<I", data, 4 + 8)
+    at = 8 + 4 + n
+    at += -at % 8
+    return struct.unpack_from("<d", data, 4 + at + 16)[0]
 
 
 def summary(values, prefix=""):
@@ -43,6 +63,7 @@ def main():
     p.add_argument("--samples", type=int, default=1000)
     p.add_argument("--rate", type=float, default=100.0)
     p.add_argument("--poll-us", type=float, default=0.0, help="poll every N µs instead of waiting on a WaitSet")
+    p.add_argument("--python-codec", action="store_true", help="serialise and decode with Python's IDL classes on the clock (a Python user's peer)")
     args = p.parse_args()
     dp = DomainParticipant(args.domain)
     reader = DataReader(dp, Topic(dp, f"rt/{args.surface}/state", AeroelasticState),
@@ -55,7 +76,6 @@ def main():
     time.sleep(1.0)
     waitset = None
     if not args.poll_us:
-        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         waitset = WaitSet(dp)
         waitset.attach(ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any))
     sent = {}
@@ -66,11 +86,31 @@ def main():
     # run's figures would depend on where that phase fell).
     rng = random.Random(17)
     start = time.monotonic()
+    mask = SampleState.Any | ViewState.Any | InstanceState.Any
+
+    def cdr(message):
+        ser = message.serialize(use_version_2=writer._use_version_2)
+        return ser.ljust((len(ser) + 3) & ~3, b"\0")  # as DataWriter.write pads it
+
+    def arrivals():
+        """(perf ns, unix ns, airspeed, source timestamp) of what has arrived."""
+        if args.python_codec:
+            got = real(reader.take(N=1000))
+            t, wall = time.perf_counter_ns(), time.time_ns()
+            return [(t, wall, m.true_airspeed_m_s, m.sample_info.source_timestamp) for m in got]
+        got = ddspy_take(reader._ref, mask, 1000)
+        t, wall = time.perf_counter_ns(), time.time_ns()
+        return [(t, wall, cdr_airspeed(data), info.source_timestamp) for data, info in got if info.valid_data]
+
     for i in range(args.samples):
         value = 30.0 + 0.001 * (i + 1)
         message = Airspeed(Header(Time(0, 0), "latency"), value, 0.0)
+        payload = None if args.python_codec else cdr(message)
         sent[value] = (time.perf_counter_ns(), time.time_ns())
-        writer.write(message)
+        if payload is None:
+            writer.write(message)
+        else:
+            ddspy_write(writer._ref, payload)
         next_send = start + (i + 1) * period + rng.uniform(0.0, 0.001)
         while True:
             left = next_send - time.monotonic()
@@ -78,18 +118,16 @@ def main():
                 break
             if waitset is not None:
                 waitset.wait(duration(seconds=left))
-            for m in real(reader.take(N=1000)):
-                t, wall = time.perf_counter_ns(), time.time_ns()
-                t0, wall0 = sent.pop(m.true_airspeed_m_s, (None, None))
+            for t, wall, airspeed, published in arrivals():
+                t0, wall0 = sent.pop(airspeed, (None, None))
                 if t0 is not None:
                     latencies.append((t - t0) / 1e6)
                     # The DDS source timestamp: the node's time of publication.
-                    published = m.sample_info.source_timestamp
                     ins.append((published - wall0) / 1e6)
                     outs.append((wall - published) / 1e6)
             if waitset is None:
                 time.sleep(args.poll_us * 1e-6)
-    print(json.dumps({"sent": args.samples, "measured": len(latencies), "peer": f"polls every {args.poll_us:g} µs" if args.poll_us else "waitset",
+    print(json.dumps({"sent": args.samples, "measured": len(latencies), "peer": (f"polls every {args.poll_us:g} µs" if args.poll_us else "waitset") + (", Python codec" if args.python_codec else ""),
                       **summary(latencies), **summary(ins, "in_"), **summary(outs, "out_")}))
 
 

@@ -8,7 +8,8 @@ router instead) that publishes distinct airspeeds at --rate Hz, each at a
 random phase of the node's step, and measures, on the same clock, the time
 until the first /<surface>/state carrying each one comes back (Zenoh in,
 the next step boundary, the step, Zenoh out). The states arrive in a
-callback on Zenoh's thread, which timestamps them at once; their
+callback on Zenoh's thread, which timestamps them at once (before
+decoding; each airspeed is serialised before its clock starts); their
 attachment's source timestamp (the node's time of publication) splits the
 total into in and out. Prints one JSON object with min/p50/p99/max in ms.
 
@@ -96,8 +97,11 @@ def main():
         if left > 0:
             time.sleep(left)
         value = 30.0 + 0.001 * (i + 1)
+        # Serialised before the clock starts (Python's IDL codec costs some
+        # 30 µs a message; a C or C++ peer's next to nothing).
+        payload = Airspeed(Header(Time(0, 0), "latency"), value, 0.0).serialize()
         sent[value] = (time.perf_counter_ns(), time.time_ns())
-        pub.put(Airspeed(Header(Time(0, 0), "latency"), value, 0.0).serialize(), attachment=z_serialize((Int64(i + 1), Int64(time.time_ns()), gid)))
+        pub.put(payload, attachment=z_serialize((Int64(i + 1), Int64(time.time_ns()), gid)))
     time.sleep(0.5)
     sub.undeclare()
     latencies, ins, outs = [], [], []

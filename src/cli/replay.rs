@@ -78,7 +78,11 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         let recording = open(&groups[0], false)?;
         let stop = super::node::stop_flag();
         let settings = NodeSettings::default();
-        eprintln!("freeplay replay: publishing {} at {}× over DDS (loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise)", groups[0][0].display(), args.rate);
+        let over = match settings.rmw() {
+            freeplay::config::Rmw::Zenoh => "Zenoh (to the router in zenoh_connect / ZENOH_CONFIG_OVERRIDE)",
+            freeplay::config::Rmw::Dds => "DDS (loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise)",
+        };
+        eprintln!("freeplay replay: publishing {} at {}× over {over}", groups[0][0].display(), args.rate);
         let report = freeplay::playback::play(&recording, &settings, args.rate, args.with_inputs, stop)?;
         if args.json {
             print_json(&serde_json::to_value(&report)?)?;
