@@ -110,11 +110,14 @@ pub fn node(ctx: &Context, name: &str, rosout: bool) -> Result<Node, DdsError> {
 
 /// The QoS profile of a table entry (docs/design.md).
 pub fn profile(qos: Qos) -> QosProfile {
+    // The depth is the table's (`Qos::depth`), as Zenoh's cache and the
+    // recorded rosbag2 QoS take it.
+    let history = History::KeepLast { depth: qos.depth() };
     match qos {
-        Qos::BestEffort => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(History::KeepLast { depth: 10 }),
-        Qos::Latched => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 }),
-        Qos::Reliable => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::Volatile).history(History::KeepLast { depth: 10 }),
-        Qos::Clock => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(History::KeepLast { depth: 1 }),
+        Qos::BestEffort => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(history),
+        Qos::Latched => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::TransientLocal).history(history),
+        Qos::Reliable => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::Volatile).history(history),
+        Qos::Clock => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(history),
     }
 }
 
