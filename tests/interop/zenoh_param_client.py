@@ -142,9 +142,11 @@ def main():
     sub.undeclare()
     events_sub.undeclare()
     with lock:
-        for s in states:
-            s["after_set_s"] = s.pop("received") - set_at[0]
-        out["states"] = states
+        # A copy: a state whose callback was already under way when the
+        # subscriber went may still be appended after this.
+        out["states"] = [dict(s, after_set_s=s["received"] - set_at[0]) for s in states]
+        for s in out["states"]:
+            del s["received"]
         out["events"], out["event_keys"] = events, sorted(event_keys)
     with open(a.out, "w") as f:
         json.dump(out, f)
