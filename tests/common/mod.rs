@@ -98,7 +98,10 @@ pub fn check_parameter_session(r: &serde_json::Value) {
     let at = |phase: &str| states.iter().filter(|s| s["phase"] == phase).map(|s| s["pitch"].as_f64().unwrap()).collect::<Vec<_>>();
     let before = at("before");
     assert!(before.iter().rev().take(100).all(|p| (p - theta0).abs() > 1e-3), "the response had moved off 1°");
-    assert!(at("after_reset").contains(&theta0), "a state at exactly the initial pitch after the reset");
+    // A client that labels states as they arrive (the Zenoh one) may see the
+    // reset's first states before the reply: those are "during_reset".
+    let after: Vec<f64> = at("during_reset").into_iter().chain(at("after_reset")).collect();
+    assert!(after.contains(&theta0), "a state at exactly the initial pitch after the reset");
     // /parameter_events: the one request's two accepted changes.
     let events = r["events"].as_array().unwrap();
     assert_eq!(events.len(), 1, "{events:?}");

@@ -124,6 +124,10 @@ def main():
         sys.exit(f"no states within {a.discover} s")
     out.update(read_parameters(clients, a.surface))
     time.sleep(1.0)
+    # States that arrive while the call is out may already come from the
+    # reset section (it takes effect at a step boundary, before the reply):
+    # they belong to neither side.
+    phase[0] = "during_reset"
     r = reset.call(structure_needs_at_least_one_member=0)
     phase[0] = "after_reset"
     out["reset"] = {"success": r.success, "message": r.message}
