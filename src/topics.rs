@@ -26,6 +26,9 @@ pub enum Qos {
     /// Best effort, volatile, keep last 1: rclcpp's `ClockQoS`, which
     /// `use_sim_time` nodes subscribe to `/clock` with (and rosbag2 plays it).
     Clock,
+    /// Reliable, volatile, keep last 1000: rclcpp's
+    /// `rmw_qos_profile_parameter_events`, for `/parameter_events`.
+    ParameterEvents,
 }
 
 impl Qos {
@@ -34,6 +37,7 @@ impl Qos {
         match self {
             Qos::BestEffort | Qos::Reliable => 10,
             Qos::Latched | Qos::Clock => 1,
+            Qos::ParameterEvents => 1000,
         }
     }
 
@@ -44,7 +48,7 @@ impl Qos {
         let (reliability, durability) = match self {
             Qos::BestEffort => (2, 2),
             Qos::Latched => (1, 1),
-            Qos::Reliable => (1, 2),
+            Qos::Reliable | Qos::ParameterEvents => (1, 2),
             Qos::Clock => (2, 2),
         };
         let depth = self.depth();

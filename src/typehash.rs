@@ -209,10 +209,11 @@ mod tests {
     }
 
     /// Published hashes (the generated `*__description.c` of Jazzy builds)
-    /// of the parameter types, the service event info, and two services
-    /// with every part: `describe_parameters`', and
-    /// `example_interfaces/srv/Trigger`, which is `std_srvs/srv/Trigger`
-    /// under another package's name (the `.srv` text with its comments).
+    /// of the parameter types, the service event info, the six parameter
+    /// services (`describe_parameters`' and `set_parameters`' with every
+    /// part), and `example_interfaces/srv/Trigger` with every part, which
+    /// is `std_srvs/srv/Trigger` under another package's name (the `.srv`
+    /// text with its comments).
     #[test]
     fn the_published_parameter_and_service_hashes_are_reproduced() {
         let example = |n: &str| {
@@ -236,6 +237,19 @@ mod tests {
             ("rcl_interfaces/srv/DescribeParameters_Request", "05dd1c2bc87dec2627105c8070d6f9725c781a4f2ab852975bf105462b82b644"),
             ("rcl_interfaces/srv/DescribeParameters_Response", "ad6747319613c6131589e062e095b469a46cc764f7d0f12a001a49e6cd893995"),
             ("rcl_interfaces/srv/DescribeParameters_Event", "3deba64c035093033c690184834441551a53128ea2539f71f2596fbc4ed9de43"),
+            // The other five parameter services, and SetParameters' parts and
+            // messages, from the same generated `__description.c` files.
+            ("rcl_interfaces/srv/SetParameters", "56eed9a67e169f9cb6c1f987bc88f868c14a8fc9f743a263bc734c154015d7e0"),
+            ("rcl_interfaces/srv/SetParameters_Request", "130d46386b7e84ea9ecf60608a4d83cbe5e5cb7c6cc5b712b7a4e3a6c254e932"),
+            ("rcl_interfaces/srv/SetParameters_Response", "7a0e8140a0b8d98308fa81a5403a766e610af29a239caf54b7553227906fc266"),
+            ("rcl_interfaces/srv/SetParameters_Event", "5060f52369bcff7f9dbd6eca21ee521859e471e71b33a8a8df26d5236fe54a80"),
+            ("rcl_interfaces/msg/Parameter", "ddfe6442cffc462317adb5c92536a7b6dd55858c5c3e1e328165a6b73c2831af"),
+            ("rcl_interfaces/msg/ParameterValue", "115fc089a387e23c7ecd3525c9189c379109119d6ab82e8dfbde0fdf6a7f9b68"),
+            ("rcl_interfaces/msg/SetParametersResult", "cfcc0fb0371ee5159b403960ef4300f8f9d2f1fd6117c8666b7f9654d528a9b1"),
+            ("rcl_interfaces/srv/GetParameters", "bf9803d5c74cf989a5de3e0c2e99444599a627c7ff75f97b8c05b01003675cbc"),
+            ("rcl_interfaces/srv/ListParameters", "3e6062bfbb27bfb8730d4cef2558221f51a11646d78e7bb30a1e83afac3aad9d"),
+            ("rcl_interfaces/srv/GetParameterTypes", "da199c878688b3e530bdfe3ca8f74cb9fa0c303101e980a9e8f260e25e1c80ca"),
+            ("rcl_interfaces/srv/SetParametersAtomically", "0e192ef259c07fc3c07a13191d27002222e65e00ccec653ca05e856f79285fcd"),
         ] {
             assert_eq!(of(name), Some(format!("RIHS01_{hash}")), "{name}");
         }

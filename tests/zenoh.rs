@@ -354,6 +354,11 @@ fn an_rmw_zenoh_client_reads_sets_and_resets_the_node() {
     // publishes for rcl_interfaces/msg/ParameterEvent (its generated
     // parameter_event__description.c), which a Jazzy subscription asks for.
     assert_eq!(r["event_keys"], serde_json::json!([format!("{domain}/parameter_events/rcl_interfaces::msg::dds_::ParameterEvent_/RIHS01_043e627780fcad87a22d225bc2a037361dba713fca6a6b9f4b869a5aa0393204")]));
+    // Its publisher's token: rclcpp's parameter-events QoS (keep last 1000).
+    assert!(
+        tokens.iter().any(|t| t.split('/').nth(5) == Some("MP") && t.ends_with("/%parameter_events/rcl_interfaces::msg::dds_::ParameterEvent_/RIHS01_043e627780fcad87a22d225bc2a037361dba713fca6a6b9f4b869a5aa0393204/::,1000:,:,:,,")),
+        "/parameter_events' token: {tokens:#?}"
+    );
     // The bad requests: each refused with the reason; the node answered on.
     assert!(r["malformed_error"].as_str().unwrap_or_default().contains("does not decode"), "{}", r["malformed_error"]);
     assert!(r["unattached_error"].as_str().unwrap_or_default().contains("attachment"), "{}", r["unattached_error"]);

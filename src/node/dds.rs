@@ -116,7 +116,7 @@ pub fn profile(qos: Qos) -> QosProfile {
     match qos {
         Qos::BestEffort => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(history),
         Qos::Latched => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::TransientLocal).history(history),
-        Qos::Reliable => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::Volatile).history(history),
+        Qos::Reliable | Qos::ParameterEvents => QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).durability(Durability::Volatile).history(history),
         Qos::Clock => QosProfile::subscription_default().reliability_best_effort().durability(Durability::Volatile).history(history),
     }
 }
@@ -170,8 +170,11 @@ pub fn subscription_named<M: 'static>(node: &mut Node, name: &str, package: &str
 /// reader, and a reader acknowledges on the writer's heartbeats, so a limit
 /// of 1 failed `replay --publish` at 5× in CI. 256 leaves seconds of slack
 /// at the node's rates and still bounds an unread writer to 256 samples.
+/// A deeper history (`/parameter_events`' 1000, rare samples) raises the
+/// limit to the depth: a limit below the depth is an inconsistent QoS.
 fn writer_qos(qos: Qos) -> rustdds::QosPolicies {
-    let limits = rustdds::policy::ResourceLimits { max_samples: WRITER_MAX_SAMPLES, max_instances: 1, max_samples_per_instance: WRITER_MAX_SAMPLES };
+    let max = WRITER_MAX_SAMPLES.max(i32::try_from(qos.depth()).unwrap_or(i32::MAX));
+    let limits = rustdds::policy::ResourceLimits { max_samples: max, max_instances: 1, max_samples_per_instance: max };
     rustdds::QosPolicies::from(profile(qos)).modify_by(&rustdds::QosPolicyBuilder::new().resource_limits(limits).build())
 }
 
@@ -212,11 +215,11 @@ mod tests {
     /// samples each (see [`writer_qos`]; measured by `bench --soak`).
     #[test]
     fn writers_keep_no_more_samples_than_their_history() {
-        for (qos, depth) in [(Qos::Latched, 1), (Qos::Reliable, 10), (Qos::BestEffort, 10)] {
+        for (qos, depth, max) in [(Qos::Latched, 1, WRITER_MAX_SAMPLES), (Qos::Reliable, 10, WRITER_MAX_SAMPLES), (Qos::BestEffort, 10, WRITER_MAX_SAMPLES), (Qos::ParameterEvents, 1000, 1000)] {
             let policies = writer_qos(qos);
             assert_eq!(policies.history(), Some(rustdds::policy::History::KeepLast { depth }), "{qos:?}");
             let limits = policies.resource_limits().expect("a resource limit");
-            assert_eq!((limits.max_samples, limits.max_samples_per_instance), (WRITER_MAX_SAMPLES, WRITER_MAX_SAMPLES), "{qos:?}");
+            assert_eq!((limits.max_samples, limits.max_samples_per_instance), (max, max), "{qos:?}");
             // Everything else is the table's profile.
             assert_eq!(policies.reliability(), rustdds::QosPolicies::from(profile(qos)).reliability(), "{qos:?}");
             assert_eq!(policies.durability(), rustdds::QosPolicies::from(profile(qos)).durability(), "{qos:?}");

@@ -102,6 +102,7 @@ pub(crate) fn qos_key(qos: Qos) -> &'static str {
         Qos::Latched => "1:1:,1:,:,:,,",
         Qos::Reliable => "::,:,:,:,,",
         Qos::Clock => "2::,1:,:,:,,",
+        Qos::ParameterEvents => "::,1000:,:,:,,",
     }
 }
 

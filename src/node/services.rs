@@ -289,7 +289,7 @@ impl Services {
             set_atomically: server(node, &ns, "set_parameters_atomically", rcl, "SetParametersAtomically")?,
             describe: server(node, &ns, "describe_parameters", rcl, "DescribeParameters")?,
             reset: surfaces.iter().map(|s| server(node, &format!("/{s}"), "reset", "std_srvs", "Trigger")).collect::<Result<_, _>>()?,
-            events: publisher_named(ctx, node, "/parameter_events", rcl, "ParameterEvent", Qos::Reliable)?,
+            events: publisher_named(ctx, node, "/parameter_events", rcl, "ParameterEvent", Qos::ParameterEvents)?,
             node_name: ns,
         })
     }

@@ -68,7 +68,7 @@ impl ZenohTransport {
         let diagnostics = publisher(Role::Diagnostics)?;
         let clock = if sim_time { Some(node.publisher(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", Qos::Clock)?) } else { None };
         let services = ZenohServices::new(&mut node, &settings.name, names, tx)?;
-        let events = node.publisher("/parameter_events", "rcl_interfaces/msg/ParameterEvent", Qos::Reliable)?;
+        let events = node.publisher("/parameter_events", "rcl_interfaces/msg/ParameterEvent", Qos::ParameterEvents)?;
         let pending = vec![VecDeque::new(); inputs.len()];
         Ok(Self { _node: node, _subscribers: subscribers, inbox, pending, outputs, diagnostics, clock, services, events, node_name: format!("/{}", settings.name), inbox_drops })
     }
