@@ -3,7 +3,9 @@
 naming). Publishes distinct airspeeds at --rate Hz and measures, on the same
 clock, the time until the first /<surface>/state carrying each one comes
 back: DDS in, wait for the next step boundary, step, publish, DDS out.
-Prints one JSON object with p50/p99/max in ms.
+Prints one JSON object with p50/p99/max in ms, and where the time goes:
+the wait for the next step boundary, the share of airspeeds that reached
+the node after it, and the step's deadline to the peer's receipt.
 
 By default the peer blocks on a Cyclone WaitSet (woken by the state's
 arrival), as a user's peer would; `--poll-us N` polls every N µs instead
@@ -36,6 +38,12 @@ from cyclonedds.util import duration  # noqa: E402
 from cyclonedds._clayer import ddspy_take, ddspy_write  # noqa: E402
 
 
+def cdr_stamp_ns(data):
+    """The header stamp (ns) of an AeroelasticState's CDR: sec (i32), nanosec (u32)."""
+    sec, nsec = struct.unpack_from("<iI", data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
 def cdr_airspeed(data):
     """`true_airspeed_m_s` of an AeroelasticState's CDR (little endian, as
     the node writes it): after the 4-byte encapsulation, Header (stamp: two
@@ -64,6 +72,8 @@ def main():
     p.add_argument("--rate", type=float, default=100.0)
     p.add_argument("--poll-us", type=float, default=0.0, help="poll every N µs instead of waiting on a WaitSet")
     p.add_argument("--python-codec", action="store_true", help="serialise and decode with Python's IDL classes on the clock (a Python user's peer)")
+    p.add_argument("--step-ms", type=float, default=1.0, help="the node's step (the grid its stamps lie on)")
+    p.add_argument("--dump", help="write one row per sample (JSON lines: send, state stamp, publication, receipt, all ns since the Unix epoch) to this file")
     args = p.parse_args()
     dp = DomainParticipant(args.domain)
     reader = DataReader(dp, Topic(dp, f"rt/{args.surface}/state", AeroelasticState),
@@ -79,7 +89,7 @@ def main():
         waitset = WaitSet(dp)
         waitset.attach(ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any))
     sent = {}
-    latencies, ins, outs = [], [], []
+    latencies, ins, outs, rows = [], [], [], []
     period = 1.0 / args.rate
     # Each sample goes out at a random phase of the node's 1 ms step (a
     # 100 Hz grid alone would meet every step at the same phase, and one
@@ -97,10 +107,10 @@ def main():
         if args.python_codec:
             got = real(reader.take(N=1000))
             t, wall = time.perf_counter_ns(), time.time_ns()
-            return [(t, wall, m.true_airspeed_m_s, m.sample_info.source_timestamp) for m in got]
+            return [(t, wall, m.true_airspeed_m_s, m.sample_info.source_timestamp, m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) for m in got]
         got = ddspy_take(reader._ref, mask, 1000)
         t, wall = time.perf_counter_ns(), time.time_ns()
-        return [(t, wall, cdr_airspeed(data), info.source_timestamp) for data, info in got if info.valid_data]
+        return [(t, wall, cdr_airspeed(data), info.source_timestamp, cdr_stamp_ns(data)) for data, info in got if info.valid_data]
 
     for i in range(args.samples):
         value = 30.0 + 0.001 * (i + 1)
@@ -118,17 +128,38 @@ def main():
                 break
             if waitset is not None:
                 waitset.wait(duration(seconds=left))
-            for t, wall, airspeed, published in arrivals():
+            for t, wall, airspeed, published, stamp in arrivals():
                 t0, wall0 = sent.pop(airspeed, (None, None))
                 if t0 is not None:
                     latencies.append((t - t0) / 1e6)
                     # The DDS source timestamp: the node's time of publication.
                     ins.append((published - wall0) / 1e6)
                     outs.append((wall - published) / 1e6)
+                    rows.append({"airspeed_m_s": airspeed, "sent_ns": wall0, "stamp_ns": stamp, "published_ns": published, "received_ns": wall, "latency_ns": t - t0})
             if waitset is None:
                 time.sleep(args.poll_us * 1e-6)
+    # Where the time goes, by the state's stamp (the deadline of the step
+    # that applied the airspeed; stamps lie on the node's step grid): the
+    # wait from the send to the next step boundary (uniform over one step,
+    # a floor no transport can beat), the boundaries the airspeed missed
+    # (it reached the node after that boundary: the inbound hop), and the
+    # time from the step's deadline to the peer's receipt (the step, the
+    # node's I/O thread, the outbound hop).
+    step_ns = int(round(args.step_ms * 1e6))
+    waits, after, missed = [], [], 0
+    if rows:
+        phase = rows[0]["stamp_ns"] % step_ns
+        for r in rows:
+            first = r["sent_ns"] + (phase - r["sent_ns"]) % step_ns
+            waits.append((first - r["sent_ns"]) / 1e6)
+            missed += (r["stamp_ns"] - first) > step_ns // 2
+            after.append((r["received_ns"] - r["stamp_ns"]) / 1e6)
+    breakdown = {**summary(waits, "wait_"), "missed_boundary_fraction": missed / len(rows) if rows else None, **summary(after, "after_step_")}
+    if args.dump:
+        with open(args.dump, "w") as f:
+            f.writelines(json.dumps(row) + "\n" for row in rows)
     print(json.dumps({"sent": args.samples, "measured": len(latencies), "peer": (f"polls every {args.poll_us:g} µs" if args.poll_us else "waitset") + (", Python codec" if args.python_codec else ""),
-                      **summary(latencies), **summary(ins, "in_"), **summary(outs, "out_")}))
+                      **summary(latencies), **summary(ins, "in_"), **summary(outs, "out_"), **breakdown}))
 
 
 if __name__ == "__main__":

@@ -274,6 +274,12 @@ impl NodeSettings {
         if !matches!(self.discovery_range.as_str(), "localhost" | "subnet") {
             return Err(invalid(format!("discovery_range `{}`: use \"localhost\" or \"subnet\"", self.discovery_range)));
         }
+        // On the host's clock every stamp counts from the node's start, and
+        // a start held for a driver would put them all behind the wall clock
+        // by the wait; simulated time starts at the first step.
+        if self.start_on_input && !self.sim_time() {
+            return Err(invalid("start_on_input holds the first step for a driver and needs simulated time (--sim-time, or a real_time_factor other than 1): on the host's clock the stamps count from the node's start"));
+        }
         if !self.airspeed_topic.starts_with('/') || self.airspeed_topic.ends_with('/') {
             return Err(invalid(format!("airspeed_topic `{}`: a topic name is absolute (`/air_data/airspeed`)", self.airspeed_topic)));
         }
@@ -408,6 +414,12 @@ mod tests {
         let mut config = Config::default();
         config.record.zstd_level = 22;
         assert!(config.validate().unwrap_err().to_string().contains("zstd_level 22"));
+        // A held start on the host's clock would put every stamp behind it.
+        let mut config = Config::default();
+        config.node.start_on_input = true;
+        assert!(config.validate().unwrap_err().to_string().contains("needs simulated time"));
+        config.node.sim_time = true;
+        assert!(config.validate().is_ok(), "start_on_input with simulated time");
         let mut config = Config::default();
         config.node.discovery_range = "everywhere".into();
         assert!(config.validate().unwrap_err().to_string().contains("everywhere"));

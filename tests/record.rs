@@ -435,6 +435,39 @@ fn rotated_parts_replay_together_and_not_alone() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// On the host's clock a state's stamp is the time of the step it stamps:
+/// the recorder logs each state microseconds after its step, so log time
+/// minus stamp is small and never much below zero. (The stamps used to
+/// count from before the step loop's set-up, some 10 ms behind.) Three
+/// runs, for the surface counts and wait modes that set up differently.
+#[test]
+fn host_time_stamps_are_the_time_of_their_step() {
+    for (n, (surfaces, wait)) in [(1, "sleep"), (3, "sleep"), (1, "spin")].into_iter().enumerate() {
+        let dir = temp_dir(&format!("stamps{n}"));
+        let config = dir.join("stamps.toml");
+        let mut toml = format!("[node]\nlocal_samples = {}\nwait = \"{wait}\"\n[record]\ndir = {:?}\n", n == 0, dir.join("rec").to_str().unwrap());
+        for i in 0..surfaces {
+            toml.push_str(&format!("[[fleet.surfaces]]\nname = \"stamps{i}\"\n"));
+        }
+        std::fs::write(&config, toml).unwrap();
+        run_to_end(&config, "1.5", 61 + n as u32);
+        let file = recording_in(&dir.join("rec")).unwrap();
+        let bytes = std::fs::read(&file).unwrap();
+        let mut lag_us: Vec<f64> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .filter(|m| m.channel.topic.ends_with("/state"))
+            .map(|m| (m.log_time as f64 - m.publish_time as f64) / 1e3)
+            .collect();
+        lag_us.sort_by(f64::total_cmp);
+        assert_eq!(lag_us.len(), 1500 * surfaces, "every state recorded");
+        let median = lag_us[lag_us.len() / 2];
+        assert!((0.0..2_000.0).contains(&median), "{surfaces} surface(s), {wait}: log time − stamp median {median:.0} µs");
+        assert!(lag_us[0] > -500.0, "{surfaces} surface(s), {wait}: a stamp {:.0} µs after its state was logged", -lag_us[0]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
 /// `[record] bag_directory = true` (issue 17 §6): a rotated run is a
 /// rosbag2 bag directory (`<bag>/<bag>_<n>.mcap` and a version-5
 /// metadata.yaml), which `rosbags` (PyPI, an independent rosbag2 reader)

@@ -68,7 +68,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub sim_time: bool,
     /// Take the first step when the first valid airspeed arrives (not at
-    /// once): the driver sets the start. Also `[node] start_on_input`.
+    /// once): the driver sets the start. Needs simulated time (`--sim-time`
+    /// or a factor other than 1). Also `[node] start_on_input`.
     #[arg(long)]
     pub start_on_input: bool,
     /// Record to MCAP in this directory (default: `[record] dir` of the config, `recordings/`).
@@ -104,6 +105,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     config.node.sim_time |= args.sim_time;
     config.node.start_on_input |= args.start_on_input;
+    // Refused before the banner, which would say the node is stepping.
+    config.validate().map_err(|e| UsageError(e.to_string()))?;
     let stop = stop_flag();
     let surfaces = config.fleet.surface_names();
     let listed = if surfaces.len() > 5 { format!("{}, … ({} more)", surfaces[..5].join(", "), surfaces.len() - 5) } else { surfaces.join(", ") };

@@ -302,20 +302,8 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let (tx, rx) = sync_channel(settings.queue_capacity);
     let (changes_tx, changes_rx) = sync_channel(control::CHANGE_QUEUE);
     let control = control::Control::new(config.tunables(&fleet, sim_time), changes_tx, shared.clone());
-    // The zero of every stamp: the host's time now, or with simulated time
-    // 0, as a simulator's clock starts (the host's start goes in the metadata).
-    let host_start_ns = unix_now_ns();
-    let start_ns = if sim_time { 0 } else { host_start_ns };
-    let metadata = match record {
-        true => {
-            let mut m = config.run_metadata(&fleet)?;
-            m.insert("time".into(), if sim_time { "simulated" } else { "host" }.into());
-            m.insert("host_start_unix_ns".into(), host_start_ns.to_string());
-            Some(m)
-        }
-        false => None,
-    };
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let metadata = if record { Some(config.run_metadata(&fleet)?) } else { None };
+    let ((ready_tx, ready_rx), (start_tx, start_rx)) = (std::sync::mpsc::channel(), std::sync::mpsc::channel());
     let cpus = os::cpu_count();
     let rt_cpu = match (settings.rt_cpu, settings.wait) {
         (Some(cpu), _) if cpu >= cpus => {
@@ -338,6 +326,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         start_on_input: settings.start_on_input,
         rt_cpu,
         ready: ready_tx,
+        start: start_rx,
     };
     let driver = StepDriver::new(fleet);
     let rt = std::thread::Builder::new().name("freeplay-rt".into()).spawn(move || rt_loop(driver, setup)).map_err(NodeError::Spawn)?;
@@ -355,6 +344,16 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         }
         Err(_) => return Err(NodeError::RealTime("ended before starting")),
     }
+    // The zero of every stamp, step 0's deadline once the loop is set up: the host's time,
+    // or with simulated time 0, as a simulator's clock starts (the host's goes in the metadata).
+    let (start_instant, host_start_ns) = (std::time::Instant::now(), unix_now_ns());
+    let _ = start_tx.send(start_instant);
+    let start_ns = if sim_time { 0 } else { host_start_ns };
+    let metadata = metadata.map(|mut m| {
+        m.insert("time".into(), if sim_time { "simulated" } else { "host" }.into());
+        m.insert("host_start_unix_ns".into(), host_start_ns.to_string());
+        m
+    });
     let recorder = match metadata {
         Some(metadata) => {
             let run_name = if names.len() == 1 { names[0].clone() } else { settings.name.clone() };

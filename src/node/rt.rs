@@ -136,11 +136,18 @@ pub struct RtSetup {
     pub rt_cpu: Option<usize>,
     /// The thread's id once it is ready, or why it could not start.
     pub ready: std::sync::mpsc::Sender<Result<i32, LocalError>>,
+    /// Then, from the node, step 0's deadline: the instant at which it took
+    /// the host's start time, from which the stamps count. (The loop used to
+    /// take its own, after its set-up: every stamp was behind the step it
+    /// stamped by that set-up, some 10 ms.) With simulated time the stamps
+    /// count from 0 and the loop starts when it is told, or at the first
+    /// input.
+    pub start: Receiver<Instant>,
 }
 
 /// The loop. Returns when `stop` is set or `max_steps` are done.
 pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
-    let RtSetup { shared, queue, changes, step_s, max_steps, stop, local_surfaces, wait, pace, start_on_input, rt_cpu, ready } = setup;
+    let RtSetup { shared, queue, changes, step_s, max_steps, stop, local_surfaces, wait, pace, start_on_input, rt_cpu, ready, start } = setup;
     // Deadlines are `wall_period_s` apart (none at "max"); a real-time run
     // drops what the queue cannot take, a simulation waits for it.
     let wall_period_s = pace.wall_period_s(step_s);
@@ -191,12 +198,18 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
     let mut whole_count = 0u64;
     let mut seen_air = 0u64;
     let mut seen_commands = vec![0u64; shared.commands.len()];
-    // Before the loop: waiting here is not on the real-time path.
-    while start_on_input && !stop.load(Ordering::Relaxed) && shared.air.get().map_or(true, |(version, ..)| version == 0) {
-        std::thread::sleep(Duration::from_millis(1));
+    // Before the loop: waiting here is not on the real-time path. A node
+    // that gave up before the start drops its sender.
+    let Ok(mut start) = start.recv() else { return };
+    if start_on_input {
+        // Simulated time only (the configuration insists): no stamp counts
+        // from the instant the node sent.
+        while !stop.load(Ordering::Relaxed) && shared.air.get().map_or(true, |(version, ..)| version == 0) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        start = Instant::now();
     }
-    let start = Instant::now();
-    let start_ns = monotonic_ns();
+    let start_ns = monotonic_ns().saturating_sub(start.elapsed().as_nanos() as u64);
     let mut previous = start;
     let mut window_count = 0u64;
     let mut k: u64 = 0;
