@@ -171,10 +171,10 @@ echo "| recorder overhead, 1 surface, ${record_s} s, median of 3 pairs: node CPU
 echo "| recording size at 1 kHz (zstd 3) | $per_hour per surface-hour | |"
 echo "| local iceoryx2 path, $(field "$tmp/local.json" surfaces) surfaces at 1 kHz, 3 × ${local_s} s: real-time thread → monitor, one way | p50 $(field "$tmp/local.json" latency_p50_us) µs, p99 $(field "$tmp/local.json" latency_p99_us) µs (the median of three runs: $(field "$tmp/local.json" p99_runs) µs), max $(field "$tmp/local.json" latency_max_us) µs; $(python3 -c "import json; d=json.load(open('$tmp/local.json')); print(f\"{d['rate_per_surface_hz']:.0f} samples/s per surface, {d['lost_samples']} lost\")") | p99 ≤ 50 µs at 1 kHz × 100 surfaces |"
 echo
-# Where the DDS rows' time goes, by the state's stamp (its step's deadline):
+# Where the time goes, by the state's stamp (its step's deadline):
 # the wait for the next boundary is the floor, uniform over the 1 ms step.
-split() { python3 -c "import json; d=json.load(open('$1')); print(f\"boundary wait p50 {d['wait_p50_ms']:.2f} / p99 {d['wait_p99_ms']:.2f} ms; {100 * d['missed_boundary_fraction']:.1f} % of airspeeds reached the node after that boundary (a step later); the step's deadline to the peer's receipt p50 {d['after_step_p50_ms']:.2f} / p99 {d['after_step_p99_ms']:.2f} ms\")"; }
-echo "Where the DDS rows' time goes, by each state's stamp (the deadline of the step that applied the airspeed): spin: $(split "$tmp/latency_spin.json"); sleep: $(split "$tmp/latency_sleep.json")."
+split() { python3 -c "import json; d=json.load(open('$1')); f=lambda k, s=1: f\"{s * d[k]:.{1 if s == 100 else 2}f}\" if d.get(k) is not None else 'n/a'; print(f\"boundary wait p50 {f('wait_p50_ms')} / p99 {f('wait_p99_ms')} ms; {f('missed_boundary_fraction', 100)} % of airspeeds reached the node after that boundary (a step later); the step's deadline to the peer's receipt p50 {f('after_step_p50_ms')} / p99 {f('after_step_p99_ms')} ms\")"; }
+echo "Where the time goes, by each state's stamp (the deadline of the step that applied the airspeed). DDS, spin: $(split "$tmp/latency_spin.json"); sleep: $(split "$tmp/latency_sleep.json"). Zenoh, spin: $(split "$tmp/zlatency_spin.json"); sleep: $(split "$tmp/zlatency_sleep.json")."
 echo
 echo "Capacity, each point:"
 echo

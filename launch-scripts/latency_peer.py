@@ -27,6 +27,8 @@ import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "interop"))
+sys.path.insert(0, os.path.dirname(__file__))
+from latency_split import boundary_split, summary  # noqa: E402
 from cyclone_peer import Airspeed, AeroelasticState, Header, Time, real  # noqa: E402
 
 from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
@@ -53,15 +55,6 @@ def cdr_airspeed(data):
     at = 8 + 4 + n
     at += -at % 8
     return struct.unpack_from("<d", data, 4 + at + 16)[0]
-
-
-def summary(values, prefix=""):
-    """min/p50/p99/max (ms) of `values`, keys prefixed ("in_": the peer's
-    write to the node's publication of the state reflecting it, "out_":
-    that publication to the peer's receipt, by the source timestamp)."""
-    v, n = sorted(values), len(values)
-    return {f"{prefix}min_ms": v[0] if n else None, f"{prefix}p50_ms": v[n // 2] if n else None,
-            f"{prefix}p99_ms": v[min(n - 1, int(n * 0.99))] if n else None, f"{prefix}max_ms": v[-1] if n else None}
 
 
 def main():
@@ -138,23 +131,7 @@ def main():
                     rows.append({"airspeed_m_s": airspeed, "sent_ns": wall0, "stamp_ns": stamp, "published_ns": published, "received_ns": wall, "latency_ns": t - t0})
             if waitset is None:
                 time.sleep(args.poll_us * 1e-6)
-    # Where the time goes, by the state's stamp (the deadline of the step
-    # that applied the airspeed; stamps lie on the node's step grid): the
-    # wait from the send to the next step boundary (uniform over one step,
-    # a floor no transport can beat), the boundaries the airspeed missed
-    # (it reached the node after that boundary: the inbound hop), and the
-    # time from the step's deadline to the peer's receipt (the step, the
-    # node's I/O thread, the outbound hop).
-    step_ns = int(round(args.step_ms * 1e6))
-    waits, after, missed = [], [], 0
-    if rows:
-        phase = rows[0]["stamp_ns"] % step_ns
-        for r in rows:
-            first = r["sent_ns"] + (phase - r["sent_ns"]) % step_ns
-            waits.append((first - r["sent_ns"]) / 1e6)
-            missed += (r["stamp_ns"] - first) > step_ns // 2
-            after.append((r["received_ns"] - r["stamp_ns"]) / 1e6)
-    breakdown = {**summary(waits, "wait_"), "missed_boundary_fraction": missed / len(rows) if rows else None, **summary(after, "after_step_")}
+    breakdown = boundary_split(rows, args.step_ms)
     if args.dump:
         with open(args.dump, "w") as f:
             f.writelines(json.dumps(row) + "\n" for row in rows)

@@ -11,7 +11,9 @@ the next step boundary, the step, Zenoh out). The states arrive in a
 callback on Zenoh's thread, which timestamps them at once (before
 decoding; each airspeed is serialised before its clock starts); their
 attachment's source timestamp (the node's time of publication) splits the
-total into in and out. Prints one JSON object with min/p50/p99/max in ms.
+total into in and out, and each state's stamp (its step's deadline) splits
+it at the step boundary (latency_split.py). Prints one JSON object with
+min/p50/p99/max in ms.
 
 Start it first (it writes --ready-file when the router listens), then the
 node with RMW_IMPLEMENTATION=rmw_zenoh_cpp and its router endpoint.
@@ -30,13 +32,8 @@ from zenoh.ext import Int64, UInt8, z_serialize
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "interop"))
 from cyclone_peer import AeroelasticState, Airspeed, Header, Time  # noqa: E402
 from zenoh_peer import local_config  # noqa: E402
-
-
-def summary(values, prefix=""):
-    """p50/p99/max (ms) of `values`, keys prefixed."""
-    v, n = sorted(values), len(values)
-    return {f"{prefix}min_ms": v[0] if n else None, f"{prefix}p50_ms": v[n // 2] if n else None, f"{prefix}p99_ms": v[min(n - 1, int(n * 0.99))] if n else None,
-            f"{prefix}max_ms": v[-1] if n else None}
+sys.path.insert(0, os.path.dirname(__file__))
+from latency_split import boundary_split, summary  # noqa: E402
 
 
 def main():
@@ -47,6 +44,7 @@ def main():
     p.add_argument("--samples", type=int, default=1000)
     p.add_argument("--rate", type=float, default=100.0)
     p.add_argument("--ready-file")
+    p.add_argument("--step-ms", type=float, default=1.0, help="the node's step (the grid its stamps lie on)")
     p.add_argument("--mode", choices=("peer", "client"), default="peer",
                    help="peer (as an rmw_zenoh node: a direct link to the node once the router has introduced them) or client (every sample through the router)")
     a = p.parse_args()
@@ -66,7 +64,7 @@ def main():
         att = bytes(sample.attachment.to_bytes()) if sample.attachment is not None else b""
         published = int.from_bytes(att[8:16], "little", signed=True) if len(att) >= 16 else wall
         with lock:
-            arrived.append((t, wall, s.true_airspeed_m_s, published))
+            arrived.append((t, wall, s.true_airspeed_m_s, published, s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec))
 
     sub = peer.declare_subscriber(f"{a.domain}/{a.surface}/state/freeplay_msgs::msg::dds_::AeroelasticState_/*", on_state)
     # The node's airspeed key, from its subscription's liveliness token.
@@ -104,16 +102,17 @@ def main():
         pub.put(payload, attachment=z_serialize((Int64(i + 1), Int64(time.time_ns()), gid)))
     time.sleep(0.5)
     sub.undeclare()
-    latencies, ins, outs = [], [], []
+    latencies, ins, outs, rows = [], [], [], []
     with lock:
-        for t, wall, u, published in arrived:
+        for t, wall, u, published, stamp in arrived:
             t0, wall0 = sent.pop(u, (None, None))
             if t0 is not None and t > t0:
                 latencies.append((t - t0) / 1e6)
                 ins.append((published - wall0) / 1e6)
                 outs.append((wall - published) / 1e6)
+                rows.append({"sent_ns": wall0, "stamp_ns": stamp, "received_ns": wall})
     n = len(latencies)
-    print(json.dumps({"sent": a.samples, "measured": n, "peer": "zenoh callback", **summary(latencies), **summary(ins, "in_"), **summary(outs, "out_")}))
+    print(json.dumps({"sent": a.samples, "measured": n, "peer": "zenoh callback", **summary(latencies), **summary(ins, "in_"), **summary(outs, "out_"), **boundary_split(rows, a.step_ms)}))
     peer.close()
     router.close()
     return 0
