@@ -3,9 +3,10 @@ percentiles, and the split of each sample at the node's step boundary."""
 
 
 def summary(values, prefix=""):
-    """min/p50/p99/max (ms) of `values`, keys prefixed ("in_": the peer's
-    write to the node's publication of the state reflecting it, "out_":
-    that publication to the peer's receipt, by the source timestamp)."""
+    """min/p50/p99/max (ms) of `values`, keys prefixed (e.g. "in_": the
+    peer's write to the node's publication of the state reflecting it,
+    "out_": that publication to the peer's receipt, "wait_": see
+    `boundary_split`)."""
     v, n = sorted(values), len(values)
     return {f"{prefix}min_ms": v[0] if n else None, f"{prefix}p50_ms": v[n // 2] if n else None,
             f"{prefix}p99_ms": v[min(n - 1, int(n * 0.99))] if n else None, f"{prefix}max_ms": v[-1] if n else None}

@@ -438,7 +438,7 @@ fn rotated_parts_replay_together_and_not_alone() {
 /// On the host's clock a state's stamp is the time of the step it stamps:
 /// the recorder logs each state microseconds after its step, so log time
 /// minus stamp is small and never much below zero. (The stamps used to
-/// count from before the step loop's set-up, some 10 ms behind.) Three
+/// count from before the step loop's set-up, some 5–10 ms behind.) Three
 /// runs, for the surface counts and wait modes that set up differently.
 #[test]
 fn host_time_stamps_are_the_time_of_their_step() {

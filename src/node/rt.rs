@@ -139,7 +139,7 @@ pub struct RtSetup {
     /// Then, from the node, step 0's deadline: the instant at which it took
     /// the host's start time, from which the stamps count. (The loop used to
     /// take its own, after its set-up: every stamp was behind the step it
-    /// stamped by that set-up, some 10 ms.) With simulated time the stamps
+    /// stamped by that set-up, some 5–10 ms.) With simulated time the stamps
     /// count from 0 and the loop starts when it is told, or at the first
     /// input.
     pub start: Receiver<Instant>,
