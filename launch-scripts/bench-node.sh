@@ -26,10 +26,30 @@
 #     `freeplay monitor --bench` (busy-polling) and the sample rate it
 #     sustains per surface, 100 surfaces at 1 kHz: three runs of 5 s, the
 #     median p99 reported with the others.
-# --quick: 5 s, 200 samples, two capacity points, 3 s recordings (the CI smoke).
+# Each latency row waits first for a quiet host: a p99 of 1000 samples is
+# their tenth worst, and one burst of this VM's stalls (item 0: up to 80 gaps
+# over 1 ms in 5 s here) decides it whatever the node does. Before each row,
+# 3 s stall probes run until one counts at most 1 gap over 1 ms
+# (FREEPLAY_BENCH_QUIET_GAPS), for up to 300 s (FREEPLAY_BENCH_QUIET_WAIT_S),
+# then the row runs anyway; the report names each row's probe and the loop's
+# own overruns during the row, so a stalled row shows as one.
+# --quick: 5 s, 200 samples, two capacity points, 3 s recordings, no quiet
+# wait (the CI smoke).
+# --into FILE: also write the node section into FILE (BENCHMARKS.md) in
+# place of its node section, naming this run's date and commit.
 # DDS stays on loopback. Needs .venv (launch-scripts/test.sh makes it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+quick=""; into=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --quick) quick=1 ;;
+    --into) into=${2:?--into needs a file}; shift ;;
+    -h|--help) sed -n '2,/^set -e/p' "$0" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
+    *) echo "bench-node: unknown argument $1 (--quick, --into FILE)" >&2; exit 2 ;;
+  esac
+  shift
+done
 cargo build --release --quiet
 bin=target/release/freeplay
 py=${FREEPLAY_PYTHON:-.venv/bin/python}
@@ -42,7 +62,8 @@ timing_s=60; samples=1000; capacity="250 500 1000 1500 1800"; capacity_s=10; rec
 # Every surface holds about ten descriptors (RustDDS sockets, iceoryx2
 # services): the open-file limit caps the sweep. The node raises its soft
 # limit to the hard one itself.
-if [ "${1:-}" = "--quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; record_s=3; local_s=2; local_n=10; fi
+quiet_gaps=${FREEPLAY_BENCH_QUIET_GAPS:-1}; quiet_wait_s=${FREEPLAY_BENCH_QUIET_WAIT_S:-300}
+if [ -n "$quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; record_s=3; local_s=2; local_n=10; quiet_wait_s=0; fi
 printf '[node]\nwait = "spin"\n' > "$tmp/spin.toml"
 
 field() { python3 -c "import json,sys; print(json.load(open('$1'))['$2'])"; }
@@ -51,6 +72,24 @@ field() { python3 -c "import json,sys; print(json.load(open('$1'))['$2'])"; }
 # node's publication (transport in, the wait for the next step boundary,
 # uniform over 0-1 ms, the step), out = publication to the peer's receipt.
 lat() { python3 -c "import json; d=json.load(open('$1')); f=lambda k: f\"{d[k]:.2f}\" if d.get(k) is not None else 'n/a'; print(f\"p50 {f('p50_ms')} ms, p99 {f('p99_ms')} ms, max {f('max_ms')} ms (in: p50 {f('in_p50_ms')}, p99 {f('in_p99_ms')}; out: p50 {f('out_p50_ms')}, p99 {f('out_p99_ms')} ms)\")"; }
+# Waits for a quiet host (see the header) and says what it found, into $1.
+quiet() {
+  local waited=0 start probe gaps
+  if [ "$quiet_wait_s" -eq 0 ]; then echo "no quiet wait (--quick)" > "$1"; return; fi
+  start=$(date +%s)
+  while :; do
+    $bin bench --stall-probe 3 > "$tmp/quiet.json"
+    gaps=$(field "$tmp/quiet.json" gaps_over_1ms)
+    waited=$(( $(date +%s) - start ))
+    if [ "$gaps" -le "$quiet_gaps" ] || [ "$waited" -ge "$quiet_wait_s" ]; then break; fi
+    echo "bench-node: the host stalls ($gaps gaps over 1 ms in 3 s); waiting for a quiet spell (${waited} of ${quiet_wait_s} s)" >&2
+  done
+  if [ "$gaps" -le "$quiet_gaps" ]; then probe="host quiet after ${waited} s: $gaps gaps over 1 ms in a 3 s probe"
+  else probe="host never quiet in ${waited} s: $gaps gaps over 1 ms in the last 3 s probe"; fi
+  echo "$probe" > "$1"
+}
+# The host during a latency row: its quiet probe, and the node's loop.
+host() { python3 -c "import json; s=json.load(open('$1')); print(f\"{open('$2').read().strip()}; the loop meanwhile {s['overruns']} overruns, worst lateness {s['worst_lateness_us']} µs\")" 2>/dev/null || echo "n/a"; }
 
 # 0. The machine, then 1. loop timing in both wait modes, back to back.
 $bin bench --stall-probe "$timing_s" > "$tmp/probe.json"
@@ -61,7 +100,8 @@ $bin run --no-record --duration "$timing_s" --summary-json "$tmp/timing.json" > 
 for mode in spin sleep spin_pycodec; do
   if [ "$mode" = sleep ]; then cfg=(); else cfg=(--config "$tmp/spin.toml"); fi
   if [ "$mode" = spin_pycodec ]; then peer=(--python-codec); else peer=(); fi
-  $bin run --no-record "${cfg[@]}" --duration $((samples / 100 + 15)) > /dev/null 2>&1 &
+  quiet "$tmp/quiet_$mode.txt"
+  $bin run --no-record "${cfg[@]}" --duration $((samples / 100 + 15)) --summary-json "$tmp/node_$mode.json" > /dev/null 2>&1 &
   node=$!
   "$py" launch-scripts/latency_peer.py --domain "$ROS_DOMAIN_ID" --samples "$samples" "${peer[@]}" > "$tmp/latency_$mode.json"
   kill -INT "$node" 2>/dev/null || true
@@ -74,10 +114,11 @@ for mode in spin sleep; do
   printf '[node]\nrmw = "zenoh"\nlocal_samples = false\nzenoh_connect = ["tcp/127.0.0.1:%s"]\n' "$zport" > "$tmp/zenoh_$mode.toml"
   if [ "$mode" = spin ]; then printf 'wait = "spin"\n' >> "$tmp/zenoh_$mode.toml"; fi
   rm -f "$tmp/zready"
+  quiet "$tmp/quiet_z$mode.txt"
   "$py" launch-scripts/zenoh_latency_peer.py --endpoint "tcp/127.0.0.1:$zport" --domain "$ROS_DOMAIN_ID" --samples "$samples" --ready-file "$tmp/zready" > "$tmp/zlatency_$mode.json" &
   zpeer=$!
   for _ in $(seq 100); do [ -e "$tmp/zready" ] && break; sleep 0.1; done
-  RMW_IMPLEMENTATION=rmw_zenoh_cpp $bin run --no-record --config "$tmp/zenoh_$mode.toml" --duration $((samples / 100 + 15)) > /dev/null 2>&1 &
+  RMW_IMPLEMENTATION=rmw_zenoh_cpp $bin run --no-record --config "$tmp/zenoh_$mode.toml" --duration $((samples / 100 + 15)) --summary-json "$tmp/node_z$mode.json" > /dev/null 2>&1 &
   node=$!
   wait "$zpeer" || true
   kill -INT "$node" 2>/dev/null || true
@@ -154,6 +195,7 @@ for key in ("latency_p50_us", "latency_p99_us", "latency_max_us"):
 json.dump(median, open(f"{sys.argv[1]}/local.json", "w"))
 PY
 
+{
 echo "## Node benchmarks ($(date -u +%Y-%m-%d), $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs))"
 echo
 echo "| figure | measured | target |"
@@ -176,8 +218,29 @@ echo
 split() { python3 -c "import json; d=json.load(open('$1')); f=lambda k, s=1: f\"{s * d[k]:.{1 if s == 100 else 2}f}\" if d.get(k) is not None else 'n/a'; print(f\"boundary wait p50 {f('wait_p50_ms')} / p99 {f('wait_p99_ms')} ms; {f('missed_boundary_fraction', 100)} % of airspeeds reached the node after that boundary (a step later); the step's deadline to the peer's receipt p50 {f('after_step_p50_ms')} / p99 {f('after_step_p99_ms')} ms\")"; }
 echo "Where the time goes, by each state's stamp (the deadline of the step that applied the airspeed). DDS, spin: $(split "$tmp/latency_spin.json"); sleep: $(split "$tmp/latency_sleep.json"). Zenoh, spin: $(split "$tmp/zlatency_spin.json"); sleep: $(split "$tmp/zlatency_sleep.json")."
 echo
+echo "The host during each latency row (see the script's header): DDS, spin: $(host "$tmp/node_spin.json" "$tmp/quiet_spin.txt"); sleep: $(host "$tmp/node_sleep.json" "$tmp/quiet_sleep.txt"); spin, Python codec: $(host "$tmp/node_spin_pycodec.json" "$tmp/quiet_spin_pycodec.txt"). Zenoh, spin: $(host "$tmp/node_zspin.json" "$tmp/quiet_zspin.txt"); sleep: $(host "$tmp/node_zsleep.json" "$tmp/quiet_zsleep.txt")."
+echo
 echo "Capacity, each point:"
 echo
 echo "| surfaces | work per step, overruns, period, drops |"
 echo "|---|---|"
 printf "%b" "$rows"
+} > "$tmp/section.md"
+cat "$tmp/section.md"
+# --into: this section in place of FILE's node section (as bench-all.sh
+# heads it), saying that it is this run's and not the file's.
+if [ -n "$into" ]; then
+  python3 - "$into" "$tmp/section.md" "$(date -u '+%Y-%m-%d %H:%M UTC')" "$(git rev-parse --short HEAD 2>/dev/null || echo unknown)" <<'PY'
+import re, sys
+path, section, when, commit = sys.argv[1:]
+text = open(path).read()
+body = open(section).read().split("\n", 1)[1]
+new = f"## Node (`launch-scripts/bench-node.sh`)\n\nThis section: `launch-scripts/bench-node.sh --into` on {when}, commit {commit}, after the rest of the file.\n{body}"
+pattern = re.compile(r"^## Node \(.*?(?=^## |\Z)", re.S | re.M)
+if not pattern.search(text):
+    sys.exit(f"bench-node: {path} has no node section (## Node (...)) to replace")
+text = pattern.sub(lambda m: new.rstrip("\n") + "\n\n", text, count=1)
+open(path, "w").write(text)
+print(f"bench-node: wrote the node section into {path}", file=sys.stderr)
+PY
+fi

@@ -57,6 +57,12 @@ pub struct NodeSettings {
     /// CPU the real-time thread runs on (and every other thread of the node
     /// keeps off). `None`: no pinning with "sleep", the last CPU with "spin".
     pub rt_cpu: Option<usize>,
+    /// The fair scheduler's time slice, µs, for the node's other threads
+    /// (I/O, middleware, recorder): short, so that a thread woken by an
+    /// input or a step runs before a busy neighbour's slice ends (see
+    /// `node::os::request_fair_slice`). 0: the kernel's default (about
+    /// 3 ms); otherwise 100 to 100000 (the kernel's range). Linux 6.12+.
+    pub io_slice_us: u32,
     /// Steps per wall-clock step: 1 (real time, the default), any other
     /// factor (faster or slower), or `"max"` (as fast as the host allows).
     /// See [`RealTimeFactor`].
@@ -219,6 +225,7 @@ impl Default for NodeSettings {
             local_samples: true,
             wait: WaitMode::Sleep,
             rt_cpu: None,
+            io_slice_us: 100,
             real_time_factor: RealTimeFactor::default(),
             sim_time: false,
             clock_rate_hz: 100.0,
@@ -270,6 +277,9 @@ impl NodeSettings {
         }
         if self.state_decimation == 0 || !(self.status_rate_hz > 0.0) || !(self.diagnostics_rate_hz > 0.0) || self.queue_capacity == 0 {
             return Err(invalid("state_decimation, status_rate_hz, diagnostics_rate_hz and queue_capacity must be positive"));
+        }
+        if self.io_slice_us != 0 && !(100..=100_000).contains(&self.io_slice_us) {
+            return Err(invalid(format!("io_slice_us {}: use 0 (the kernel's default) or 100 to 100000 µs", self.io_slice_us)));
         }
         if !matches!(self.discovery_range.as_str(), "localhost" | "subnet") {
             return Err(invalid(format!("discovery_range `{}`: use \"localhost\" or \"subnet\"", self.discovery_range)));
@@ -420,6 +430,16 @@ mod tests {
         assert!(config.validate().unwrap_err().to_string().contains("needs simulated time"));
         config.node.sim_time = true;
         assert!(config.validate().is_ok(), "start_on_input with simulated time");
+        // The kernel's slices run from 100 µs to 100 ms; 0 is its default.
+        for (slice_us, ok) in [(0, true), (50, false), (100, true), (100_000, true), (200_000, false)] {
+            let mut config = Config::default();
+            config.node.io_slice_us = slice_us;
+            let result = config.validate();
+            assert_eq!(result.is_ok(), ok, "io_slice_us = {slice_us}: {result:?}");
+            if !ok {
+                assert!(result.unwrap_err().to_string().contains("io_slice_us"));
+            }
+        }
         let mut config = Config::default();
         config.node.discovery_range = "everywhere".into();
         assert!(config.validate().unwrap_err().to_string().contains("everywhere"));

@@ -277,6 +277,71 @@ fn spin_wait_runs_and_a_missing_rt_cpu_is_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `[node] io_slice_us` (default 100): the node's I/O thread and the
+/// middleware's threads, made after it, run with that fair-scheduler slice;
+/// a spinning step loop has the kernel's default; `io_slice_us = 0` leaves
+/// every thread the default. Read from /proc while the node runs (skipped
+/// on a kernel without per-thread slices, whose node says so).
+#[test]
+fn the_io_threads_run_with_a_short_slice_and_a_spinning_loop_without() {
+    let dir = std::env::temp_dir().join(format!("freeplay-slice-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // (thread name, slice in ns) of a node run with `config`, 1.5 s in.
+    let threads = |tag: &str, config: &str| -> (Vec<(String, String)>, String) {
+        let path = dir.join(format!("{tag}.toml"));
+        std::fs::write(&path, config).unwrap();
+        let mut node = Command::new(env!("CARGO_BIN_EXE_freeplay"))
+            .args(["run", "--no-record", "--duration", "3", "--config", path.to_str().unwrap()])
+            .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 73) % 150).to_string())
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        let mut seen = Vec::new();
+        for task in std::fs::read_dir(format!("/proc/{}/task", node.id())).unwrap().flatten() {
+            let read = |f: &str| std::fs::read_to_string(task.path().join(f)).unwrap_or_default();
+            let slice = read("sched").lines().find(|l| l.starts_with("se.slice")).and_then(|l| l.split(':').nth(1)).map(|v| v.trim().to_string());
+            seen.push((read("comm").trim().to_string(), slice.unwrap_or_default()));
+        }
+        let status = common_wait(&mut node);
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(node.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+        assert!(status.success(), "{tag}: {stderr}");
+        (seen, stderr)
+    };
+    let (spin, stderr) = threads("spin", "[node]\nlocal_samples = false\nwait = \"spin\"\n");
+    if stderr.contains("keep the kernel's default time slice") || spin.iter().all(|(_, slice)| slice.is_empty()) {
+        eprintln!("skipped: no per-thread slices here ({stderr})");
+        return;
+    }
+    let slice_of = |threads: &[(String, String)], name: &str| threads.iter().filter(|(n, _)| n.starts_with(name)).map(|(_, s)| s.clone()).collect::<Vec<_>>();
+    assert_eq!(slice_of(&spin, "freeplay-rt").len(), 1, "{spin:?}");
+    assert_ne!(slice_of(&spin, "freeplay-rt"), ["100000"], "the spinning loop keeps the default: {spin:?}");
+    assert_eq!(slice_of(&spin, "RustDDS"), ["100000", "100000"], "the middleware's threads inherit it: {spin:?}");
+    let io: Vec<_> = spin.iter().filter(|(n, _)| n == "freeplay").collect();
+    assert_eq!(io, [&("freeplay".to_string(), "100000".to_string())], "the I/O thread: {spin:?}");
+    let (off, _) = threads("off", "[node]\nlocal_samples = false\nwait = \"spin\"\nio_slice_us = 0\n");
+    assert!(off.iter().all(|(_, slice)| slice != "100000"), "io_slice_us = 0: every thread the default: {off:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Waits for the node (bounded; it runs 3 s).
+fn common_wait(child: &mut std::process::Child) -> std::process::ExitStatus {
+    let started = std::time::Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if started.elapsed() > std::time::Duration::from_secs(30) {
+            let _ = child.kill();
+            panic!("the node did not end within 30 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 #[test]
 fn simulate_flies_command_excitations() {
     // A rap on the dead band at rest (V = 0.95, below its LCO): the rap

@@ -282,6 +282,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let table = TopicTable::new(&names, &settings.airspeed_topic);
 
     let sim_time = settings.sim_time();
+    os::apply_io_slice(settings.io_slice_us);
     // The DDS participant and node outlive the transport made of them.
     let mut _dds_node = None;
     let transport: Box<dyn Transport> = match settings.rmw() {

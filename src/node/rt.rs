@@ -154,6 +154,14 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
     let real_time = pace.is_real_time();
     shared.simulation.store(!real_time, Ordering::Relaxed);
     let tid = os::current_tid();
+    // Spinning, the loop has its CPU to itself: the kernel's default slice,
+    // not the I/O threads' short one it inherited, which would hand the CPU
+    // sooner to a stray thread woken on it. Sleeping, it keeps the short
+    // one, which wakes it ahead of others where no real-time priority is
+    // granted.
+    if wait == WaitMode::Spin {
+        let _ = os::request_fair_slice(0);
+    }
     if let Some(cpu) = rt_cpu {
         if let Err(reason) = os::pin_current_thread(cpu) {
             eprintln!("freeplay: note: could not pin the step loop to CPU {cpu} ({reason})");
