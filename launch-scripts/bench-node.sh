@@ -29,7 +29,8 @@
 # Each latency row waits first for a quiet host: a p99 of 1000 samples is
 # their tenth worst, and one burst of this VM's stalls (item 0: up to 80 gaps
 # over 1 ms in 5 s here) decides it whatever the node does. Before each row,
-# 3 s stall probes run until one counts at most 1 gap over 1 ms
+# 3 s stall probes of every CPU (`--all-cpus`: the peer and the node's I/O
+# threads live beside the step loop's) run until one counts at most 1 gap over 1 ms
 # (FREEPLAY_BENCH_QUIET_GAPS), for up to 300 s (FREEPLAY_BENCH_QUIET_WAIT_S),
 # then the row runs anyway; the report names each row's probe and the loop's
 # own overruns during the row, so a stalled row shows as one.
@@ -78,14 +79,14 @@ quiet() {
   if [ "$quiet_wait_s" -eq 0 ]; then echo "no quiet wait (--quick)" > "$1"; return; fi
   start=$(date +%s)
   while :; do
-    $bin bench --stall-probe 3 > "$tmp/quiet.json"
+    $bin bench --stall-probe 3 --all-cpus > "$tmp/quiet.json"
     gaps=$(field "$tmp/quiet.json" gaps_over_1ms)
     waited=$(( $(date +%s) - start ))
     if [ "$gaps" -le "$quiet_gaps" ] || [ "$waited" -ge "$quiet_wait_s" ]; then break; fi
     echo "bench-node: the host stalls ($gaps gaps over 1 ms in 3 s); waiting for a quiet spell (${waited} of ${quiet_wait_s} s)" >&2
   done
-  if [ "$gaps" -le "$quiet_gaps" ]; then probe="host quiet after ${waited} s: $gaps gaps over 1 ms in a 3 s probe"
-  else probe="host never quiet in ${waited} s: $gaps gaps over 1 ms in the last 3 s probe"; fi
+  if [ "$gaps" -le "$quiet_gaps" ]; then probe="host quiet after ${waited} s: $gaps gaps over 1 ms in a 3 s probe of every CPU"
+  else probe="host never quiet in ${waited} s: $gaps gaps over 1 ms in the last 3 s probe of every CPU"; fi
   echo "$probe" > "$1"
 }
 # The host during a latency row: its quiet probe, and the node's loop.

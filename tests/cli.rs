@@ -403,3 +403,23 @@ fn as_fast_as_possible_loses_nothing_and_replays() {
     assert!(text.contains("real_time_factor = \"max\""), "the configuration says how it ran: {text}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `bench --stall-probe` measures the step loop's CPU; with `--all-cpus`
+/// every CPU at once, its totals the sums of the CPUs' own. A probe that
+/// ran sees no gap longer than its whole run.
+#[test]
+fn the_stall_probe_measures_one_cpu_or_all() {
+    let one = json(&["bench", "--stall-probe", "0.3"]);
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get()) as u64;
+    assert_eq!(one["cpu"].as_u64(), Some(cpus - 1), "the last CPU, the spinning loop's: {one}");
+    assert!(one["worst_gap_us"].as_f64().unwrap() < 300_000.0, "{one}");
+    let all = json(&["bench", "--stall-probe", "0.3", "--all-cpus"]);
+    let per_cpu = all["per_cpu"].as_array().unwrap();
+    assert_eq!(per_cpu.len() as u64, cpus, "{all}");
+    assert_eq!(per_cpu.iter().map(|p| p["cpu"].as_u64().unwrap()).collect::<Vec<_>>(), (0..cpus).collect::<Vec<_>>());
+    for key in ["gaps_over_100us", "gaps_over_1ms"] {
+        assert_eq!(all[key].as_u64().unwrap(), per_cpu.iter().map(|p| p[key].as_u64().unwrap()).sum::<u64>(), "{key}: {all}");
+    }
+    let out = freeplay(&["bench", "--all-cpus"]);
+    assert_eq!(out.status.code(), Some(2), "--all-cpus needs --stall-probe");
+}

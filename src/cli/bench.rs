@@ -44,6 +44,12 @@ pub struct BenchArgs {
     /// here is the host's, not the node's. Prints JSON.
     #[arg(long, value_name = "SECONDS")]
     pub stall_probe: Option<f64>,
+    /// With --stall-probe: probe every CPU at once (a thread pinned to each),
+    /// not only the step loop's. The totals are over all of them, with each
+    /// CPU's own under `per_cpu`. A peer and the node's I/O threads live on
+    /// the other CPUs, and their stalls are the latency's tail.
+    #[arg(long, requires = "stall_probe")]
+    pub all_cpus: bool,
     /// Only measure a running node's latency: publish N distinct airspeeds
     /// at 100 Hz and time the first state carrying each, from a ros2-client
     /// participant (node `freeplay_bench`), secured when the ROS 2
@@ -74,10 +80,34 @@ pub struct BenchArgs {
     pub soak_dir: Option<PathBuf>,
 }
 
-/// See `BenchArgs::stall_probe`.
-fn stall_probe(seconds: f64) -> anyhow::Result<()> {
+/// See `BenchArgs::stall_probe` and `BenchArgs::all_cpus`.
+fn stall_probe(seconds: f64, all_cpus: bool) -> anyhow::Result<()> {
     anyhow::ensure!(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0, "--stall-probe takes 0 < SECONDS <= 3600");
-    let cpu = freeplay::node::default_rt_cpu();
+    if !all_cpus {
+        return print_json(&probe_cpu(freeplay::node::default_rt_cpu(), seconds)?);
+    }
+    let cpus = freeplay::node::cpu_count();
+    let per_cpu = std::thread::scope(|scope| {
+        let probes: Vec<_> = (0..cpus).map(|cpu| scope.spawn(move || probe_cpu(cpu, seconds))).collect();
+        probes.into_iter().map(|p| p.join().expect("a probe thread")).collect::<anyhow::Result<Vec<_>>>()
+    })?;
+    let sum = |key: &str| per_cpu.iter().map(|p| p[key].as_u64().unwrap_or(0)).sum::<u64>();
+    let worst = per_cpu.iter().map(|p| p["worst_gap_us"].as_f64().unwrap_or(0.0)).fold(0.0, f64::max);
+    let stalled = per_cpu.iter().map(|p| p["stalled_fraction"].as_f64().unwrap_or(0.0)).sum::<f64>() / cpus as f64;
+    print_json(&json!({
+        "seconds": seconds,
+        "cpus": cpus,
+        "gaps_over_100us": sum("gaps_over_100us"),
+        "gaps_over_1ms": sum("gaps_over_1ms"),
+        "worst_gap_us": worst,
+        "stalled_fraction": stalled,
+        "per_cpu": per_cpu,
+    }))
+}
+
+/// Spins on `cpu` for `seconds`, reading the clock; every gap is a time
+/// the thread did not run.
+fn probe_cpu(cpu: usize, seconds: f64) -> anyhow::Result<serde_json::Value> {
     freeplay::node::pin_current_thread(cpu).map_err(|e| anyhow::anyhow!("pinning the probe to CPU {cpu}: {e}"))?;
     let start = Instant::now();
     let end = std::time::Duration::from_secs_f64(seconds);
@@ -99,7 +129,7 @@ fn stall_probe(seconds: f64) -> anyhow::Result<()> {
             break;
         }
     }
-    print_json(&json!({
+    Ok(json!({
         "seconds": seconds,
         "cpu": cpu,
         "gaps_over_100us": over_100us,
@@ -140,7 +170,7 @@ const SCIPY_PEER: &str = include_str!("../../launch-scripts/bench_scipy.py");
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if let Some(seconds) = args.stall_probe {
-        return stall_probe(seconds);
+        return stall_probe(seconds, args.all_cpus);
     }
     if let Some(samples) = args.latency_peer {
         println!("{}", serde_json::to_string_pretty(&super::latency::run(samples, &args.latency_surface)?)?);

@@ -54,7 +54,7 @@ use crate::step::{Output, OutputRouter, StepDriver};
 use crate::topics::{Qos, Role, TopicTable, CLOCK_TOPIC};
 pub use dds::{context, DdsError};
 use io::{unix_now_ns, IoLoop, SimTime, SystemClock, Transport};
-pub use os::{default_rt_cpu, pin_current_thread, process_cpu_s};
+pub use os::{cpu_count, default_rt_cpu, pin_current_thread, process_cpu_s};
 use rt::{rt_loop, RtSetup, Shared};
 
 /// Errors of the node adapter.
