@@ -2,7 +2,7 @@
 # Every benchmark of the project, written as one markdown report
 # (BENCHMARKS.md, or the file given): the machine, the date, each figure with
 # its target and, where an issue names a peer, the peer's figure measured in
-# the same run. About 55 minutes (30 of them the soak); not part of CI (which runs the --quick
+# the same run. About 55 minutes (30 of them the soak; up to 10 more while the host stalls, see bench-node.sh); not part of CI (which runs the --quick
 # smoke of each benchmark). Needs .venv (launch-scripts/test.sh makes it).
 #
 #   launch-scripts/bench-all.sh [--quick] [OUT.md]

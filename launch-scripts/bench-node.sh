@@ -31,7 +31,7 @@
 # over 1 ms in 5 s here) decides it whatever the node does. Before each row,
 # 3 s stall probes of every CPU (`--all-cpus`: the peer and the node's I/O
 # threads live beside the step loop's) run until one counts at most 1 gap over 1 ms
-# (FREEPLAY_BENCH_QUIET_GAPS), for up to 300 s (FREEPLAY_BENCH_QUIET_WAIT_S),
+# (FREEPLAY_BENCH_QUIET_GAPS), for up to 120 s (FREEPLAY_BENCH_QUIET_WAIT_S),
 # then the row runs anyway; the report names each row's probe and the loop's
 # own overruns during the row, so a stalled row shows as one.
 # --quick: 5 s, 200 samples, two capacity points, 3 s recordings, no quiet
@@ -63,7 +63,7 @@ timing_s=60; samples=1000; capacity="250 500 1000 1500 1800"; capacity_s=10; rec
 # Every surface holds about ten descriptors (RustDDS sockets, iceoryx2
 # services): the open-file limit caps the sweep. The node raises its soft
 # limit to the hard one itself.
-quiet_gaps=${FREEPLAY_BENCH_QUIET_GAPS:-1}; quiet_wait_s=${FREEPLAY_BENCH_QUIET_WAIT_S:-300}
+quiet_gaps=${FREEPLAY_BENCH_QUIET_GAPS:-1}; quiet_wait_s=${FREEPLAY_BENCH_QUIET_WAIT_S:-120}
 if [ -n "$quick" ]; then timing_s=5; samples=200; capacity="10 100"; capacity_s=2; record_s=3; local_s=2; local_n=10; quiet_wait_s=0; fi
 printf '[node]\nwait = "spin"\n' > "$tmp/spin.toml"
 
