@@ -60,8 +60,9 @@ pub struct NodeSettings {
     /// The fair scheduler's time slice, µs, for the node's other threads
     /// (I/O, middleware, recorder): short, so that a thread woken by an
     /// input or a step runs before a busy neighbour's slice ends (see
-    /// `node::os::request_fair_slice`). 0: the kernel's default (about
-    /// 3 ms); otherwise 100 to 100000 (the kernel's range). Linux 6.12+.
+    /// `node::os::request_fair_slice`). 0: the kernel's default (it grows
+    /// with the CPU count: 1.4 ms on a 2-CPU host); otherwise 100 to 100000
+    /// (the kernel's range). Linux 6.12+.
     pub io_slice_us: u32,
     /// Steps per wall-clock step: 1 (real time, the default), any other
     /// factor (faster or slower), or `"max"` (as fast as the host allows).

@@ -29,15 +29,16 @@ pub fn request_realtime_priority(priority: i32) -> Result<(), String> {
 
 /// Asks the kernel's fair scheduler (EEVDF) for a time slice of
 /// `slice_us` for the calling thread and every thread it makes later (they
-/// inherit it); 0 restores the kernel's default (about 3 ms). A thread with
-/// a short slice gets an earlier virtual deadline when it wakes, so it runs
-/// before a busy peer on its core rather than after that peer's slice: the
-/// node's I/O thread and the middleware's threads wake on every input and
-/// every step (measured here with `perf sched`: their wake-up to run delay,
-/// p99, fell from about 300 µs to 90–150 µs beside a busy peer). It stays
-/// fair: no more CPU for the thread, no privilege, no risk of starving
-/// anything, unlike a real-time priority. Linux 6.12 and later; an older
-/// kernel accepts the call and ignores it, which is reported as an error.
+/// inherit it); 0 restores the kernel's default (1.4 ms on a 2-CPU host).
+/// A thread with a short slice gets an earlier virtual deadline when it
+/// wakes, so it runs before a busy peer on its core rather than after that
+/// peer's slice: the node's I/O thread and the middleware's threads wake
+/// on every input and every step (measured here with `perf sched`: their
+/// wake-up to run delay, p99, fell from about 300 µs to 90–155 µs beside a
+/// busy peer). It stays fair: no more CPU for the thread, no privilege, no
+/// risk of starving anything, unlike a real-time priority. Linux 6.12 and
+/// later; an older kernel accepts the call and ignores it, which is
+/// reported as an error.
 pub fn request_fair_slice(slice_us: u32) -> Result<(), String> {
     #[cfg(target_os = "linux")]
     {
