@@ -3,6 +3,8 @@
 
 use std::process::{Command, Output};
 
+mod common;
+
 fn freeplay(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_freeplay")).args(args).output().expect("the binary runs")
 }
@@ -305,7 +307,7 @@ fn the_io_threads_run_with_a_short_slice_and_a_spinning_loop_without() {
             let slice = read("sched").lines().find(|l| l.starts_with("se.slice")).and_then(|l| l.split(':').nth(1)).map(|v| v.trim().to_string());
             seen.push((read("comm").trim().to_string(), slice.unwrap_or_default()));
         }
-        let status = common_wait(&mut node);
+        let status = common::wait_bounded(&mut node, std::time::Duration::from_secs(30), "the node");
         let mut stderr = String::new();
         std::io::Read::read_to_string(node.stderr.as_mut().unwrap(), &mut stderr).unwrap();
         assert!(status.success(), "{tag}: {stderr}");
@@ -325,21 +327,6 @@ fn the_io_threads_run_with_a_short_slice_and_a_spinning_loop_without() {
     let (off, _) = threads("off", "[node]\nlocal_samples = false\nwait = \"spin\"\nio_slice_us = 0\n");
     assert!(off.iter().all(|(_, slice)| slice != "100000"), "io_slice_us = 0: every thread the default: {off:?}");
     std::fs::remove_dir_all(&dir).unwrap();
-}
-
-/// Waits for the node (bounded; it runs 3 s).
-fn common_wait(child: &mut std::process::Child) -> std::process::ExitStatus {
-    let started = std::time::Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        if started.elapsed() > std::time::Duration::from_secs(30) {
-            let _ = child.kill();
-            panic!("the node did not end within 30 s");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
 }
 
 #[test]

@@ -243,10 +243,10 @@ mod tests {
                 Err(why) => eprintln!("skipped: {why}"),
                 Ok(()) => {
                     let own = slice(current_tid());
-                    let child = std::thread::spawn(move || (current_tid(), slice(current_tid()))).join().unwrap();
+                    let child = std::thread::spawn(move || slice(current_tid())).join().unwrap();
                     if own.is_some() {
                         assert_eq!(own.as_deref(), Some("100000"), "the caller's slice, ns");
-                        assert_eq!(child.1.as_deref(), Some("100000"), "a thread made after it inherits it");
+                        assert_eq!(child.as_deref(), Some("100000"), "a thread made after it inherits it");
                     }
                     request_fair_slice(0).unwrap();
                     assert_ne!(slice(current_tid()).as_deref(), Some("100000"), "0 restores the default");
