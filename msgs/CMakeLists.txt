@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AeroelasticState.msg"
   "msg/FlutterStatus.msg"
   "msg/InputEvent.msg"
+  "msg/Gust.msg"
   DEPENDENCIES std_msgs
 )
 

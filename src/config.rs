@@ -41,6 +41,8 @@ pub struct NodeSettings {
     /// "localhost" (default) or "subnet".
     pub discovery_range: String,
     pub airspeed_topic: String,
+    /// The measured gust in (`freeplay_msgs/msg/Gust`, for every surface).
+    pub gust_topic: String,
     /// Publish state every n-th step.
     pub state_decimation: u32,
     /// Flutter status and LCO flag: on change and at this rate.
@@ -219,6 +221,7 @@ impl Default for NodeSettings {
             domain_id: None,
             discovery_range: "localhost".into(),
             airspeed_topic: "/air_data/airspeed".into(),
+            gust_topic: crate::topics::GUST_TOPIC.into(),
             state_decimation: 1,
             status_rate_hz: 10.0,
             diagnostics_rate_hz: 1.0,
@@ -239,6 +242,11 @@ impl Default for NodeSettings {
 }
 
 impl NodeSettings {
+    /// The run's topic table for surfaces `names`.
+    pub fn topics(&self, names: &[String]) -> crate::topics::TopicTable {
+        crate::topics::TopicTable::with_gust(names, &self.airspeed_topic, &self.gust_topic)
+    }
+
     /// Steps between periodic flutter-status messages at step length `step_s`.
     /// The one formula: the node, synthesis and replay all call it.
     pub fn status_every(&self, step_s: f64) -> u64 {
@@ -293,6 +301,9 @@ impl NodeSettings {
         }
         if !self.airspeed_topic.starts_with('/') || self.airspeed_topic.ends_with('/') {
             return Err(invalid(format!("airspeed_topic `{}`: a topic name is absolute (`/air_data/airspeed`)", self.airspeed_topic)));
+        }
+        if !self.gust_topic.starts_with('/') || self.gust_topic.ends_with('/') || self.gust_topic == self.airspeed_topic {
+            return Err(invalid(format!("gust_topic `{}`: a topic name is absolute (`/air_data/gust`) and not the airspeed's", self.gust_topic)));
         }
         Ok(())
     }

@@ -64,6 +64,15 @@ pub struct AeroelasticState {
     pub plunge_m: f64,
     pub plunge_rate_m_s: f64,
     pub induced_flow_m_s: f64,
+    /// Added after the first recordings: their states end before it.
+    pub gust_velocity_m_s: f64,
+}
+
+/// `freeplay_msgs/Gust`: a measured vertical gust, positive down.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Gust {
+    pub header: Header,
+    pub vertical_velocity_m_s: f64,
 }
 
 /// `freeplay_msgs/FlutterStatus`.
@@ -105,6 +114,7 @@ impl InputEvent {
     pub const COMMAND: u8 = 1;
     pub const RESET: u8 = 2;
     pub const SETTING: u8 = 3;
+    pub const GUST: u8 = 4;
 }
 
 /// `std_msgs/Bool`.
@@ -187,6 +197,7 @@ pub const DEFINITIONS: &[(&str, &str)] = &[
     ("freeplay_msgs/msg/AeroelasticState", include_str!("../msgs/msg/AeroelasticState.msg")),
     ("freeplay_msgs/msg/FlutterStatus", include_str!("../msgs/msg/FlutterStatus.msg")),
     ("freeplay_msgs/msg/InputEvent", include_str!("../msgs/msg/InputEvent.msg")),
+    ("freeplay_msgs/msg/Gust", include_str!("../msgs/msg/Gust.msg")),
     ("std_msgs/msg/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
     ("builtin_interfaces/msg/Time", "int32 sec\nuint32 nanosec\n"),
     ("std_msgs/msg/Bool", "bool data\n"),

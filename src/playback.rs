@@ -18,7 +18,7 @@ use crate::node::dds::{self, DdsError};
 use crate::node::rmw_zenoh::{ZenohError, ZenohNode, ZenohPublisher};
 use crate::record::format::decode;
 use crate::record::replay::{Recording, ReplayError};
-use crate::topics::{Role, TopicTable};
+use crate::topics::Role;
 
 /// Why a playback stopped.
 #[derive(Debug, Error)]
@@ -37,6 +37,7 @@ pub enum PlaybackError {
 
 enum AnyPublisher {
     Airspeed(Publisher<Airspeed>),
+    Gust(Publisher<crate::msgs::Gust>),
     Command(Publisher<SurfaceCommand>),
     Input(Publisher<InputEvent>),
     State(Publisher<AeroelasticState>),
@@ -69,6 +70,7 @@ impl AnyPublisher {
         let e = |e: &dyn std::fmt::Display| e.to_string();
         match self {
             AnyPublisher::Airspeed(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
+            AnyPublisher::Gust(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
             AnyPublisher::Command(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
             AnyPublisher::Input(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
             AnyPublisher::State(p) => p.publish(decode(data).ok_or_else(bad)?).map_err(|x| e(&x)),
@@ -94,7 +96,7 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
     }
     let names = recording.config.fleet.surface_names();
     let mut publishers: HashMap<String, Out> = HashMap::new();
-    let table = TopicTable::new(&names, &recording.config.node.airspeed_topic);
+    let table = recording.config.node.topics(&names);
     // The middleware's session and node outlive the publishers made of them.
     let mut _dds = None;
     let mut _zenoh = None;
@@ -110,6 +112,7 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
         for spec in table.specs().iter().filter(|s| with_inputs || !s.role.is_input()) {
             let p = match spec.role {
                 Role::AirData => AnyPublisher::Airspeed(dds::publisher(&ctx, &mut node, spec)?),
+                Role::Gust => AnyPublisher::Gust(dds::publisher(&ctx, &mut node, spec)?),
                 Role::Command(_) => AnyPublisher::Command(dds::publisher(&ctx, &mut node, spec)?),
                 Role::InputEvents => AnyPublisher::Input(dds::publisher(&ctx, &mut node, spec)?),
                 Role::State(_) => AnyPublisher::State(dds::publisher(&ctx, &mut node, spec)?),
@@ -141,7 +144,7 @@ pub fn play(recording: &Recording, settings: &NodeSettings, rate: f64, with_inpu
             report.skipped_inputs += 1;
             return true;
         };
-        let node_output = !matches!(table.role_of(&m.topic), Some(Role::AirData | Role::Command(_)));
+        let node_output = !matches!(table.role_of(&m.topic), Some(Role::AirData | Role::Gust | Role::Command(_)));
         let key = match (simulated, node_output) {
             (false, _) => m.log_time_ns,
             (true, true) => m.publish_time_ns.max(pace_ns),

@@ -18,7 +18,8 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::model::{flutter_speed, FlutterSearch};
+use crate::model::flutter::FlutterCurve;
+use crate::excitation::turbulence::{check_scale_length, check_sigma_w, Gust, GustFilter, TurbulenceModel, TurbulenceSpec};
 use crate::detect::{DampingTrend, Detector, DetectorConfig, FlutterState, Status, DETECTOR_FIELDS};
 use crate::error::{Error, Result};
 use crate::integrate::SemiLinearRk4;
@@ -42,12 +43,24 @@ pub enum InputError {
     DeflectionNotFinite(f64),
     #[error("deflection {value} rad is beyond ±{limit} rad")]
     DeflectionOutOfRange { value: f64, limit: f64 },
+    #[error("gust velocity is not finite ({0})")]
+    GustNotFinite(f64),
+    #[error("gust velocity {value} m/s is beyond ±{limit} m/s")]
+    GustTooLarge { value: f64, limit: f64 },
 }
 
 impl InputError {
     /// Causes, for counters and rate-limited logs.
-    pub const CAUSES: [&'static str; 6] =
-        ["airspeed_not_finite", "airspeed_negative", "airspeed_too_high", "density_out_of_range", "deflection_not_finite", "deflection_out_of_range"];
+    pub const CAUSES: [&'static str; 8] = [
+        "airspeed_not_finite",
+        "airspeed_negative",
+        "airspeed_too_high",
+        "density_out_of_range",
+        "deflection_not_finite",
+        "deflection_out_of_range",
+        "gust_not_finite",
+        "gust_too_large",
+    ];
 
     pub fn cause(&self) -> usize {
         match self {
@@ -57,6 +70,8 @@ impl InputError {
             InputError::DensityOutOfRange { .. } => 3,
             InputError::DeflectionNotFinite(_) => 4,
             InputError::DeflectionOutOfRange { .. } => 5,
+            InputError::GustNotFinite(_) => 6,
+            InputError::GustTooLarge { .. } => 7,
         }
     }
 }
@@ -70,11 +85,13 @@ pub struct InputLimits {
     pub min_density_kg_m3: f64,
     pub max_density_kg_m3: f64,
     pub max_deflection_deg: f64,
+    /// Largest |vertical gust| accepted on the gust topic, m/s.
+    pub max_gust_m_s: f64,
 }
 
 impl Default for InputLimits {
     fn default() -> Self {
-        Self { max_airspeed_m_s: None, min_density_kg_m3: 0.01, max_density_kg_m3: 3.0, max_deflection_deg: 30.0 }
+        Self { max_airspeed_m_s: None, min_density_kg_m3: 0.01, max_density_kg_m3: 3.0, max_deflection_deg: 30.0, max_gust_m_s: 30.0 }
     }
 }
 
@@ -112,6 +129,9 @@ impl InputLimits {
             check_max_airspeed(v)?;
         }
         check_max_deflection(self.max_deflection_deg)?;
+        if !(self.max_gust_m_s.is_finite() && self.max_gust_m_s > 0.0 && self.max_gust_m_s <= 100.0) {
+            return Err(Error::InvalidParameter { name: "limits.max_gust_m_s", value: self.max_gust_m_s, reason: "must be in (0, 100] m/s" });
+        }
         if !(self.min_density_kg_m3.is_finite() && self.min_density_kg_m3 > 0.0 && self.max_density_kg_m3.is_finite() && self.max_density_kg_m3 > self.min_density_kg_m3) {
             return Err(Error::InvalidParameter { name: "limits.min_density_kg_m3", value: self.min_density_kg_m3, reason: "densities must be finite, with 0 < min < max" });
         }
@@ -135,6 +155,95 @@ pub enum Change {
     /// so they take effect when accepted; recorded all the same.
     MaxAirspeed(f64),
     MaxDeflectionDeg(f64),
+    /// A field of the turbulence of one surface, or of every surface.
+    Turbulence { surface: Option<usize>, field: TurbulenceField, value: f64 },
+}
+
+/// The run-time fields of a surface's turbulence (its model is fixed at start).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TurbulenceField {
+    Enabled,
+    SigmaW,
+    ScaleLength,
+    Seed,
+}
+
+impl TurbulenceField {
+    pub const ALL: [TurbulenceField; 4] = [TurbulenceField::Enabled, TurbulenceField::SigmaW, TurbulenceField::ScaleLength, TurbulenceField::Seed];
+
+    /// The parameter's name (relative to the node or the surface).
+    pub fn name(self) -> &'static str {
+        match self {
+            TurbulenceField::Enabled => "turbulence.enabled",
+            TurbulenceField::SigmaW => "turbulence.sigma_w_m_s",
+            TurbulenceField::ScaleLength => "turbulence.scale_length_m",
+            TurbulenceField::Seed => "turbulence.seed",
+        }
+    }
+
+    pub fn get(self, spec: &TurbulenceSpec) -> f64 {
+        match self {
+            TurbulenceField::Enabled => f64::from(u8::from(spec.enabled)),
+            TurbulenceField::SigmaW => spec.sigma_w_m_s,
+            TurbulenceField::ScaleLength => spec.scale_length_m,
+            TurbulenceField::Seed => spec.seed as f64,
+        }
+    }
+
+    /// `spec` with this field at `value`, validated.
+    pub fn with(self, spec: TurbulenceSpec, value: f64) -> Result<TurbulenceSpec> {
+        let invalid = |e: crate::excitation::turbulence::TurbulenceError| Error::InvalidParameter { name: self.name(), value, reason: match e {
+            crate::excitation::turbulence::TurbulenceError::OutOfRange { reason, .. } => reason,
+            crate::excitation::turbulence::TurbulenceError::Syntax { reason, .. } => reason,
+        } };
+        let mut s = spec;
+        match self {
+            TurbulenceField::Enabled => s.enabled = value != 0.0,
+            TurbulenceField::SigmaW => {
+                check_sigma_w(value).map_err(invalid)?;
+                s.sigma_w_m_s = value;
+            }
+            TurbulenceField::ScaleLength => {
+                check_scale_length(value).map_err(invalid)?;
+                s.scale_length_m = value;
+            }
+            TurbulenceField::Seed => {
+                if !(value >= 0.0 && value <= 9.007_199_254_740_992e15 && value.fract() == 0.0) {
+                    return Err(Error::InvalidParameter { name: self.name(), value, reason: "must be a whole number from 0 to 2^53" });
+                }
+                s.seed = value as u64;
+            }
+        }
+        Ok(s)
+    }
+}
+
+/// A surface's departures from the fleet's turbulence (`[fleet.surfaces.turbulence]`):
+/// each field given replaces the fleet's.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TurbulenceOverride {
+    pub enabled: Option<bool>,
+    pub model: Option<TurbulenceModel>,
+    #[serde(deserialize_with = "crate::excitation::turbulence::optional_sigma_from_number_or_name", skip_serializing_if = "Option::is_none")]
+    pub sigma_w_m_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scale_length_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+}
+
+impl TurbulenceOverride {
+    /// The fleet's turbulence with this surface's departures.
+    pub fn apply(&self, fleet: TurbulenceSpec) -> TurbulenceSpec {
+        TurbulenceSpec {
+            enabled: self.enabled.unwrap_or(fleet.enabled),
+            model: self.model.unwrap_or(fleet.model),
+            sigma_w_m_s: self.sigma_w_m_s.unwrap_or(fleet.sigma_w_m_s),
+            scale_length_m: self.scale_length_m.unwrap_or(fleet.scale_length_m),
+            seed: self.seed.unwrap_or(fleet.seed),
+        }
+    }
 }
 
 /// One surface as configured.
@@ -147,6 +256,9 @@ pub struct SurfaceSpec {
     /// Initial pitch, degrees (the rest starts at zero).
     pub theta0_deg: f64,
     pub detector: DetectorConfig,
+    /// Where this surface's turbulence differs from the fleet's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub turbulence: Option<TurbulenceOverride>,
 }
 
 impl Default for SurfaceSpec {
@@ -156,7 +268,15 @@ impl Default for SurfaceSpec {
             stiffness: StiffnessLaw::FreePlay { delta_deg: 0.3 },
             theta0_deg: 1.0,
             detector: DetectorConfig::default(),
+            turbulence: None,
         }
+    }
+}
+
+impl SurfaceSpec {
+    /// The turbulence this surface flies, given the fleet's.
+    pub fn turbulence(&self, fleet: TurbulenceSpec) -> TurbulenceSpec {
+        self.turbulence.map_or(fleet, |o| o.apply(fleet))
     }
 }
 
@@ -175,6 +295,9 @@ pub struct FleetSpec {
     pub limits: InputLimits,
     /// |θ| beyond which a surface is reset (see the module docs).
     pub divergence_limit_rad: f64,
+    /// The atmosphere's turbulence (off by default), for every surface
+    /// but where a surface says otherwise.
+    pub turbulence: TurbulenceSpec,
     pub surfaces: Vec<SurfaceSpec>,
 }
 
@@ -188,6 +311,7 @@ impl Default for FleetSpec {
             initial_airspeed_m_s: 30.0,
             limits: InputLimits::default(),
             divergence_limit_rad: 1.0,
+            turbulence: TurbulenceSpec::default(),
             surfaces: vec![SurfaceSpec::default()],
         }
     }
@@ -208,6 +332,9 @@ pub struct Sample {
     pub plunge_m: f64,
     pub plunge_rate_m_s: f64,
     pub induced_flow_m_s: f64,
+    /// The vertical gust flown over this step, m/s, positive down (the
+    /// sense of the plunge): turbulence plus the measured gust input.
+    pub gust_velocity_m_s: f64,
     pub status: Status,
     pub linear_flutter_airspeed_m_s: f64,
     pub flutter_margin: f64,
@@ -219,37 +346,48 @@ pub struct Sample {
     pub resets: u64,
 }
 
-/// Linear flutter airspeed versus mass ratio, tabulated once per law slope
-/// (the eigen-analysis allocates, so it stays out of the step).
-#[derive(Debug, Clone)]
-struct FlutterTable {
-    mu: Vec<f64>,
-    airspeed_m_s: Vec<f64>,
+/// The linear flutter curve V_f(μ) of a slope over the density limits,
+/// shared by every fleet of the process that asks for the same one:
+/// replay, synthesis and tests build many fleets, and each curve costs
+/// about a thousand eigen-analyses (`FlutterCurve::new`).
+fn flutter_curve(params: &SectionParams, scaling: &PhysicalScaling, slope: f64, limits: &InputLimits) -> Result<Arc<FlutterCurve>> {
+    type Key = [u64; 11];
+    static CURVES: std::sync::Mutex<Vec<(Key, Arc<FlutterCurve>)>> = std::sync::Mutex::new(Vec::new());
+    let mu_at = |rho: f64| scaling.mass_ratio(params.mu, rho);
+    let (lo, hi) = (mu_at(limits.max_density_kg_m3), mu_at(limits.min_density_kg_m3));
+    let key: Key = [params.a, params.e, params.sigma, params.r, params.mu, params.inflow_states as f64, slope, lo, hi, 0.0, 0.0].map(f64::to_bits);
+    if let Some((_, c)) = CURVES.lock().unwrap_or_else(|p| p.into_inner()).iter().find(|(k, _)| *k == key) {
+        return Ok(c.clone());
+    }
+    let curve = Arc::new(FlutterCurve::new(params, slope, lo, hi)?);
+    CURVES.lock().unwrap_or_else(|p| p.into_inner()).push((key, curve.clone()));
+    Ok(curve)
 }
 
-impl FlutterTable {
-    fn new(params: &SectionParams, scaling: &PhysicalScaling, slope: f64, limits: &InputLimits) -> Result<Self> {
-        let mu_at = |rho: f64| scaling.mass_ratio(params.mu, rho);
-        let (lo, hi) = (mu_at(limits.max_density_kg_m3), mu_at(limits.min_density_kg_m3));
-        let n = 24;
-        let search = FlutterSearch { max_speed: 10.0, step: 1e-2, tolerance: 1e-7 };
-        let mut mu = Vec::with_capacity(n);
-        let mut airspeed = Vec::with_capacity(n);
-        for i in 0..n {
-            let m = lo * (hi / lo).powf(i as f64 / (n - 1) as f64);
-            let p = SectionParams { mu: m, ..*params };
-            let v = flutter_speed(&p, slope, &search)?.unwrap_or(f64::INFINITY);
-            mu.push(m);
-            airspeed.push(scaling.airspeed_m_s(v));
-        }
-        Ok(Self { mu, airspeed_m_s: airspeed })
+/// The index of a filter of `spec`'s model and scale in `filters`: one
+/// already there, else a slot no other surface uses (`used`), else a new
+/// one. Within the capacity reserved at start (one per surface and a
+/// spare) no case allocates.
+fn filter_for(filters: &mut Vec<GustFilter>, used: impl Fn(usize) -> bool, spec: TurbulenceSpec, step_s: f64, airspeed_m_s: f64) -> usize {
+    if let Some(j) = filters.iter().position(|f| f.model == spec.model && f.scale_length_m == spec.scale_length_m) {
+        return j;
     }
+    let filter = GustFilter::new(spec.model, spec.scale_length_m, step_s, airspeed_m_s);
+    match (0..filters.len()).find(|&j| !used(j)) {
+        Some(j) => {
+            filters[j] = filter;
+            j
+        }
+        None => {
+            filters.push(filter);
+            filters.len() - 1
+        }
+    }
+}
 
-    fn at(&self, mu: f64) -> f64 {
-        let i = self.mu.partition_point(|&m| m < mu).clamp(1, self.mu.len() - 1);
-        let (m0, m1) = (self.mu[i - 1], self.mu[i]);
-        let w = ((mu - m0) / (m1 - m0)).clamp(0.0, 1.0);
-        self.airspeed_m_s[i - 1] + w * (self.airspeed_m_s[i] - self.airspeed_m_s[i - 1])
+fn turbulence_reason(e: &crate::excitation::turbulence::TurbulenceError) -> &'static str {
+    match e {
+        crate::excitation::turbulence::TurbulenceError::OutOfRange { reason, .. } | crate::excitation::turbulence::TurbulenceError::Syntax { reason, .. } => reason,
     }
 }
 
@@ -269,14 +407,23 @@ pub struct Surface {
     airspeed_m_s: f64,
     density_kg_m3: f64,
     command_rad: f64,
-    flutter: Arc<FlutterTable>,
+    flutter: Arc<FlutterCurve>,
+    /// V_f at the density in force, m/s (looked up when the density changes).
+    flutter_airspeed_m_s: f64,
     divergence_limit_rad: f64,
     resets: u64,
     divergent_until_step: u64,
+    /// The surface's turbulence and the index of its filter in the fleet's.
+    gust: Gust,
+    filter: usize,
+    /// The measured gust in force (the gust topic), m/s.
+    measured_gust_m_s: f64,
+    /// b ω_θ: w̄ = w_g / (b ω_θ).
+    velocity_scale_m_s: f64,
 }
 
 impl Surface {
-    fn new(index: usize, spec: &SurfaceSpec, fleet: &FleetSpec, basis: Arc<ModalBasis>, flutter: Arc<FlutterTable>, stiffness: Stiffness) -> Self {
+    fn new(index: usize, spec: &SurfaceSpec, fleet: &FleetSpec, basis: Arc<ModalBasis>, flutter: Arc<FlutterCurve>, stiffness: Stiffness, filter: usize) -> Self {
         let rho = fleet.scaling.reference_density_kg_m3;
         let v = fleet.scaling.reduced_velocity(fleet.initial_airspeed_m_s);
         let mut section = Section::with_basis(&fleet.section, basis, stiffness, v);
@@ -297,10 +444,15 @@ impl Surface {
             airspeed_m_s: fleet.initial_airspeed_m_s,
             density_kg_m3: rho,
             command_rad: 0.0,
+            flutter_airspeed_m_s: fleet.scaling.airspeed_m_s(flutter.at(fleet.section.mu)),
             flutter,
             divergence_limit_rad: fleet.divergence_limit_rad,
             resets: 0,
             divergent_until_step: 0,
+            gust: Gust::new(spec.turbulence(fleet.turbulence)),
+            filter,
+            measured_gust_m_s: 0.0,
+            velocity_scale_m_s: fleet.scaling.velocity_scale_m_s(),
         }
     }
 
@@ -309,6 +461,9 @@ impl Surface {
         self.airspeed_m_s = airspeed_m_s;
         self.density_kg_m3 = density_kg_m3;
         let mu = self.scaling.mass_ratio(self.mu_ref, density_kg_m3);
+        if mu != self.section.params().mu {
+            self.flutter_airspeed_m_s = self.scaling.airspeed_m_s(self.flutter.at(mu));
+        }
         self.section.set_flight_condition(self.scaling.reduced_velocity(airspeed_m_s), mu);
     }
 
@@ -345,13 +500,23 @@ impl Surface {
         }
     }
 
-    /// Linear flutter airspeed at `density_kg_m3` (from the tabulated V_f(μ)).
+    /// Linear flutter airspeed at `density_kg_m3` (from the flutter curve:
+    /// exact at the reference density, within 1e-7 elsewhere).
     pub fn linear_flutter_airspeed_m_s(&self, density_kg_m3: f64) -> f64 {
-        self.flutter.at(self.scaling.mass_ratio(self.mu_ref, density_kg_m3))
+        self.scaling.airspeed_m_s(self.flutter.at(self.scaling.mass_ratio(self.mu_ref, density_kg_m3)))
+    }
+
+    /// The turbulence this surface flies now.
+    pub fn turbulence(&self) -> &TurbulenceSpec {
+        &self.gust.spec
     }
 
     /// The sample at the start of step `k`, then advances over step k.
-    pub fn step(&mut self, k: u64, stepper: &SemiLinearRk4<NODE_STATE_SIZE>) -> Sample {
+    pub fn step(&mut self, k: u64, stepper: &SemiLinearRk4<NODE_STATE_SIZE>, filters: &[GustFilter]) -> Sample {
+        let filter = &filters[self.filter];
+        // The gust held over this step: turbulence, then the measured input.
+        let gust_m_s = self.gust.velocity_m_s(filter) + self.measured_gust_m_s;
+        self.section.set_gust(gust_m_s / self.velocity_scale_m_s);
         let b = self.scaling.semi_chord_m;
         let omega = self.scaling.omega_theta_rad_s();
         let sim_time_s = k as f64 * self.step_s;
@@ -361,7 +526,7 @@ impl Surface {
             status.flag = true;
             status.period = 0;
         }
-        let v_f = self.flutter.at(self.section.params().mu);
+        let v_f = self.flutter_airspeed_m_s;
         self.trend.observe(self.airspeed_m_s, &status);
         let measured_v_f = self.trend.predicted_flutter_airspeed_m_s();
         let sample = Sample {
@@ -376,7 +541,8 @@ impl Surface {
             pitch_rate_rad_s: self.x[3] * omega,
             plunge_m: self.x[0] * b,
             plunge_rate_m_s: self.x[2] * b * omega,
-            induced_flow_m_s: self.section.induced_flow(&self.x) * b * omega,
+            induced_flow_m_s: self.section.physical_induced_flow(&self.x) * b * omega,
+            gust_velocity_m_s: gust_m_s,
             status,
             linear_flutter_airspeed_m_s: v_f,
             flutter_margin: if v_f.is_finite() { 1.0 - self.airspeed_m_s / v_f } else { 1.0 },
@@ -385,6 +551,7 @@ impl Surface {
             resets: self.resets,
         };
         stepper.advance(&mut self.section, &mut self.x);
+        self.gust.advance(filter, k);
         if !(self.x.iter().all(|v| v.is_finite()) && self.x[1].abs() <= self.divergence_limit_rad) {
             self.x = self.x0;
             self.section.reset_branch(&self.x);
@@ -405,6 +572,11 @@ pub struct Fleet {
     /// The RK4 step of the fleet's section at the current air data
     /// (integrate::semilinear), shared by every surface.
     stepper: SemiLinearRk4<NODE_STATE_SIZE>,
+    /// The turbulence filters discretised at the current airspeed, one per
+    /// (model, scale length) in use; surfaces hold an index. Capacity for
+    /// one per surface and one spare, reserved at start, so a run-time
+    /// change of scale length never allocates.
+    filters: Vec<GustFilter>,
 }
 
 impl Fleet {
@@ -431,29 +603,35 @@ impl Fleet {
                 return Err(Error::InvalidParameter { name: "surface name", value: i as f64, reason: "surface names must be unique" });
             }
             s.detector.validate()?;
+            s.turbulence(spec.turbulence).validate().map_err(|e| Error::InvalidParameter { name: "turbulence", value: i as f64, reason: turbulence_reason(&e) })?;
         }
+        spec.turbulence.validate().map_err(|e| Error::InvalidParameter { name: "turbulence", value: 0.0, reason: turbulence_reason(&e) })?;
         let basis = Arc::new(ModalBasis::new(&PetersInflow::new(spec.section.inflow_states)?)?);
-        let mut tables: Vec<(f64, Arc<FlutterTable>)> = Vec::new();
+        let mut curves: Vec<(f64, Arc<FlutterCurve>)> = Vec::new();
         let mut surfaces = Vec::with_capacity(spec.surfaces.len());
+        let step_s = 1.0 / spec.step_rate_hz;
+        let mut filters = Vec::with_capacity(spec.surfaces.len() + 1);
         for (i, s) in spec.surfaces.iter().enumerate() {
             let stiffness = s.stiffness.compile()?;
             let slope = stiffness.linearisation_slope();
-            let table = match tables.iter().find(|(sl, _)| *sl == slope) {
-                Some((_, t)) => t.clone(),
+            let curve = match curves.iter().find(|(sl, _)| *sl == slope) {
+                Some((_, c)) => c.clone(),
                 None => {
-                    let t = Arc::new(FlutterTable::new(&spec.section, &spec.scaling, slope, &spec.limits)?);
-                    tables.push((slope, t.clone()));
-                    t
+                    let c = flutter_curve(&spec.section, &spec.scaling, slope, &spec.limits)?;
+                    curves.push((slope, c.clone()));
+                    c
                 }
             };
-            surfaces.push(Surface::new(i, s, &spec, basis.clone(), table, stiffness));
+            let turbulence = s.turbulence(spec.turbulence);
+            let filter = filter_for(&mut filters, |_| true, turbulence, step_s, spec.initial_airspeed_m_s);
+            surfaces.push(Surface::new(i, s, &spec, basis.clone(), curve, stiffness, filter));
         }
-        let reference_vf = surfaces[0].flutter.at(spec.section.mu);
+        let reference_vf = surfaces[0].flutter_airspeed_m_s;
         let max_airspeed_m_s = spec.limits.max_airspeed_m_s.unwrap_or(3.0 * reference_vf);
         // Every surface flies the same section at the same air data, and the
         // RK4 table does not depend on the stiffness law: one for the fleet.
-        let stepper = SemiLinearRk4::new(&surfaces[0].section, spec.scaling.tau(1.0 / spec.step_rate_hz), spec.substeps);
-        Ok(Self { spec, surfaces, max_airspeed_m_s, stepper })
+        let stepper = SemiLinearRk4::new(&surfaces[0].section, spec.scaling.tau(step_s), spec.substeps);
+        Ok(Self { spec, surfaces, max_airspeed_m_s, stepper, filters })
     }
 
     pub fn surfaces(&self) -> &[Surface] {
@@ -509,6 +687,17 @@ impl Validator {
         Ok((airspeed_m_s, density))
     }
 
+    /// Validates a measured gust (m/s, positive down).
+    pub fn validate_gust(&self, gust_velocity_m_s: f64) -> std::result::Result<f64, InputError> {
+        if !gust_velocity_m_s.is_finite() {
+            return Err(InputError::GustNotFinite(gust_velocity_m_s));
+        }
+        if gust_velocity_m_s.abs() > self.limits.max_gust_m_s {
+            return Err(InputError::GustTooLarge { value: gust_velocity_m_s, limit: self.limits.max_gust_m_s });
+        }
+        Ok(gust_velocity_m_s)
+    }
+
     /// Validates a deflection command.
     pub fn validate_command(&self, deflection_rad: f64) -> std::result::Result<f64, InputError> {
         if !deflection_rad.is_finite() {
@@ -543,6 +732,18 @@ impl Fleet {
         if let Some(first) = self.surfaces.first() {
             self.stepper.update(&first.section);
         }
+        // The frozen field: each filter's time constant follows L/U.
+        for f in &mut self.filters {
+            f.set_airspeed_of(airspeed_m_s);
+        }
+    }
+
+    /// Applies a validated measured gust (m/s, positive down) to every
+    /// surface: it holds until the next, on top of any turbulence.
+    pub fn apply_gust(&mut self, gust_velocity_m_s: f64) {
+        for s in &mut self.surfaces {
+            s.measured_gust_m_s = gust_velocity_m_s;
+        }
     }
 
     /// Applies a validated command to surface `index`.
@@ -572,6 +773,31 @@ impl Fleet {
                 self.spec.divergence_limit_rad = v;
                 self.surfaces.iter_mut().for_each(|s| s.apply_change(change));
             }
+            Change::Turbulence { surface, field, value } => {
+                let targets = match surface {
+                    Some(i) if i < self.surfaces.len() => i..i + 1,
+                    Some(_) => return,
+                    None => {
+                        if let Ok(spec) = field.with(self.spec.turbulence, value) {
+                            self.spec.turbulence = spec;
+                        }
+                        0..self.surfaces.len()
+                    }
+                };
+                let step_s = 1.0 / self.spec.step_rate_hz;
+                let airspeed = self.surfaces.first().map_or(self.spec.initial_airspeed_m_s, |s| s.airspeed_m_s);
+                for i in targets {
+                    // Validated by `Tunables` before it got here.
+                    let Ok(spec) = field.with(self.surfaces[i].gust.spec, value) else { continue };
+                    if (spec.model, spec.scale_length_m) != (self.surfaces[i].gust.spec.model, self.surfaces[i].gust.spec.scale_length_m) {
+                        let surfaces = &self.surfaces;
+                        let used = |j: usize| surfaces.iter().enumerate().any(|(k, s)| k != i && s.filter == j);
+                        let filter = filter_for(&mut self.filters, used, spec, step_s, airspeed);
+                        self.surfaces[i].filter = filter;
+                    }
+                    self.surfaces[i].gust.set_spec(spec);
+                }
+            }
             _ => {}
         }
     }
@@ -580,7 +806,7 @@ impl Fleet {
     /// Allocation-free.
     pub fn step(&mut self, k: u64, mut out: impl FnMut(&Sample)) {
         for s in &mut self.surfaces {
-            let sample = s.step(k, &self.stepper);
+            let sample = s.step(k, &self.stepper, &self.filters);
             out(&sample);
         }
     }

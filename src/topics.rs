@@ -5,7 +5,7 @@
 //!
 //! Channel order (the recorder's, kept since the first recording format):
 //! air data, input events, diagnostics, then per surface command, state,
-//! flutter status, LCO flag.
+//! flutter status, LCO flag; then the gust input (added later, so last).
 
 /// The record-only topic of inputs as they took effect.
 pub const INPUT_EVENTS_TOPIC: &str = "/freeplay/input_events";
@@ -13,6 +13,8 @@ pub const INPUT_EVENTS_TOPIC: &str = "/freeplay/input_events";
 pub const CLOCK_TOPIC: &str = "/clock";
 /// The ROS 2 diagnostics topic.
 pub const DIAGNOSTICS_TOPIC: &str = "/diagnostics";
+/// The measured gust in (`freeplay_msgs/msg/Gust`), by default.
+pub const GUST_TOPIC: &str = "/air_data/gust";
 
 /// The QoS a topic is offered with (docs/design.md, ROS 2 interface).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -64,6 +66,8 @@ impl Qos {
 pub enum Role {
     /// Air data in (the node subscribes).
     AirData,
+    /// The measured gust in (the node subscribes).
+    Gust,
     /// Inputs as they took effect (recorded only).
     InputEvents,
     Diagnostics,
@@ -79,7 +83,7 @@ impl Role {
     /// Whether the node takes this topic in (playback leaves inputs out
     /// unless asked, so that it cannot fly a live node).
     pub fn is_input(self) -> bool {
-        matches!(self, Role::AirData | Role::Command(_) | Role::InputEvents)
+        matches!(self, Role::AirData | Role::Gust | Role::Command(_) | Role::InputEvents)
     }
 }
 
@@ -116,7 +120,12 @@ const SHARED: usize = 3;
 const PER_SURFACE: usize = 4;
 
 impl TopicTable {
+    /// The table with the default gust topic.
     pub fn new(surfaces: &[String], airspeed_topic: &str) -> Self {
+        Self::with_gust(surfaces, airspeed_topic, GUST_TOPIC)
+    }
+
+    pub fn with_gust(surfaces: &[String], airspeed_topic: &str, gust_topic: &str) -> Self {
         let mut specs = vec![
             TopicSpec { topic: airspeed_topic.to_string(), type_name: "freeplay_msgs/msg/Airspeed", qos: Qos::BestEffort, role: Role::AirData },
             TopicSpec { topic: INPUT_EVENTS_TOPIC.to_string(), type_name: "freeplay_msgs/msg/InputEvent", qos: Qos::Reliable, role: Role::InputEvents },
@@ -128,6 +137,7 @@ impl TopicTable {
             specs.push(TopicSpec { topic: surface_topic(name, "flutter_status"), type_name: "freeplay_msgs/msg/FlutterStatus", qos: Qos::Latched, role: Role::Status(i) });
             specs.push(TopicSpec { topic: surface_topic(name, "lco_flag"), type_name: "std_msgs/msg/Bool", qos: Qos::Latched, role: Role::Flag(i) });
         }
+        specs.push(TopicSpec { topic: gust_topic.to_string(), type_name: "freeplay_msgs/msg/Gust", qos: Qos::BestEffort, role: Role::Gust });
         Self { specs }
     }
 
@@ -138,7 +148,7 @@ impl TopicTable {
 
     /// Number of surfaces the table was made for.
     pub fn surfaces(&self) -> usize {
-        (self.specs.len() - SHARED) / PER_SURFACE
+        (self.specs.len() - SHARED - 1) / PER_SURFACE
     }
 
     /// Position of a role in [`Self::specs`] (the recorder's channel index).
@@ -151,6 +161,7 @@ impl TopicTable {
             Role::State(i) => SHARED + PER_SURFACE * i + 1,
             Role::Status(i) => SHARED + PER_SURFACE * i + 2,
             Role::Flag(i) => SHARED + PER_SURFACE * i + 3,
+            Role::Gust => self.specs.len() - 1,
         }
     }
 
@@ -175,7 +186,7 @@ mod tests {
     #[test]
     fn index_and_role_agree_for_every_topic() {
         let t = table();
-        assert_eq!(t.specs().len(), 3 + 4 * 2);
+        assert_eq!(t.specs().len(), 3 + 4 * 2 + 1);
         assert_eq!(t.surfaces(), 2);
         for (i, spec) in t.specs().iter().enumerate() {
             assert_eq!(t.index(spec.role), i, "{}", spec.topic);
@@ -193,7 +204,9 @@ mod tests {
         assert_eq!(t.spec(Role::Status(0)).qos, Qos::Latched);
         assert_eq!(t.spec(Role::Command(1)).qos, Qos::BestEffort);
         assert_eq!(t.spec(Role::Diagnostics).topic, "/diagnostics");
-        assert!(Role::Command(0).is_input() && Role::AirData.is_input() && !Role::State(0).is_input());
+        assert!(Role::Command(0).is_input() && Role::AirData.is_input() && Role::Gust.is_input() && !Role::State(0).is_input());
+        assert_eq!(t.spec(Role::Gust).topic, GUST_TOPIC);
+        assert_eq!(t.spec(Role::Gust).qos, Qos::BestEffort);
         assert!(Qos::Latched.yaml().contains("durability: 1") && Qos::BestEffort.yaml().contains("reliability: 2"));
     }
 }

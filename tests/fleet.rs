@@ -112,3 +112,44 @@ fn the_example_configuration_parses_and_unknown_keys_are_refused() {
     let round: Config = Config::from_toml(&toml::to_string(&config).unwrap()).unwrap();
     assert_eq!(round, config);
 }
+
+/// The node's linear flutter airspeed is `freeplay flutter`'s V_f × bω_θ:
+/// to 1e-6 at the reference density, and to 1e-4 at densities across the
+/// limits (each checked against its own full search, not the node's table),
+/// through a density change at a step boundary as well.
+#[test]
+fn the_linear_flutter_airspeed_is_exact_across_the_densities() {
+    use freeplay::analysis::{flutter_analysis, FlutterSearch};
+    let started = std::time::Instant::now();
+    let spec = FleetSpec::default();
+    let mut fleet = Fleet::new(spec.clone()).unwrap();
+    eprintln!("fleet built in {:.2} s", started.elapsed().as_secs_f64());
+    let scaling = spec.scaling;
+    let search = FlutterSearch::default();
+    let exact = |rho: f64| {
+        let params = freeplay::model::SectionParams { mu: scaling.mass_ratio(spec.section.mu, rho), ..spec.section };
+        flutter_analysis(&params, 1.0, &FlutterSearch { max_speed: 60.0, ..search }).unwrap().flutter_speed.map(|v| scaling.airspeed_m_s(v))
+    };
+    let reference = exact(scaling.reference_density_kg_m3).unwrap();
+    let node = fleet.surfaces()[0].linear_flutter_airspeed_m_s(scaling.reference_density_kg_m3);
+    assert!(((node - reference) / reference).abs() < 1e-6, "at the reference density: node {node}, flutter {reference}");
+    assert!((reference - 87.43).abs() < 0.01, "V_f = 2.7829699 at b = 0.5 m, f = 10 Hz is 87.43 m/s, got {reference}");
+    let sample = steps(&mut fleet, 0..1)[0];
+    assert_eq!(sample.linear_flutter_airspeed_m_s, node, "the sample carries it");
+    // Densities across the limits [0.01, 3], log-spaced and between nodes.
+    let (lo, hi) = (spec.limits.min_density_kg_m3, spec.limits.max_density_kg_m3);
+    let mut worst: f64 = 0.0;
+    for i in 0..=24 {
+        let rho = lo * (hi / lo).powf((i as f64 + 0.37) / 25.0).min(hi / lo);
+        let Some(truth) = exact(rho) else { continue };
+        let got = fleet.surfaces()[0].linear_flutter_airspeed_m_s(rho);
+        worst = worst.max(((got - truth) / truth).abs());
+        assert!(((got - truth) / truth).abs() < 1e-4, "ρ = {rho}: node {got}, flutter {truth}");
+    }
+    eprintln!("worst relative error across the densities: {worst:e}");
+    fleet.apply_air_data(60.0, 0.5);
+    let after = steps(&mut fleet, 1..2)[0];
+    let truth = exact(0.5).unwrap();
+    assert!(((after.linear_flutter_airspeed_m_s - truth) / truth).abs() < 1e-4, "after a density change: {} against {truth}", after.linear_flutter_airspeed_m_s);
+    assert!((after.flutter_margin - (1.0 - 60.0 / after.linear_flutter_airspeed_m_s)).abs() < 1e-15);
+}

@@ -11,3 +11,4 @@ float64 pitch_rate_rad_s
 float64 plunge_m
 float64 plunge_rate_m_s
 float64 induced_flow_m_s         # λ₀
+float64 gust_velocity_m_s        # vertical gust flown over this step, positive down (the sense of plunge): turbulence + the gust topic

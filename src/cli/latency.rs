@@ -16,14 +16,14 @@ use serde_json::{json, Value};
 use freeplay::config::NodeSettings;
 use freeplay::msgs::{AeroelasticState, Airspeed, Header};
 use freeplay::node::dds;
-use freeplay::topics::{Role, TopicTable};
+use freeplay::topics::Role;
 
 pub fn run(samples: usize, surface: &str) -> anyhow::Result<Value> {
     use rustdds::mio1::{Events, Interest, Poll, Token};
     let settings = NodeSettings { name: "freeplay_bench".into(), ..NodeSettings::default() };
     let ctx = dds::context(&settings)?;
     let mut node = dds::node(&ctx, &settings.name, false)?;
-    let table = TopicTable::new(&[surface.to_string()], &settings.airspeed_topic);
+    let table = settings.topics(&[surface.to_string()]);
     let air = dds::publisher::<Airspeed>(&ctx, &mut node, table.spec(Role::AirData))?;
     let mut state = dds::subscription::<AeroelasticState>(&mut node, table.spec(Role::State(0)))?;
     let mut poll = Poll::new()?;

@@ -301,7 +301,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     let settings = NodeSettings { name: "freeplay_drive".into(), discovery_range: args.discovery_range.clone(), ..NodeSettings::default() };
     settings.validate().map_err(|e| UsageError(format!("--discovery-range: {e}")))?;
     // The node's own topic table, for the one surface driven.
-    let table = TopicTable::new(std::slice::from_ref(&args.surface), &settings.airspeed_topic);
+    let table = settings.topics(std::slice::from_ref(&args.surface));
     let mut link = DriveLink::new(&settings, &table, args.use_sim_time != SimTimeUse::False)?;
     let total: f64 = profile.iter().map(|s| s.seconds()).sum();
     let stop = stop_flag();

@@ -35,7 +35,7 @@ use super::print_json;
 use freeplay::config::NodeSettings;
 use freeplay::msgs::{Airspeed, Header, SurfaceCommand, Time};
 use freeplay::node::dds;
-use freeplay::topics::{Role, TopicTable};
+use freeplay::topics::Role;
 
 /// What the soak runs (from `freeplay bench --soak …`).
 #[derive(Debug, Clone)]
@@ -171,7 +171,7 @@ pub fn run(spec: &SoakSpec) -> anyhow::Result<()> {
     let settings = NodeSettings { domain_id: Some(domain), ..settings };
     let ctx = dds::context(&settings)?;
     let mut node = dds::node(&ctx, "freeplay_soak_driver", false)?;
-    let table = TopicTable::new(&names, &settings.airspeed_topic);
+    let table = settings.topics(&names);
     let air = dds::publisher::<Airspeed>(&ctx, &mut node, table.spec(Role::AirData))?;
     let commands = (0..spec.surfaces).map(|i| dds::publisher::<SurfaceCommand>(&ctx, &mut node, table.spec(Role::Command(i)))).collect::<Result<Vec<_>, _>>()?;
 

@@ -53,14 +53,17 @@ pub struct SemiLinearRk4<const S: usize> {
     d: [[f64; 3]; 3],
     /// Columns cᵢ: weight of mᵢ in x⁺.
     c: [SVector<f64, S>; 4],
+    /// The gust w̄ held over the step: its weight in θ₂, θ₃, θ₄ and in x⁺.
+    gust_stages: [f64; 3],
+    gust_next: SVector<f64, S>,
 }
 
 /// The four RK4 stage inputs (θ₂…θ₄ as full states) and the step's result
-/// on the affine model with given stage moments.
-fn affine_rk4<const S: usize>(section: &Section<S>, x: &SVector<f64, S>, m: [f64; 4], h: f64) -> ([SVector<f64, S>; 3], SVector<f64, S>) {
+/// on the affine model with given stage moments and held gust.
+fn affine_rk4<const S: usize>(section: &Section<S>, x: &SVector<f64, S>, m: [f64; 4], gust: f64, h: f64) -> ([SVector<f64, S>; 3], SVector<f64, S>) {
     let f = |y: &SVector<f64, S>, m: f64| {
         let mut dy = SVector::<f64, S>::zeros();
-        section.derivative_given_moment(y, section.induced_flow(y), m, &mut dy);
+        section.derivative_affine(y, section.induced_flow(y), m, gust, &mut dy);
         dy
     };
     let k1 = f(x, m[0]);
@@ -79,7 +82,16 @@ impl<const S: usize> SemiLinearRk4<S> {
     pub fn new(section: &Section<S>, step_tau: f64, substeps: u32) -> Self {
         let substeps = substeps.max(1);
         let h = step_tau / substeps as f64;
-        let mut table = Self { h, substeps, r: SMatrix::zeros(), a: [SVector::zeros(); 3], d: [[0.0; 3]; 3], c: [SVector::zeros(); 4] };
+        let mut table = Self {
+            h,
+            substeps,
+            r: SMatrix::zeros(),
+            a: [SVector::zeros(); 3],
+            d: [[0.0; 3]; 3],
+            c: [SVector::zeros(); 4],
+            gust_stages: [0.0; 3],
+            gust_next: SVector::zeros(),
+        };
         table.update(section);
         table
     }
@@ -91,7 +103,7 @@ impl<const S: usize> SemiLinearRk4<S> {
         for j in 0..S {
             let mut e = SVector::<f64, S>::zeros();
             e[j] = 1.0;
-            let (stages, next) = affine_rk4(section, &e, [0.0; 4], h);
+            let (stages, next) = affine_rk4(section, &e, [0.0; 4], 0.0, h);
             self.r.set_column(j, &next);
             #[allow(clippy::needless_range_loop)] // the index runs over several arrays of one length
             for i in 0..3 {
@@ -101,7 +113,7 @@ impl<const S: usize> SemiLinearRk4<S> {
         for k in 0..4 {
             let mut m = [0.0; 4];
             m[k] = 1.0;
-            let (stages, next) = affine_rk4(section, &SVector::zeros(), m, h);
+            let (stages, next) = affine_rk4(section, &SVector::zeros(), m, 0.0, h);
             self.c[k] = next;
             if k < 3 {
                 #[allow(clippy::needless_range_loop)] // the index runs over several arrays of one length
@@ -109,6 +121,11 @@ impl<const S: usize> SemiLinearRk4<S> {
                     self.d[i][k] = stages[i][1];
                 }
             }
+        }
+        let (stages, next) = affine_rk4(section, &SVector::zeros(), [0.0; 4], 1.0, h);
+        self.gust_next = next;
+        for i in 0..3 {
+            self.gust_stages[i] = stages[i][1];
         }
     }
 
@@ -121,12 +138,19 @@ impl<const S: usize> SemiLinearRk4<S> {
         let m = |theta: f64| law.moment_on(theta - theta_c, branch);
         let m1 = m(x[1]);
         let (a, d) = (&self.a, &self.d);
-        let m2 = m(d[0][0].mul_add(m1, a[0].dot(x)));
-        let m3 = m(d[1][1].mul_add(m2, d[1][0].mul_add(m1, a[1].dot(x))));
-        let m4 = m(d[2][2].mul_add(m3, d[2][1].mul_add(m2, d[2][0].mul_add(m1, a[2].dot(x)))));
+        // The gust's terms only when there is one: without, the step is
+        // bit for bit the gust-free one.
+        let gust = section.gust();
+        let base = |i: usize| if gust == 0.0 { a[i].dot(x) } else { self.gust_stages[i].mul_add(gust, a[i].dot(x)) };
+        let m2 = m(d[0][0].mul_add(m1, base(0)));
+        let m3 = m(d[1][1].mul_add(m2, d[1][0].mul_add(m1, base(1))));
+        let m4 = m(d[2][2].mul_add(m3, d[2][1].mul_add(m2, d[2][0].mul_add(m1, base(2)))));
         let mut next = self.r * x;
         for (c, mk) in self.c.iter().zip([m1, m2, m3, m4]) {
             next.axpy(mk, c, 1.0);
+        }
+        if gust != 0.0 {
+            next.axpy(gust, &self.gust_next, 1.0);
         }
         next
     }
@@ -214,6 +238,29 @@ mod tests {
         table.update(&s);
         assert_eq!(table, SemiLinearRk4::new(&s, 0.02, 1));
         assert_ne!(table, SemiLinearRk4::new(&section("linear", 1.0), 0.02, 1));
+    }
+
+    /// With a gust held over the step the matrix form is still the RK4
+    /// step of the affine model x′ = A₀x + ℓM + B_g w̄.
+    #[test]
+    fn a_held_gust_steps_like_generic_rk4() {
+        for (law, v) in [("cubic:0.01,50", 1.3), ("linear", 2.5)] {
+            let mut s = section(law, v);
+            let mut x = s.initial_state(0.05);
+            for (i, xi) in x.iter_mut().enumerate() {
+                *xi += 0.01 * (i as f64 + 1.0).sin();
+            }
+            s.set_gust(0.03);
+            let fast = SemiLinearRk4::new(&s, 0.03, 1);
+            let mut y = x;
+            Rk4 { substeps: 1 }.advance(&mut s, &mut y, 0.03);
+            let z = fast.step_on_branch(&s, &x);
+            let err = (y - z).amax() / y.amax();
+            assert!(err < 1e-14, "{law} V = {v}: relative difference {err:e}");
+            s.set_gust(0.0);
+            let no_gust = fast.step_on_branch(&s, &x);
+            assert!((no_gust - z).amax() > 1e-6, "the gust moved the step");
+        }
     }
 
     /// Dead band: steps that cross a kink are redone with switching, so the

@@ -3,6 +3,7 @@
 //! the per-step path ([`Section::derivative`]).
 
 pub mod flutter;
+pub mod gust;
 pub mod inflow;
 pub mod params;
 pub mod stiffness;

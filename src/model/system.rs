@@ -192,6 +192,12 @@ pub struct Section<const S: usize> {
     stiffness: Stiffness,
     branch: Branch,
     commanded_rad: f64,
+    // The gust (model::gust): w̄ in force over the current step, its input
+    // column B_g, G = wᵀg (λ̄₀ = wᵀẑ − G w̄) and wᵀ of B_g (its share of dλ̄₀/dτ).
+    gust: f64,
+    gust_column: SVector<f64, S>,
+    gust_lambda0: f64,
+    gust_lambda0_rate: f64,
 }
 
 impl<const S: usize> Section<S> {
@@ -230,6 +236,10 @@ impl<const S: usize> Section<S> {
             stiffness,
             branch: Branch::default(),
             commanded_rad: 0.0,
+            gust: 0.0,
+            gust_column: SVector::zeros(),
+            gust_lambda0: 0.0,
+            gust_lambda0_rate: 0.0,
         };
         for j in 0..(S - STRUCTURAL_STATES) {
             section.mode_input[4 + j] = section.basis.input[j];
@@ -272,6 +282,38 @@ impl<const S: usize> Section<S> {
             rate_q += w[k] * self.basis.input[k];
         }
         self.lambda0_rate_q = rate_q;
+        self.gust_lambda0 = crate::model::gust::gust_column(&self.rows, self.q_lambda0, &self.basis, reduced_velocity, self.gust_column.as_mut_slice());
+        self.gust_lambda0_rate = inflow_dot(&self.lambda0_weight, &self.gust_column);
+    }
+
+    /// Sets the gust w̄ = w_g/(bω_θ) in force (held over the coming step;
+    /// positive in the sense of h). The inflow state is ẑ = z + g w̄, so a
+    /// jump of w̄ leaves the state as it is (model::gust).
+    #[inline]
+    pub fn set_gust(&mut self, gust: f64) {
+        self.gust = gust;
+    }
+
+    /// The gust w̄ in force.
+    pub fn gust(&self) -> f64 {
+        self.gust
+    }
+
+    /// The gust's input column B_g (x′ = A₀x + ℓM + B_g w̄).
+    pub fn gust_column(&self) -> &SVector<f64, S> {
+        &self.gust_column
+    }
+
+    /// λ̄₀ as the aerodynamics define it (wᵀẑ − G w̄): the induced flow a
+    /// state reports. Equal to [`Self::induced_flow`] without a gust.
+    #[inline]
+    pub fn physical_induced_flow(&self, x: &State<S>) -> f64 {
+        let tracked = self.induced_flow(x);
+        if self.gust == 0.0 {
+            tracked
+        } else {
+            tracked - self.gust_lambda0 * self.gust
+        }
     }
 
     /// Sets the commanded deflection θ_c; the branch is re-chosen for `x`.
@@ -354,6 +396,14 @@ impl<const S: usize> Section<S> {
     /// dλ̄₀/dτ like [`Self::derivative_given_induced_flow`].
     #[inline(always)]
     pub fn derivative_given_moment(&self, x: &State<S>, lambda0: f64, m: f64, dx: &mut State<S>) -> f64 {
+        self.derivative_affine(x, lambda0, m, self.gust, dx)
+    }
+
+    /// x′ = A₀x + ℓ·m + B_g·w̄ with the moment and the gust given (the
+    /// semi-linear RK4 probes each column with unit inputs). With w̄ = 0 the
+    /// gust terms are skipped, so the result is bit for bit the gust-free one.
+    #[inline(always)]
+    pub fn derivative_affine(&self, x: &State<S>, lambda0: f64, m: f64, gust: f64, dx: &mut State<S>) -> f64 {
         let rate_base = inflow_dot(&self.lambda0_rate_state, x);
         let r = &self.rows;
         // Fused multiply-adds ordered so that the values that arrive last
@@ -385,7 +435,14 @@ impl<const S: usize> Section<S> {
             let lower_last = self.mode_lower[S - 1] * x[S - 2];
             dx[S - 1] = self.mode_input[S - 1].mul_add(q, self.mode_diag[S - 1].mul_add(x[S - 1], lower_last));
         }
-        self.lambda0_rate_q.mul_add(q, rate_base)
+        let rate = self.lambda0_rate_q.mul_add(q, rate_base);
+        if gust == 0.0 {
+            return rate;
+        }
+        for i in 2..S {
+            dx[i] = self.gust_column[i].mul_add(gust, dx[i]);
+        }
+        self.gust_lambda0_rate.mul_add(gust, rate)
     }
 
     /// Guard values of the stiffness law at `x` (all ≥ 0 while the branch holds).

@@ -20,13 +20,13 @@ use thiserror::Error;
 
 use crate::config::NodeSettings;
 use crate::node::security::{self, Security};
-use crate::msgs::{AeroelasticState, Airspeed, Bool, Clock, DiagnosticArray, Float64, FlutterStatus, Imu, InputEvent, SurfaceCommand};
+use crate::msgs::{AeroelasticState, Airspeed, Bool, Clock, DiagnosticArray, Float64, FlutterStatus, Gust, Imu, InputEvent, SurfaceCommand};
 use crate::topics::{Qos, TopicSpec};
 
 macro_rules! ros_message {
     ($($t:ty),*) => { $(impl ros2_client::Message for $t {})* };
 }
-ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, Clock, DiagnosticArray, Float64, Imu);
+ros_message!(Airspeed, SurfaceCommand, AeroelasticState, FlutterStatus, InputEvent, Bool, Clock, DiagnosticArray, Float64, Imu, Gust);
 
 /// What DDS refused, with ros2-client's or RustDDS's own error as the source.
 #[derive(Debug, Error)]

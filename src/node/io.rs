@@ -199,6 +199,25 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
                 Err(e) => self.refused(e),
             }
         }
+        while let Some(msg) = self.transport.take_gust() {
+            let msg = match msg {
+                Ok(msg) => msg,
+                Err(reason) => {
+                    self.malformed("the gust topic", &reason);
+                    continue;
+                }
+            };
+            if self.recorder.is_some() {
+                self.record(Payload::Gust(msg.clone()), msg.header.stamp);
+            }
+            match self.validator.validate_gust(msg.vertical_velocity_m_s) {
+                Ok(w) => {
+                    self.shared.gust.put(w, 0.0);
+                    self.inputs.accepted += 1;
+                }
+                Err(e) => self.refused(e),
+            }
+        }
         for i in 0..self.shared.commands.len() {
             while let Some(msg) = self.transport.take_command(i) {
                 let msg = match msg {

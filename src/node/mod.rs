@@ -48,7 +48,7 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::config::{Config, ConfigError, WaitMode};
-use crate::msgs::{AeroelasticState, Airspeed, Bool, Clock, DiagnosticArray, FlutterStatus, SurfaceCommand};
+use crate::msgs::{AeroelasticState, Airspeed, Bool, Clock, DiagnosticArray, FlutterStatus, Gust, SurfaceCommand};
 use crate::record::{RecordReport, Recorder, RunInfo};
 use crate::step::{Output, OutputRouter, StepDriver};
 use crate::topics::{Qos, Role, TopicTable, CLOCK_TOPIC};
@@ -115,6 +115,7 @@ const SERVE_EVERY: std::time::Duration = std::time::Duration::from_millis(50);
 
 struct DdsTransport {
     air: Subscription<Airspeed>,
+    gust: Subscription<Gust>,
     commands: Vec<Subscription<SurfaceCommand>>,
     outputs: Vec<SurfacePublishers>,
     diagnostics: Publisher<DiagnosticArray>,
@@ -141,6 +142,7 @@ impl DdsTransport {
         let surfaces = table.surfaces();
         Ok(Self {
             air: dds::subscription(node, table.spec(Role::AirData))?,
+            gust: dds::subscription(node, table.spec(Role::Gust))?,
             commands: (0..surfaces).map(|i| dds::subscription(node, table.spec(Role::Command(i)))).collect::<Result<_, _>>()?,
             outputs: (0..surfaces)
                 .map(|i| {
@@ -168,10 +170,12 @@ impl DdsTransport {
         use rustdds::mio1::{Events, Interest, Poll, Token};
         let registered = Poll::new().and_then(|poll| {
             poll.registry().register(&mut self.air, Token(0), Interest::READABLE)?;
+            // The gust after the commands, then the services.
+            poll.registry().register(&mut self.gust, Token(self.commands.len() + 1), Interest::READABLE)?;
             for (i, c) in self.commands.iter_mut().enumerate() {
                 poll.registry().register(c, Token(i + 1), Interest::READABLE)?;
             }
-            self.services.register(poll.registry(), self.commands.len() + 1)?;
+            self.services.register(poll.registry(), self.commands.len() + 2)?;
             Ok(poll)
         });
         match registered {
@@ -215,6 +219,9 @@ impl Transport for DdsTransport {
     fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>> {
         taken(self.commands[surface].take())
     }
+    fn take_gust(&mut self) -> Option<Result<Gust, String>> {
+        taken(self.gust.take())
+    }
     fn publish(&mut self, output: Output) -> Result<(), String> {
         let e = |e: &dyn std::fmt::Display| e.to_string();
         match output {
@@ -244,7 +251,7 @@ impl Transport for DdsTransport {
                     // The timer ends the wait; epoll's own timeout, a
                     // millisecond later, only bounds it should the timer fail.
                     let _ = poll.poll(events, Some(timeout + std::time::Duration::from_millis(1)));
-                    let first = self.commands.len() + 1;
+                    let first = self.commands.len() + 2;
                     self.service_ready |= events.iter().any(|e| (first..usize::MAX).contains(&e.token().0));
                 }
                 None => {
@@ -279,7 +286,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let validator = fleet.validator();
     let names = fleet.names();
     let step_s = config.step_s();
-    let table = TopicTable::new(&names, &settings.airspeed_topic);
+    let table = settings.topics(&names);
 
     let sim_time = settings.sim_time();
     os::apply_io_slice(settings.io_slice_us);
@@ -358,7 +365,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let recorder = match metadata {
         Some(metadata) => {
             let run_name = if names.len() == 1 { names[0].clone() } else { settings.name.clone() };
-            let info = RunInfo { run_name, surfaces: names.clone(), airspeed_topic: settings.airspeed_topic.clone(), start_unix_ns: start_ns, metadata };
+            let info = RunInfo { run_name, surfaces: names.clone(), airspeed_topic: settings.airspeed_topic.clone(), gust_topic: settings.gust_topic.clone(), start_unix_ns: start_ns, metadata };
             let r = Recorder::start(config.record.clone(), info)?;
             eprintln!("freeplay: recording to {}", r.path().display());
             Some(r)

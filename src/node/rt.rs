@@ -71,6 +71,8 @@ impl Slot {
 #[derive(Debug, Default)]
 pub struct Shared {
     pub air: Slot,
+    /// The measured gust (m/s; the second value unused).
+    pub gust: Slot,
     pub commands: Vec<Slot>,
     pub steps: AtomicU64,
     pub overruns: AtomicU64,
@@ -205,6 +207,7 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
     let mut whole_busy = vec![0u32; HISTOGRAM_US + 1];
     let mut whole_count = 0u64;
     let mut seen_air = 0u64;
+    let mut seen_gust = 0u64;
     let mut seen_commands = vec![0u64; shared.commands.len()];
     // Before the loop: waiting here is not on the real-time path. A node
     // that gave up before the start drops its sender.
@@ -280,6 +283,12 @@ pub fn rt_loop(mut driver: StepDriver, setup: RtSetup) {
             if version != seen_air {
                 seen_air = version;
                 driver.apply(Input::AirData { airspeed_m_s, density_kg_m3 }, send);
+            }
+        }
+        if let Some((version, gust_velocity_m_s, _)) = shared.gust.get() {
+            if version != seen_gust {
+                seen_gust = version;
+                driver.apply(Input::Gust { gust_velocity_m_s }, send);
             }
         }
         for (surface, slot) in shared.commands.iter().enumerate() {

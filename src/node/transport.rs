@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use crate::msgs::{Airspeed, DiagnosticArray, SurfaceCommand, Time};
+use crate::msgs::{Airspeed, DiagnosticArray, Gust, SurfaceCommand, Time};
 use crate::node::control::{Reply, Request};
 use crate::step::{Output, Value};
 
@@ -14,6 +14,10 @@ pub trait Transport {
     /// arrived but does not decode (the wrong layout under the type name).
     fn take_air(&mut self) -> Option<Result<Airspeed, String>>;
     fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>>;
+    /// The next measured gust (transports without the topic have none).
+    fn take_gust(&mut self) -> Option<Result<Gust, String>> {
+        None
+    }
     /// Publishes one output (input events are recorded only, never sent).
     fn publish(&mut self, output: Output) -> Result<(), String>;
     fn publish_diagnostics(&mut self, array: DiagnosticArray) -> Result<(), String>;
@@ -53,6 +57,9 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     }
     fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>> {
         (**self).take_command(surface)
+    }
+    fn take_gust(&mut self) -> Option<Result<Gust, String>> {
+        (**self).take_gust()
     }
     fn publish(&mut self, output: Output) -> Result<(), String> {
         (**self).publish(output)

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::config::NodeSettings;
-use crate::msgs::{Airspeed, Clock, DiagnosticArray, SurfaceCommand, Time};
+use crate::msgs::{Airspeed, Clock, DiagnosticArray, Gust, SurfaceCommand, Time};
 use crate::node::rmw_zenoh::{ZenohError, ZenohNode, ZenohPublisher};
 use crate::node::transport::Transport;
 use crate::node::zenoh_services::ZenohServices;
@@ -25,7 +25,7 @@ pub struct ZenohTransport {
     /// Kept for the endpoints below: closed when dropped.
     _node: ZenohNode,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
-    /// (input index: 0 = airspeed, 1 + i = surface i's command, payload).
+    /// (input index: 0 = airspeed, 1 + i = surface i's command, then the gust; payload).
     inbox: Receiver<(usize, Vec<u8>)>,
     pending: Vec<VecDeque<Vec<u8>>>,
     /// Per surface: state, status, flag.
@@ -47,7 +47,9 @@ impl ZenohTransport {
         let mut node = ZenohNode::open(settings, domain)?;
         let (tx, inbox) = sync_channel::<(usize, Vec<u8>)>(INBOX);
         let inbox_drops = Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let inputs: Vec<&TopicSpec> = std::iter::once(table.spec(Role::AirData)).chain((0..table.surfaces()).map(|i| table.spec(Role::Command(i)))).collect();
+        // Index 0 the airspeed, 1 + i surface i's command, then the gust.
+        let inputs: Vec<&TopicSpec> =
+            std::iter::once(table.spec(Role::AirData)).chain((0..table.surfaces()).map(|i| table.spec(Role::Command(i)))).chain(std::iter::once(table.spec(Role::Gust))).collect();
         let mut subscribers = Vec::new();
         for (index, spec) in inputs.iter().enumerate() {
             let (tx, drops) = (tx.clone(), inbox_drops.clone());
@@ -100,6 +102,10 @@ impl Transport for ZenohTransport {
     }
     fn take_command(&mut self, surface: usize) -> Option<Result<SurfaceCommand, String>> {
         self.take(1 + surface, "freeplay_msgs/msg/SurfaceCommand")
+    }
+    fn take_gust(&mut self) -> Option<Result<Gust, String>> {
+        let index = self.pending.len() - 1;
+        self.take(index, "freeplay_msgs/msg/Gust")
     }
     fn publish(&mut self, output: Output) -> Result<(), String> {
         match output {

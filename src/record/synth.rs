@@ -4,7 +4,7 @@
 //! the node's two halves; log times are the step times.
 
 use crate::config::Config;
-use crate::msgs::{Airspeed, Header, SurfaceCommand, Time};
+use crate::msgs::{Airspeed, Gust, Header, SurfaceCommand, Time};
 use crate::record::format::RecordError;
 use crate::record::writer::{Entry, Payload, RecordReport, Recorder, RunInfo};
 use crate::step::{stamp, Input, Output, OutputRouter, Pipeline, Sink, StepDriver};
@@ -33,6 +33,8 @@ pub enum InputMessage {
     Airspeed { airspeed_m_s: f64, density_kg_m3: f64 },
     /// A deflection command for surface `surface` (fleet order).
     Command { surface: usize, deflection_rad: f64 },
+    /// A measured vertical gust, m/s, positive down (every surface).
+    Gust { gust_velocity_m_s: f64 },
 }
 
 /// What a synthesis refused: inputs the live node would refuse, counted.
@@ -40,6 +42,7 @@ pub enum InputMessage {
 pub struct Refusals {
     pub airspeed: u64,
     pub command: u64,
+    pub gust: u64,
     /// The first few reasons, for the user.
     pub reasons: Vec<String>,
 }
@@ -80,6 +83,7 @@ pub fn synthesize_inputs(
         run_name: format!("synthetic-{}", names[0]),
         surfaces: names.clone(),
         airspeed_topic: config.node.airspeed_topic.clone(),
+        gust_topic: config.node.gust_topic.clone(),
         start_unix_ns,
         metadata: config.run_metadata(&fleet)?,
     };
@@ -109,6 +113,17 @@ pub fn synthesize_inputs(
                         Err(e) => {
                             refusals.airspeed += 1;
                             refuse(format!("step {k}: air data refused: {e}"), &mut refusals);
+                        }
+                    }
+                }
+                InputMessage::Gust { gust_velocity_m_s } => {
+                    let received = Gust { header: header.clone(), vertical_velocity_m_s: gust_velocity_m_s };
+                    recorder.record_blocking(Entry { log_time_ns: ns(t), publish_time_ns: ns(t), payload: Payload::Gust(received) });
+                    match validator.validate_gust(gust_velocity_m_s) {
+                        Ok(w) => pipeline.apply(Input::Gust { gust_velocity_m_s: w }, &mut sink),
+                        Err(e) => {
+                            refusals.gust += 1;
+                            refuse(format!("step {k}: gust refused: {e}"), &mut refusals);
                         }
                     }
                 }

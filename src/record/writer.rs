@@ -40,6 +40,7 @@ pub struct RunInfo {
     /// Surface names in fleet order (channels are made for each).
     pub surfaces: Vec<String>,
     pub airspeed_topic: String,
+    pub gust_topic: String,
     pub start_unix_ns: i64,
     /// Further metadata: config (TOML), model, integrator, software version…
     pub metadata: BTreeMap<String, String>,
@@ -50,6 +51,7 @@ pub struct RunInfo {
 #[derive(Debug, Clone)]
 pub enum Payload {
     Airspeed(Airspeed),
+    Gust(crate::msgs::Gust),
     Command(usize, SurfaceCommand),
     Diagnostics(DiagnosticArray),
     Output(Output),
@@ -60,6 +62,7 @@ impl Payload {
     pub fn role(&self) -> Role {
         match self {
             Payload::Airspeed(_) => Role::AirData,
+            Payload::Gust(_) => Role::Gust,
             Payload::Command(i, _) => Role::Command(*i),
             Payload::Diagnostics(_) => Role::Diagnostics,
             Payload::Output(Output::InputEvent(_)) => Role::InputEvents,
@@ -72,6 +75,7 @@ impl Payload {
     fn encode(&self, out: &mut Vec<u8>) -> Result<(), RecordError> {
         match self {
             Payload::Airspeed(m) => encode(m, out),
+            Payload::Gust(m) => encode(m, out),
             Payload::Command(_, m) => encode(m, out),
             Payload::Diagnostics(m) => encode(m, out),
             Payload::Output(Output::InputEvent(m)) => encode(m, out),
@@ -301,7 +305,7 @@ impl Recorder {
     pub fn start(settings: RecordSettings, info: RunInfo) -> Result<Self, RecordError> {
         settings.validate()?;
         std::fs::create_dir_all(&settings.dir).map_err(|source| RecordError::Io { path: settings.dir.clone(), source })?;
-        let topics = TopicTable::new(&info.surfaces, &info.airspeed_topic);
+        let topics = TopicTable::with_gust(&info.surfaces, &info.airspeed_topic, &info.gust_topic);
         let part = open_part(&settings.dir, &info, topics.specs(), 0, &settings, None)?;
         let first_path = part.path.clone();
         let reserve = reserve_path(&first_path);

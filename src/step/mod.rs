@@ -32,6 +32,8 @@ pub use settings::{Change, Setting, Tunables, Value};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Input {
     AirData { airspeed_m_s: f64, density_kg_m3: f64 },
+    /// A measured vertical gust for every surface (m/s, positive down).
+    Gust { gust_velocity_m_s: f64 },
     Command { surface: usize, deflection_rad: f64 },
     /// Back to the initial condition (`/<surface>/reset`).
     Reset { surface: usize },
@@ -75,6 +77,7 @@ impl StepDriver {
     pub fn apply(&mut self, input: Input, mut emit: impl FnMut(StepEvent)) {
         match input {
             Input::AirData { airspeed_m_s, density_kg_m3 } => self.fleet.apply_air_data(airspeed_m_s, density_kg_m3),
+            Input::Gust { gust_velocity_m_s } => self.fleet.apply_gust(gust_velocity_m_s),
             Input::Command { surface, deflection_rad } => self.fleet.apply_command(surface, deflection_rad),
             Input::Reset { surface } => self.fleet.reset(surface),
             Input::Set(setting) => self.fleet.apply_change(&setting.change),
@@ -159,6 +162,7 @@ impl OutputRouter {
                 let blank = InputEvent { header: Header { stamp, frame_id: String::new() }, step, ..InputEvent::default() };
                 let event = match input {
                     Input::AirData { airspeed_m_s, density_kg_m3 } => InputEvent { kind: InputEvent::AIR_DATA, true_airspeed_m_s: airspeed_m_s, air_density_kg_m3: density_kg_m3, ..blank },
+                    Input::Gust { gust_velocity_m_s } => InputEvent { kind: InputEvent::GUST, value: gust_velocity_m_s, ..blank },
                     Input::Command { surface: i, deflection_rad } => InputEvent { header: Header { stamp, frame_id: surface(i) }, kind: InputEvent::COMMAND, deflection_rad, ..blank },
                     Input::Reset { surface: i } => InputEvent { header: Header { stamp, frame_id: surface(i) }, kind: InputEvent::RESET, ..blank },
                     Input::Set(s) => {

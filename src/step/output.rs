@@ -93,6 +93,7 @@ impl OutputStage {
                 plunge_m: finite_or(sample.plunge_m, 0.0),
                 plunge_rate_m_s: finite_or(sample.plunge_rate_m_s, 0.0),
                 induced_flow_m_s: finite_or(sample.induced_flow_m_s, 0.0),
+                gust_velocity_m_s: finite_or(sample.gust_velocity_m_s, 0.0),
             });
         }
         let s = sample.status;

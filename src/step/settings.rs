@@ -20,7 +20,10 @@
 //! - `limits.max_airspeed_m_s` and `limits.max_deflection_deg`. The
 //!   density limits are not: they bound the flutter table's range of μ;
 //! - `use_sim_time`, read only (as rclcpp declares it; the run's clock is
-//!   chosen at start: `--sim-time`, `--real-time-factor`).
+//!   chosen at start: `--sim-time`, `--real-time-factor`);
+//! - the turbulence, for every surface (`turbulence.<field>`) or one
+//!   (`<surface>.turbulence.<field>`): `enabled`, `sigma_w_m_s`,
+//!   `scale_length_m`, `seed`. The spectrum (`model`) is fixed at start.
 //!
 //! Pure: no middleware, no clock; the node adapter maps [`Value`] to
 //! `rcl_interfaces/ParameterValue`.
@@ -28,7 +31,8 @@
 use crate::detect::{DetectorConfig, DETECTOR_FIELDS};
 use crate::model::StiffnessLaw;
 pub use crate::surface::Change;
-use crate::surface::{check_divergence_limit, check_max_airspeed, check_max_deflection, FleetSpec};
+use crate::excitation::turbulence::TurbulenceSpec;
+use crate::surface::{check_divergence_limit, check_max_airspeed, check_max_deflection, FleetSpec, TurbulenceField};
 
 /// A parameter's value (the ROS 2 types this node uses).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -178,6 +182,9 @@ pub struct Tunables {
     max_airspeed_m_s: f64,
     max_deflection_deg: f64,
     use_sim_time: bool,
+    /// The fleet's turbulence and each surface's.
+    fleet_turbulence: TurbulenceSpec,
+    turbulence: Vec<TurbulenceSpec>,
 }
 
 /// A parameter, resolved from its full name.
@@ -186,6 +193,25 @@ enum Target<'a> {
     Node(usize),
     Detector(usize, usize),
     Stiffness(usize, &'a str),
+    /// A turbulence field of one surface, or of every surface (None).
+    Turbulence(Option<usize>, TurbulenceField),
+}
+
+fn turbulence_kind(field: TurbulenceField) -> Kind {
+    match field {
+        TurbulenceField::Enabled => Kind::Bool,
+        TurbulenceField::Seed => Kind::Integer,
+        TurbulenceField::SigmaW | TurbulenceField::ScaleLength => Kind::Double,
+    }
+}
+
+fn turbulence_description(field: TurbulenceField) -> &'static str {
+    match field {
+        TurbulenceField::Enabled => "Whether the turbulence flies (off: the gust is zero from the next step).",
+        TurbulenceField::SigmaW => "Turbulence intensity sigma_w, m/s (0 to 30; MIL-F-8785C light 2.04, moderate 3.08, severe 7.19).",
+        TurbulenceField::ScaleLength => "Turbulence scale length L_w, m (1 to 100000; MIL-F-8785C: 533.4 above 2000 ft).",
+        TurbulenceField::Seed => "Seed of the turbulence noise (the noise of step k is a function of the seed and k alone).",
+    }
 }
 
 impl Tunables {
@@ -204,6 +230,8 @@ impl Tunables {
             max_airspeed_m_s,
             max_deflection_deg: spec.limits.max_deflection_deg,
             use_sim_time,
+            fleet_turbulence: spec.turbulence,
+            turbulence: spec.surfaces.iter().map(|s| s.turbulence(spec.turbulence)).collect(),
         }
     }
 
@@ -214,9 +242,11 @@ impl Tunables {
     /// Every parameter's full name: the node's, then each surface's.
     pub fn list(&self) -> Vec<String> {
         let mut out: Vec<String> = NODE_PARAMS.iter().map(|(n, ..)| n.to_string()).collect();
+        out.extend(TurbulenceField::ALL.iter().map(|f| f.name().to_string()));
         for (i, s) in self.names.iter().enumerate() {
             out.extend(DETECTOR_FIELDS.iter().map(|f| format!("{s}.{}", f.name)));
             out.extend(law_fields(&self.laws[i]).into_iter().map(|(f, _)| format!("{s}.{f}")));
+            out.extend(TurbulenceField::ALL.iter().map(|f| format!("{s}.{}", f.name())));
         }
         out
     }
@@ -225,10 +255,16 @@ impl Tunables {
         if let Some(i) = NODE_PARAMS.iter().position(|(n, ..)| *n == name) {
             return Some(Target::Node(i));
         }
+        if let Some(f) = TurbulenceField::ALL.into_iter().find(|f| f.name() == name) {
+            return Some(Target::Turbulence(None, f));
+        }
         let (surface, rest) = name.split_once('.')?;
         let i = self.names.iter().position(|n| n == surface)?;
         if let Some(f) = DETECTOR_FIELDS.iter().position(|f| f.name == rest) {
             return Some(Target::Detector(i, f));
+        }
+        if let Some(f) = TurbulenceField::ALL.into_iter().find(|f| f.name() == rest) {
+            return Some(Target::Turbulence(Some(i), f));
         }
         law_fields(&self.laws[i]).iter().any(|(f, _)| *f == rest).then_some(Target::Stiffness(i, rest))
     }
@@ -244,6 +280,10 @@ impl Tunables {
             Target::Node(_) => Value::Double(self.max_deflection_deg),
             Target::Detector(i, f) => Value::of_kind(kind_of(&DETECTOR_FIELDS[f]), (DETECTOR_FIELDS[f].get)(&self.detectors[i])),
             Target::Stiffness(i, f) => Value::Double(law_fields(&self.laws[i]).into_iter().find(|(n, _)| *n == f).map_or(f64::NAN, |(_, v)| v)),
+            Target::Turbulence(surface, f) => {
+                let spec = surface.map_or(&self.fleet_turbulence, |i| &self.turbulence[i]);
+                Value::of_kind(turbulence_kind(f), f.get(spec))
+            }
         })
     }
 
@@ -255,6 +295,8 @@ impl Tunables {
                 (kind_of(field), format!("Detector threshold {} of surface {} (the configuration's [[fleet.surfaces]] detector table; docs/detector.md).", &field.name[9..], self.names[i]), false)
             }
             Target::Stiffness(i, f) => (Kind::Double, format!("Field {} of surface {}'s stiffness law {} (a change must keep the law's linear slope).", &f[10..], self.names[i], self.laws[i]), false),
+            Target::Turbulence(None, f) => (turbulence_kind(f), format!("{} Every surface's ({} spectrum).", turbulence_description(f), self.fleet_turbulence.model.name()), false),
+            Target::Turbulence(Some(i), f) => (turbulence_kind(f), format!("{} Surface {}'s ({} spectrum).", turbulence_description(f), self.names[i], self.turbulence[i].model.name()), false),
         };
         Some(Descriptor { name: name.to_string(), kind, description, read_only })
     }
@@ -268,6 +310,7 @@ impl Tunables {
             Target::Node(i) => NODE_PARAMS[i].1,
             Target::Detector(_, f) => kind_of(&DETECTOR_FIELDS[f]),
             Target::Stiffness(..) => Kind::Double,
+            Target::Turbulence(_, f) => turbulence_kind(f),
         };
         if value.kind() != kind {
             return Err(format!("wrong parameter type: {name} is of type {}, setting it to {} is not allowed", kind.name(), value.kind().name()));
@@ -332,6 +375,21 @@ impl Tunables {
                 let name = law_fields(&law).into_iter().find(|(n, _)| *n == f).map(|(n, _)| n).expect("the field was resolved");
                 Setting { surface: Some(i), name, value: v, change: Change::Stiffness { surface: i, stiffness } }
             }
+            Target::Turbulence(surface, f) => {
+                // Every surface the change reaches must take it.
+                let targets: Vec<usize> = surface.map_or_else(|| (0..self.names.len()).collect(), |i| vec![i]);
+                let mut next = Vec::with_capacity(targets.len());
+                for &i in &targets {
+                    next.push(f.with(self.turbulence[i], v).map_err(err)?);
+                }
+                if surface.is_none() {
+                    self.fleet_turbulence = f.with(self.fleet_turbulence, v).map_err(err)?;
+                }
+                for (i, spec) in targets.into_iter().zip(next) {
+                    self.turbulence[i] = spec;
+                }
+                Setting { surface, name: f.name(), value: v, change: Change::Turbulence { surface, field: f, value: v } }
+            }
         })
     }
 
@@ -366,7 +424,7 @@ mod tests {
     fn every_listed_parameter_has_a_value_and_a_description() {
         let t = tunables();
         let names = t.list();
-        assert_eq!(names.len(), 6 + 2 * 22 + 1 + 2);
+        assert_eq!(names.len(), 6 + 4 + 2 * (22 + 4) + 1 + 2);
         for n in &names {
             let d = t.describe(n).unwrap_or_else(|| panic!("{n} has no description"));
             assert_eq!(t.get(n).map(Value::kind), Some(d.kind), "{n}");
@@ -433,11 +491,28 @@ mod tests {
             ("limits.max_deflection_deg", Value::Double(120.0), "max_deflection_deg"),
             ("use_sim_time", Value::Bool(true), "read only"),
             ("rudder.detector.nosuch", Value::Double(1.0), "no parameter"),
+            ("turbulence.sigma_w_m_s", Value::Double(-1.0), "[0, 30]"),
+            ("rudder.turbulence.scale_length_m", Value::Double(0.0), "[1, 100000]"),
+            ("turbulence.seed", Value::Integer(-2), "whole number"),
+            ("turbulence.enabled", Value::Double(1.0), "is of type bool"),
         ] {
             let e = t.set(name, value).expect_err(name);
             assert!(e.contains(says), "{name}: {e}");
         }
         assert_eq!(format!("{:?}", t.values()), format!("{before:?}"), "a refused set changed something");
+    }
+
+    #[test]
+    fn turbulence_is_set_for_every_surface_or_one() {
+        let mut t = tunables();
+        let s = t.set("turbulence.sigma_w_m_s", Value::Double(3.0)).unwrap();
+        assert_eq!(s.change, Change::Turbulence { surface: None, field: TurbulenceField::SigmaW, value: 3.0 });
+        assert_eq!(t.get("rudder.turbulence.sigma_w_m_s"), Some(Value::Double(3.0)));
+        let s = t.set("rudder.turbulence.enabled", Value::Bool(true)).unwrap();
+        assert_eq!(s.change, Change::Turbulence { surface: Some(1), field: TurbulenceField::Enabled, value: 1.0 });
+        assert_eq!(t.get("stabilator.turbulence.enabled"), Some(Value::Bool(false)));
+        assert_eq!(t.get("turbulence.enabled"), Some(Value::Bool(false)));
+        assert_eq!(t.get("rudder.turbulence.seed"), Some(Value::Integer(1)));
     }
 
     #[test]

@@ -150,7 +150,7 @@ impl Checker {
         let step_s = config.step_s();
         let router = OutputRouter::new(names.clone(), start_unix_ns, step_s, config.node.state_decimation as u64, config.node.status_every(step_s));
         Ok(Self {
-            table: TopicTable::new(&names, &config.node.airspeed_topic),
+            table: config.node.topics(&names),
             expected: Expected { queues: (0..3 * names.len()).map(|_| VecDeque::new()).collect() },
             names,
             tunables: config.tunables(&fleet, false),
@@ -199,6 +199,7 @@ impl Checker {
         let surface = || self.names.iter().position(|n| *n == e.header.frame_id).ok_or_else(|| InvalidRecording(format!("input event for unknown surface {:?}", e.header.frame_id)));
         let input = match e.kind {
             InputEvent::AIR_DATA => Input::AirData { airspeed_m_s: e.true_airspeed_m_s, density_kg_m3: e.air_density_kg_m3 },
+            InputEvent::GUST => Input::Gust { gust_velocity_m_s: e.value },
             InputEvent::COMMAND => Input::Command { surface: surface()?, deflection_rad: e.deflection_rad },
             InputEvent::RESET => Input::Reset { surface: surface()? },
             InputEvent::SETTING => Input::Set(

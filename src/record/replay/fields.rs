@@ -53,6 +53,7 @@ impl Fields for AeroelasticState {
             ("plunge_m", self.plunge_m),
             ("plunge_rate_m_s", self.plunge_rate_m_s),
             ("induced_flow_m_s", self.induced_flow_m_s),
+            ("gust_velocity_m_s", self.gust_velocity_m_s),
         ] {
             v.push((name, Value::F(x.to_bits())));
         }
