@@ -26,7 +26,7 @@ enum Command {
     /// The live ROS 2 node: steps the surfaces in real time over DDS.
     Run(cli::node::RunArgs),
     /// Flight-test driver: publishes airspeed profiles and command excitations.
-    Drive(cli::node::DriveArgs),
+    Drive(cli::drive::DriveArgs),
     /// Live terminal view of every surface on this machine (iceoryx2).
     Monitor(cli::monitor::MonitorArgs),
     /// Check a recording bit for bit, summarise it, or play it back over DDS.
@@ -70,7 +70,7 @@ fn main() {
     let cli = Cli::parse();
     let outcome = match &cli.command {
         Command::Run(args) => cli::node::run(args),
-        Command::Drive(args) => cli::node::drive(args),
+        Command::Drive(args) => cli::drive::drive(args),
         Command::Replay(args) => cli::replay::run(args),
         Command::Monitor(args) => cli::monitor::run(args),
         Command::Flutter(args) => cli::flutter::run(args),

@@ -68,6 +68,44 @@ pub struct AeroelasticState {
     pub gust_velocity_m_s: f64,
 }
 
+/// `freeplay_msgs/AeroelasticState` as recordings made before the gust
+/// field hold it (their CDR ends after `induced_flow_m_s`; the gust was zero).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct AeroelasticStateBeforeGust {
+    pub header: Header,
+    pub step: u64,
+    pub sim_time_s: f64,
+    pub true_airspeed_m_s: f64,
+    pub air_density_kg_m3: f64,
+    pub reduced_velocity: f64,
+    pub commanded_deflection_rad: f64,
+    pub pitch_rad: f64,
+    pub pitch_rate_rad_s: f64,
+    pub plunge_m: f64,
+    pub plunge_rate_m_s: f64,
+    pub induced_flow_m_s: f64,
+}
+
+impl From<AeroelasticStateBeforeGust> for AeroelasticState {
+    fn from(b: AeroelasticStateBeforeGust) -> Self {
+        AeroelasticState {
+            header: b.header,
+            step: b.step,
+            sim_time_s: b.sim_time_s,
+            true_airspeed_m_s: b.true_airspeed_m_s,
+            air_density_kg_m3: b.air_density_kg_m3,
+            reduced_velocity: b.reduced_velocity,
+            commanded_deflection_rad: b.commanded_deflection_rad,
+            pitch_rad: b.pitch_rad,
+            pitch_rate_rad_s: b.pitch_rate_rad_s,
+            plunge_m: b.plunge_m,
+            plunge_rate_m_s: b.plunge_rate_m_s,
+            induced_flow_m_s: b.induced_flow_m_s,
+            gust_velocity_m_s: 0.0,
+        }
+    }
+}
+
 /// `freeplay_msgs/Gust`: a measured vertical gust, positive down.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Gust {

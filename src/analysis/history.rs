@@ -8,7 +8,8 @@ use serde::Serialize;
 use crate::analysis::classify::{classify, largest_lyapunov, Classification, ClassifierObserver, LYAPUNOV_SPAN_TAU};
 // The observers and their constants live in `observe` (so that `classify`
 // needs nothing of this file); re-exported for the callers of history.
-pub use crate::analysis::observe::{DetectorObserver, DetectorSummary, ExtremaObserver, FIXED_POINT_TOLERANCE, RATE_NOISE_FLOOR};
+pub use crate::analysis::observe::{DetectorObserver, DetectorSummary, ExtremaObserver, Percentiles, ResponseObserver, ResponseStatistics, FIXED_POINT_TOLERANCE, RATE_NOISE_FLOOR};
+use crate::excitation::turbulence::{Gust, GustFilter, TurbulenceSpec};
 use crate::detect::DetectorConfig;
 use crate::excitation::CommandSchedule;
 use crate::error::{Error, Result};
@@ -77,6 +78,15 @@ pub struct SimulationSpec {
     /// `tau_per_s` (ω_θ of the physical section: τ = ω_θ t).
     pub commands: CommandSchedule,
     pub tau_per_s: f64,
+    /// Turbulence (a vertical gust) to fly, with its seed. The run is then
+    /// integrated the node's way: the gust held over each detector sample
+    /// (1 ms at the default section), fixed-step RK4 with two sub-steps
+    /// per sample ([`Method`] does not apply).
+    pub turbulence: Option<TurbulenceSpec>,
+    /// b ω_θ of the physical section, m/s: U = V b ω_θ, w̄ = w_g/(b ω_θ).
+    pub velocity_scale_m_s: f64,
+    /// Window of the response statistics (half the pitch range per window), τ.
+    pub response_window_tau: f64,
 }
 
 /// Detector sampling interval: 1 ms at the default section (ω_θ = 20π rad/s).
@@ -104,8 +114,14 @@ impl SimulationSpec {
             steady_hold_tau: 4000.0,
             commands: CommandSchedule::default(),
             tau_per_s: crate::model::PhysicalScaling::default().omega_theta_rad_s(),
+            turbulence: None,
+            velocity_scale_m_s: crate::model::PhysicalScaling::default().velocity_scale_m_s(),
+            response_window_tau: 0.5 * crate::model::PhysicalScaling::default().omega_theta_rad_s(),
         }
     }
+
+    /// Sub-steps of RK4 per gust sample in a turbulent run (the node's).
+    pub const TURBULENCE_SUBSTEPS: u32 = 2;
 
     /// Start of the steady window.
     pub fn steady_from_tau(&self) -> f64 {
@@ -131,6 +147,17 @@ impl SimulationSpec {
         }
         if !(self.tau_per_s.is_finite() && self.tau_per_s > 0.0) {
             return Err(Error::InvalidParameter { name: "tau_per_s", value: self.tau_per_s, reason: "must be positive" });
+        }
+        if let Some(t) = &self.turbulence {
+            t.validate().map_err(|e| Error::InvalidParameter { name: "turbulence", value: t.sigma_w_m_s, reason: match e {
+                crate::excitation::turbulence::TurbulenceError::OutOfRange { reason, .. } | crate::excitation::turbulence::TurbulenceError::Syntax { reason, .. } => reason,
+            } })?;
+        }
+        if !(self.velocity_scale_m_s.is_finite() && self.velocity_scale_m_s > 0.0) {
+            return Err(Error::InvalidParameter { name: "velocity_scale_m_s", value: self.velocity_scale_m_s, reason: "must be positive" });
+        }
+        if !(self.response_window_tau.is_finite() && self.response_window_tau > 0.0) {
+            return Err(Error::InvalidParameter { name: "response_window", value: self.response_window_tau, reason: "must be positive" });
         }
         let from = self.steady_from_tau();
         if !(from >= 0.0 && from < self.duration_tau) {
@@ -172,8 +199,10 @@ pub struct SimulationReport {
     pub stats: IntegrationStats,
     pub classification: Option<Classification>,
     pub detector: Option<DetectorSummary>,
+    /// The steady window's response statistics (every run; the gust's RMS
+    /// is zero without turbulence).
+    pub response: ResponseStatistics,
 }
-
 
 
 /// Runs one time history and summarises its steady state; `extra` sees
@@ -193,6 +222,7 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
     let record_from = if spec.until_steady { 0.0 } else { spec.steady_from_tau() };
     let mut extrema = ExtremaObserver::new(record_from);
     let mut classifier = ClassifierObserver::new(record_from, 0.25);
+    let mut response = ResponseObserver::new(spec.steady_from_tau(), spec.detector_step_tau, spec.response_window_tau);
     let mut detector = DetectorObserver::new(
         spec.detector,
         spec.detector_step_tau,
@@ -209,18 +239,34 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
     // The run in segments between command changes (a rap's edges, a
     // chirp's samples): each starts with the command in force over it, and
     // the observers see one continuous run.
+    // Under turbulence, a segment per gust sample; the gust is held over it.
+    let mut turbulence = spec.turbulence.map(|t| {
+        let step_s = spec.detector_step_tau / spec.tau_per_s;
+        (GustFilter::new(t.model, t.scale_length_m, step_s, spec.speed * spec.velocity_scale_m_s), Gust::new(TurbulenceSpec { enabled: true, ..t }))
+    });
     let mut bounds = vec![0.0];
-    if !spec.commands.is_empty() {
+    if turbulence.is_none() && !spec.commands.is_empty() {
         let sample_s = spec.detector_step_tau / spec.tau_per_s;
         bounds.extend(spec.commands.change_times_s(spec.duration_tau / spec.tau_per_s, sample_s).into_iter().map(|t| t * spec.tau_per_s));
     }
     bounds.push(spec.duration_tau);
+    let turbulent = turbulence.is_some();
+    let segments = if turbulent { (spec.duration_tau / spec.detector_step_tau).ceil() as usize } else { bounds.len() - 1 };
+    let segment = |k: usize| match turbulent {
+        true => (k as f64 * spec.detector_step_tau, ((k + 1) as f64 * spec.detector_step_tau).min(spec.duration_tau)),
+        false => (bounds[k], bounds[k + 1]),
+    };
     let mut integration = Integration { tau: 0.0, termination: Termination::Reached, stats: Default::default() };
     let mut command_rad = 0.0;
-    for w in bounds.windows(2) {
-        let (a, b) = (w[0], w[1]);
+    for k in 0..segments {
+        let (a, b) = segment(k);
         if b <= a {
             continue;
+        }
+        let mut gust_m_s = 0.0;
+        if let Some((filter, gust)) = &turbulence {
+            gust_m_s = gust.velocity_m_s(filter);
+            section.set_gust(gust_m_s / spec.velocity_scale_m_s);
         }
         if !spec.commands.is_empty() {
             // The middle of the segment: no rounding at an edge picks the
@@ -234,11 +280,19 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
             section.set_command(deflection_rad, &x);
         }
         let mut analysers = (&mut classifier, &mut detector);
-        let mut all = ((&mut extrema, &mut *extra), if spec.analyse { Some(&mut analysers) } else { None });
-        let part = match spec.method {
-            Method::Dp45 { rtol, atol, max_step } => integrate_dopri5(&mut section, &mut x, a, b, &adaptive(rtol, atol, max_step), &mut all)?,
-            Method::Rk4 { step } => integrate_rk4(&mut section, &mut x, a, b, step, spec.blowup_limit, &mut all)?,
-            Method::ExpAdams { rtol, atol, max_step } => integrate_exp_adams(&section, &mut x, a, b, &adaptive(rtol, atol, max_step), &mut all)?,
+        let mut all = (((&mut extrema, &mut response), &mut *extra), if spec.analyse { Some(&mut analysers) } else { None });
+        let part = if let Some((filter, gust)) = &mut turbulence {
+            all.gust(gust_m_s);
+            let h = (b - a) / SimulationSpec::TURBULENCE_SUBSTEPS as f64;
+            let part = integrate_rk4(&mut section, &mut x, a, b, h, spec.blowup_limit, &mut all)?;
+            gust.advance(filter, k as u64);
+            part
+        } else {
+            match spec.method {
+                Method::Dp45 { rtol, atol, max_step } => integrate_dopri5(&mut section, &mut x, a, b, &adaptive(rtol, atol, max_step), &mut all)?,
+                Method::Rk4 { step } => integrate_rk4(&mut section, &mut x, a, b, step, spec.blowup_limit, &mut all)?,
+                Method::ExpAdams { rtol, atol, max_step } => integrate_exp_adams(&section, &mut x, a, b, &adaptive(rtol, atol, max_step), &mut all)?,
+            }
         };
         let st = &mut integration.stats;
         st.accepted_steps += part.stats.accepted_steps;
@@ -287,6 +341,7 @@ pub fn simulate<const S: usize, Extra: Observer<S>>(spec: &SimulationSpec, extra
         stats: integration.stats,
         classification,
         detector: detector_summary,
+        response: response.statistics(),
     })
 }
 

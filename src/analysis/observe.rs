@@ -229,3 +229,150 @@ impl<const S: usize> Observer<S> for ExtremaObserver {
         false
     }
 }
+
+/// Percentiles of a set of values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub p10: f64,
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Percentiles {
+    /// Nearest-rank percentiles (NaN for no values).
+    pub fn of(mut values: Vec<f64>) -> Self {
+        values.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            if values.is_empty() {
+                return f64::NAN;
+            }
+            let rank = ((q * values.len() as f64).ceil() as usize).clamp(1, values.len());
+            values[rank - 1]
+        };
+        Self { p10: at(0.10), p50: at(0.50), p90: at(0.90), p99: at(0.99), max: at(1.0) }
+    }
+}
+
+/// A response to turbulence in numbers: the pitch's mean and RMS about it,
+/// and the distribution of the oscillation's size, as half the pitch range
+/// of each window of fixed length (the "amplitude" a flight-test engineer
+/// reads off a strip chart over that window).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ResponseStatistics {
+    pub samples: u64,
+    pub pitch_mean_rad: f64,
+    pub pitch_rms_rad: f64,
+    pub window_tau: f64,
+    pub windows: usize,
+    /// Half the pitch range in each window, rad.
+    pub window_amplitude_rad: Percentiles,
+    /// RMS of the gust flown (m/s) over the same span.
+    pub gust_rms_m_s: f64,
+    /// Every window's half range, in order (not serialised: a long run has
+    /// thousands).
+    #[serde(skip)]
+    pub window_amplitudes_rad: Vec<f64>,
+}
+
+impl ResponseStatistics {
+    /// The fraction of windows whose half range is below `threshold_rad`.
+    pub fn fraction_below(&self, threshold_rad: f64) -> f64 {
+        if self.window_amplitudes_rad.is_empty() {
+            return f64::NAN;
+        }
+        self.window_amplitudes_rad.iter().filter(|a| **a < threshold_rad).count() as f64 / self.window_amplitudes_rad.len() as f64
+    }
+}
+
+/// Samples the pitch on a fixed τ grid from `from_tau` on and keeps the
+/// statistics of [`ResponseStatistics`]. Allocates one value per window.
+#[derive(Debug, Clone)]
+pub struct ResponseObserver {
+    from_tau: f64,
+    step_tau: f64,
+    next_tau: f64,
+    window_samples: u64,
+    window: (f64, f64, u64),
+    amplitudes: Vec<f64>,
+    count: u64,
+    mean: f64,
+    m2: f64,
+    gust_m_s: f64,
+    gust_sum2: f64,
+}
+
+impl ResponseObserver {
+    pub fn new(from_tau: f64, step_tau: f64, window_tau: f64) -> Self {
+        let first = (from_tau / step_tau).ceil() * step_tau;
+        Self {
+            from_tau,
+            step_tau,
+            next_tau: first,
+            window_samples: ((window_tau / step_tau).round() as u64).max(2),
+            window: (f64::INFINITY, f64::NEG_INFINITY, 0),
+            amplitudes: Vec::new(),
+            count: 0,
+            mean: 0.0,
+            m2: 0.0,
+            gust_m_s: 0.0,
+            gust_sum2: 0.0,
+        }
+    }
+
+    fn sample(&mut self, pitch: f64) {
+        // Welford: the mean and the sum of squares about it.
+        self.count += 1;
+        let delta = pitch - self.mean;
+        self.mean += delta / self.count as f64;
+        self.m2 += delta * (pitch - self.mean);
+        self.gust_sum2 += self.gust_m_s * self.gust_m_s;
+        let (lo, hi, n) = &mut self.window;
+        *lo = lo.min(pitch);
+        *hi = hi.max(pitch);
+        *n += 1;
+        if *n == self.window_samples {
+            self.amplitudes.push(0.5 * (*hi - *lo));
+            self.window = (f64::INFINITY, f64::NEG_INFINITY, 0);
+        }
+    }
+
+    pub fn statistics(&self) -> ResponseStatistics {
+        let n = self.count.max(1) as f64;
+        ResponseStatistics {
+            samples: self.count,
+            pitch_mean_rad: self.mean,
+            pitch_rms_rad: (self.m2 / n).sqrt(),
+            window_tau: self.window_samples as f64 * self.step_tau,
+            windows: self.amplitudes.len(),
+            window_amplitude_rad: Percentiles::of(self.amplitudes.clone()),
+            gust_rms_m_s: (self.gust_sum2 / n).sqrt(),
+            window_amplitudes_rad: self.amplitudes.clone(),
+        }
+    }
+
+    /// Where the observed span starts.
+    pub fn from_tau(&self) -> f64 {
+        self.from_tau
+    }
+}
+
+impl<const S: usize> Observer<S> for ResponseObserver {
+    #[inline]
+    fn observe(&mut self, step: &DenseStep<S>) -> ControlFlow<()> {
+        let (t_end, inv_h) = (step.t_end(), 1.0 / step.h);
+        while self.next_tau <= t_end {
+            let s = ((self.next_tau - step.t0) * inv_h).clamp(0.0, step.s_end);
+            self.sample(step.component_at(1, s));
+            self.next_tau += self.step_tau;
+        }
+        ControlFlow::Continue(())
+    }
+    fn needs_inflow_states(&self) -> bool {
+        false
+    }
+    fn gust(&mut self, gust_m_s: f64) {
+        self.gust_m_s = gust_m_s;
+    }
+}

@@ -8,7 +8,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::analysis::classify::Classification;
-use crate::analysis::history::{simulate_dyn, DetectorSummary, SimulationSpec};
+use crate::analysis::history::{simulate_dyn, DetectorSummary, ResponseStatistics, SimulationSpec};
+use crate::excitation::turbulence::TurbulenceSpec;
 use crate::error::Result;
 use crate::integrate::Termination;
 use crate::model::StiffnessLaw;
@@ -40,6 +41,8 @@ pub struct SweepPoint {
     pub tau_end: f64,
     pub classification: Option<Classification>,
     pub detector: Option<DetectorSummary>,
+    /// The response's mean, RMS and window amplitudes over the steady window.
+    pub response: ResponseStatistics,
 }
 
 /// One diagram.
@@ -48,6 +51,8 @@ pub struct SweepSeries {
     pub freeplay_deg: Option<f64>,
     pub stiffness: String,
     pub nonlinear_flutter_speed: Option<f64>,
+    /// The turbulence flown (None: calm air).
+    pub turbulence: Option<TurbulenceSpec>,
     pub points: Vec<SweepPoint>,
 }
 
@@ -70,6 +75,7 @@ fn point(spec: &SimulationSpec, direction: &'static str) -> Result<(SweepPoint, 
             tau_end: report.tau_end,
             classification: report.classification,
             detector: report.detector,
+            response: report.response,
         },
         report.final_state,
     ))

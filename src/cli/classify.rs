@@ -9,7 +9,7 @@ use clap::Args;
 use plotters::prelude::*;
 use serde_json::json;
 
-use super::{print_json, AdaptiveMethod, ModelArgs, UsageError};
+use super::{print_json, AdaptiveMethod, ModelArgs, TurbulenceArgs, UsageError};
 use freeplay::analysis::classify::{
     ClassifierObserver, Classification, Evidence, ResponseClass, LYAPUNOV_CHAOS_THRESHOLD, POINCARE_TOLERANCE,
 };
@@ -41,6 +41,8 @@ pub struct ClassifyArgs {
     /// Absolute tolerance (default: the method's).
     #[arg(long)]
     pub atol: Option<f64>,
+    #[command(flatten)]
+    pub turbulence: TurbulenceArgs,
     /// Draw the evidence (pitch, spectrum, autocorrelation, Poincaré section) to FILE.png.
     #[arg(long, value_name = "FILE.png")]
     pub plot: Option<PathBuf>,
@@ -75,13 +77,14 @@ pub fn run(args: &ClassifyArgs) -> anyhow::Result<()> {
             return Err(UsageError(format!("--plot {}: the plot is a PNG (FILE.png)", path.display())).into());
         }
     }
-    let spec = SimulationSpec {
+    let mut spec = SimulationSpec {
         params,
         theta0_rad: args.model.theta0_deg.to_radians(),
         transient_tau: args.transient,
         method,
         ..SimulationSpec::thesis(args.model.stiffness, args.speed, args.duration)
     };
+    args.turbulence.apply(&mut spec)?;
     let (report, evidence) = freeplay::dispatch_state_size!(params.inflow_states, run_sized(&spec),
         else Err(UsageError(format!("unsupported N = {}", params.inflow_states)).into()))
     .map_err(super::flag_errors_as_usage)?;
@@ -98,6 +101,8 @@ pub fn run(args: &ClassifyArgs) -> anyhow::Result<()> {
             "fixed_points": report.steady.pitch_peaks,
             "classification": c,
             "detector": report.detector,
+            "turbulence": spec.turbulence,
+            "response": report.response,
             "poincare_points": evidence.poincare.len(),
             "plot": args.plot,
         }));

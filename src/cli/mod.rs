@@ -5,6 +5,7 @@
 pub mod analyze;
 pub mod bench;
 pub mod classify;
+pub mod drive;
 pub mod eval;
 pub mod latency;
 pub mod flutter;
@@ -137,6 +138,56 @@ impl ModelArgs {
             "a = {:.4}, e = {}, σ = {}, r = {}, μ = {}, N = {}, stiffness {}",
             self.a, self.e, self.sigma, self.r, self.mu, self.inflow_states, self.stiffness
         )
+    }
+}
+
+/// Turbulence and the physical scale it needs, for the offline commands.
+#[derive(Debug, Clone, Args)]
+pub struct TurbulenceArgs {
+    /// Fly vertical turbulence: dryden:SIGMA_W[,L_W] or vonkarman:SIGMA_W[,L_W]
+    /// (SIGMA_W m/s or light | moderate | severe, MIL-F-8785C at 7500 ft:
+    /// 2.04, 3.08, 7.19 m/s; L_W m, default 533.4). The gust is held over
+    /// each 1 ms sample and the run integrated the node's way (fixed-step
+    /// RK4, two sub-steps a sample): --method and its tolerances do not apply.
+    #[arg(long, value_name = "MODEL:SIGMA_W[,L_W]", value_parser = parse_turbulence, help_heading = "Turbulence")]
+    pub turbulence: Option<freeplay::excitation::turbulence::TurbulenceSpec>,
+    /// Seed of the turbulence (and of any sensor noise): the noise of sample
+    /// k is a function of the seed and k alone, the same on every machine.
+    #[arg(long, default_value_t = 1, help_heading = "Turbulence")]
+    pub seed: u64,
+    /// Semi-chord b of the physical section, m (airspeed U = V b ω_θ for the
+    /// turbulence; with --pitch-frequency-hz, the seconds of --command).
+    #[arg(long, default_value_t = 0.5, help_heading = "Physical scale")]
+    pub semi_chord_m: f64,
+    /// Pitch natural frequency f_θ of the physical section, Hz (τ = 2π f_θ t).
+    #[arg(long, default_value_t = 10.0, help_heading = "Physical scale")]
+    pub pitch_frequency_hz: f64,
+}
+
+fn parse_turbulence(text: &str) -> Result<freeplay::excitation::turbulence::TurbulenceSpec, String> {
+    text.parse().map_err(|e: freeplay::excitation::turbulence::TurbulenceError| e.to_string())
+}
+
+impl TurbulenceArgs {
+    /// The physical scale, validated.
+    pub fn scaling(&self) -> Result<freeplay::model::PhysicalScaling, UsageError> {
+        let scaling = freeplay::model::PhysicalScaling { semi_chord_m: self.semi_chord_m, pitch_frequency_hz: self.pitch_frequency_hz, ..Default::default() };
+        scaling.validate().map_err(|e| UsageError(e.to_string()))?;
+        Ok(scaling)
+    }
+
+    /// Sets the turbulence, its seed and the scale on `spec`.
+    pub fn apply(&self, spec: &mut freeplay::analysis::history::SimulationSpec) -> Result<(), UsageError> {
+        let scaling = self.scaling()?;
+        spec.turbulence = self.turbulence.map(|t| freeplay::excitation::turbulence::TurbulenceSpec { seed: self.seed, ..t });
+        spec.noise_seed = self.seed;
+        spec.tau_per_s = scaling.omega_theta_rad_s();
+        spec.velocity_scale_m_s = scaling.velocity_scale_m_s();
+        // The detector's (and the gust's) sample: 1 ms of the physical
+        // section (exactly the default's at the default 10 Hz).
+        spec.detector_step_tau = freeplay::analysis::history::DEFAULT_DETECTOR_STEP_TAU * (self.pitch_frequency_hz / 10.0);
+        spec.response_window_tau = scaling.tau(0.5);
+        Ok(())
     }
 }
 

@@ -8,7 +8,7 @@ use clap::Args;
 
 use super::{print_json, UsageError};
 use freeplay::config::NodeSettings;
-use freeplay::record::replay::{check, summarize, Recording};
+use freeplay::record::replay::{check_ignoring, summarize, Recording};
 
 #[derive(Debug, Args)]
 #[command(after_help = "Exit status of --check: 0 identical, 1 a difference (the first is named: topic, step, field), 2 an unreadable, foreign or corrupt file (a CRC mismatch, named by record and byte offset). Every file is checked either way; 2 wins over 1.\n\
@@ -46,6 +46,12 @@ pub struct ReplayArgs {
     /// the first difference, or the corruption.
     #[arg(long, value_name = "FILE", requires = "check")]
     pub junit: Option<PathBuf>,
+    /// With --check, leave this field out of the comparison (repeatable),
+    /// e.g. `linear_flutter_airspeed_m_s` and `flutter_margin` for a
+    /// recording made before a release corrected that figure. Every other
+    /// field is still compared bit for bit; the report names what was left out.
+    #[arg(long = "ignore-field", value_name = "FIELD", requires = "check")]
+    pub ignore_fields: Vec<String>,
 }
 
 fn open(files: &[PathBuf], from_start: bool) -> anyhow::Result<Recording> {
@@ -127,7 +133,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         let started = Instant::now();
         // An unreadable, foreign or corrupt file is reported and the others
         // are still checked (exit 2 at the end).
-        let outcome = Recording::open_parts(files, true).and_then(|recording| check(&recording).map(|report| (recording, report)));
+        let outcome = Recording::open_parts(files, true).and_then(|recording| check_ignoring(&recording, args.ignore_fields.clone()).map(|report| (recording, report)));
         let (recording, report) = match outcome {
             Ok(done) => done,
             Err(e) => {
@@ -162,6 +168,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
                     report.input_events,
                     simulated_s / wall_s,
                     report.truncated.as_ref().map_or(String::new(), |t| format!("; {t}"))
+                        + &if report.ignored_fields.is_empty() { String::new() } else { format!("; not compared: {}", report.ignored_fields.join(", ")) }
                 ),
                 Some(m) => {
                     println!("{name}: DIFFERENT: first at {} step {}, field {}: recorded {}, replayed {}", m.topic, m.step, m.field, m.recorded, m.replayed);

@@ -34,6 +34,11 @@ pub struct ResimArgs {
     /// The airspeed topic in the log (default: the configuration's airspeed topic).
     #[arg(long)]
     pub airspeed_topic: Option<String>,
+    /// The log topic of a measured vertical gust (freeplay_msgs/msg/Gust, or
+    /// std_msgs/msg/Float64 in m/s, positive down), flown by every surface;
+    /// default: the configuration's gust topic where the log has it.
+    #[arg(long)]
+    pub gust_topic: Option<String>,
     /// SURFACE=TOPIC: the log topic whose values command SURFACE (repeatable; default:
     /// /<surface>/command where the log has it).
     #[arg(long, value_name = "SURFACE=TOPIC")]
@@ -53,6 +58,7 @@ pub struct ResimArgs {
 enum Feed {
     Airspeed { value: FieldReader, density: Option<FieldReader> },
     Command { surface: usize, value: FieldReader },
+    Gust { value: FieldReader },
 }
 
 pub fn run(args: &ResimArgs) -> anyhow::Result<()> {
@@ -73,6 +79,12 @@ pub fn run(args: &ResimArgs) -> anyhow::Result<()> {
     let value = FieldReader::new(&air_topic, air_schema, foreign::default_field(air_schema).unwrap_or("data"))?;
     let density = FieldReader::new(&air_topic, air_schema, "air_density_kg_m3").ok();
     feeds.push((air_topic.clone(), Feed::Airspeed { value, density }));
+    let gust_topic = args.gust_topic.clone().unwrap_or_else(|| config.node.gust_topic.clone());
+    match topics.schema(&gust_topic) {
+        Some(schema) => feeds.push((gust_topic.clone(), Feed::Gust { value: FieldReader::new(&gust_topic, schema, foreign::default_field(schema).unwrap_or("data"))? })),
+        None if args.gust_topic.is_some() => return Err(UsageError(format!("{}: no gust topic {gust_topic} (topics: {})", args.log.display(), topics.listing())).into()),
+        None => {}
+    }
     let mut explicit: Vec<(usize, String)> = Vec::new();
     for pair in &args.command_topic {
         let (surface, topic) = pair.split_once('=').ok_or_else(|| UsageError(format!("--command-topic {pair}: expected SURFACE=TOPIC")))?;
@@ -150,13 +162,14 @@ pub fn run(args: &ResimArgs) -> anyhow::Result<()> {
             "undecodable": undecodable,
             "refused_airspeed": refusals.airspeed,
             "refused_command": refusals.command,
+            "refused_gust": refusals.gust,
             "refusals": refusals.reasons,
             "messages_written": report.messages,
         }));
     }
     println!("{}: {} inputs flown over {seconds:.2} s ({steps} steps) into {}", args.log.display(), inputs.len(), args.out.display());
-    if refusals.airspeed + refusals.command + undecodable > 0 {
-        println!("  refused as the node would: {} air data, {} commands; {undecodable} messages did not decode", refusals.airspeed, refusals.command);
+    if refusals.airspeed + refusals.command + refusals.gust + undecodable > 0 {
+        println!("  refused as the node would: {} air data, {} commands, {} gusts; {undecodable} messages did not decode", refusals.airspeed, refusals.command, refusals.gust);
         for r in &refusals.reasons {
             println!("    {r}");
         }
@@ -174,6 +187,10 @@ fn read(feed: &Feed, m: &LogMessage) -> Option<(i64, InputMessage)> {
         Feed::Command { surface, value } => {
             let r = value.read(m)?;
             Some((r.stamp_ns, InputMessage::Command { surface: *surface, deflection_rad: r.value }))
+        }
+        Feed::Gust { value } => {
+            let r = value.read(m)?;
+            Some((r.stamp_ns, InputMessage::Gust { gust_velocity_m_s: r.value }))
         }
     }
 }

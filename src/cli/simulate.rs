@@ -10,7 +10,7 @@ use clap::{Args, ValueEnum};
 use nalgebra::SVector;
 use serde_json::json;
 
-use super::{print_json, ModelArgs, UsageError};
+use super::{print_json, ModelArgs, TurbulenceArgs, UsageError};
 use freeplay::analysis::history::{simulate, Method, SimulationReport, SimulationSpec};
 use freeplay::excitation::{CommandSchedule, Excitation};
 use freeplay::integrate::{expadams, DenseStep, Observer, Tolerances};
@@ -55,19 +55,18 @@ pub struct SimulateArgs {
     /// Fixed step in τ (rk4; the thesis needed 0.01 at V = 1.17).
     #[arg(long, default_value_t = 0.01)]
     pub step: f64,
-    /// Write τ, h̄, θ, h̄′, θ′, λ̄₀ sampled every `--csv-interval` to FILE.
+    /// Write τ, h̄, θ, h̄′, θ′, λ̄₀ and the gust (m/s) sampled every `--csv-interval` to FILE.
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
     /// Sampling interval of the CSV in τ.
     #[arg(long, default_value_t = 0.1)]
     pub csv_interval: f64,
     /// Gaussian noise σ (rad) added to the pitch the online detector sees
-    /// (not to the dynamics).
+    /// (not to the dynamics; seeded by --seed).
     #[arg(long, default_value_t = 0.0)]
     pub sensor_noise_rad: f64,
-    /// Seed of the sensor noise.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub turbulence: TurbulenceArgs,
     /// Stop once the detector's verdict has held for --steady-hold τ (capped at --duration).
     #[arg(long)]
     pub until_steady: bool,
@@ -96,6 +95,10 @@ struct CsvSampler<const S: usize, W: Write> {
     interval: f64,
     next_tau: f64,
     lambda0_weight: SVector<f64, S>,
+    /// G = wᵀg: the state's tracked λ̄₀ less G w̄ is the induced flow (model::gust).
+    gust_lambda0: f64,
+    velocity_scale_m_s: f64,
+    gust_m_s: f64,
     error: Option<std::io::Error>,
 }
 
@@ -104,8 +107,8 @@ impl<const S: usize, W: Write> Observer<S> for CsvSampler<S, W> {
         while self.error.is_none() && self.next_tau <= step.t_end() {
             let s = ((self.next_tau - step.t0) / step.h).clamp(0.0, step.s_end);
             let x = step.state_at(s);
-            let lambda0 = self.lambda0_weight.dot(&x);
-            if let Err(e) = writeln!(self.out, "{},{},{},{},{},{}", self.next_tau, x[0], x[1], x[2], x[3], lambda0) {
+            let lambda0 = self.lambda0_weight.dot(&x) - self.gust_lambda0 * self.gust_m_s / self.velocity_scale_m_s;
+            if let Err(e) = writeln!(self.out, "{},{},{},{},{},{},{}", self.next_tau, x[0], x[1], x[2], x[3], lambda0, self.gust_m_s) {
                 self.error = Some(e);
             }
             self.next_tau += self.interval;
@@ -116,6 +119,9 @@ impl<const S: usize, W: Write> Observer<S> for CsvSampler<S, W> {
             ControlFlow::Continue(())
         }
     }
+    fn gust(&mut self, gust_m_s: f64) {
+        self.gust_m_s = gust_m_s;
+    }
 }
 
 fn run_sized<const S: usize>(spec: &SimulationSpec, csv: Option<(&PathBuf, f64)>) -> anyhow::Result<SimulationReport> {
@@ -124,13 +130,16 @@ fn run_sized<const S: usize>(spec: &SimulationSpec, csv: Option<(&PathBuf, f64)>
         Some((path, interval)) => {
             let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
             let mut out = std::io::BufWriter::new(file);
-            writeln!(out, "tau,plunge,pitch_rad,plunge_rate,pitch_rate,induced_flow")?;
+            writeln!(out, "tau,plunge,pitch_rad,plunge_rate,pitch_rate,induced_flow,gust_m_s")?;
             let basis = ModalBasis::new(&PetersInflow::new(spec.params.inflow_states)?)?;
             let mut weight = SVector::<f64, S>::zeros();
+            let mut gust_lambda0 = 0.0;
             for j in 0..(S - STRUCTURAL_STATES) {
                 weight[STRUCTURAL_STATES + j] = basis.lambda0_weight[j];
+                gust_lambda0 += basis.lambda0_weight[j] * basis.input[j];
             }
-            let mut sampler = CsvSampler { out, interval, next_tau: 0.0, lambda0_weight: weight, error: None };
+            let mut sampler =
+                CsvSampler { out, interval, next_tau: 0.0, lambda0_weight: weight, gust_lambda0, velocity_scale_m_s: spec.velocity_scale_m_s, gust_m_s: 0.0, error: None };
             let report = simulate::<S, _>(spec, &mut sampler)?;
             if let Some(e) = sampler.error {
                 return Err(e).with_context(|| format!("writing {}", path.display()));
@@ -163,7 +172,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         .map(|c| c.parse::<Excitation>())
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| UsageError(format!("--command {e}")))?;
-    let spec = SimulationSpec {
+    let mut spec = SimulationSpec {
         commands: CommandSchedule::new(commands),
         params,
         law: args.model.stiffness,
@@ -174,11 +183,14 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         method,
         analyse: !args.no_analysis,
         sensor_noise_rad: args.sensor_noise_rad,
-        noise_seed: args.seed,
         until_steady: args.until_steady,
         steady_hold_tau: args.steady_hold,
         ..SimulationSpec::thesis(args.model.stiffness, args.speed, args.duration)
     };
+    args.turbulence.apply(&mut spec)?;
+    if spec.turbulence.is_some() {
+        spec.method = Method::Rk4 { step: spec.detector_step_tau / SimulationSpec::TURBULENCE_SUBSTEPS as f64 };
+    }
     let started = Instant::now();
     let csv = args.csv.as_ref().map(|p| (p, args.csv_interval));
     let report = freeplay::dispatch_state_size!(params.inflow_states, run_sized(&spec, csv),
@@ -200,6 +212,10 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
             "stats": report.stats,
             "classification": report.classification,
             "detector": report.detector,
+            "turbulence": spec.turbulence,
+            "seed": args.turbulence.seed,
+            "airspeed_m_s": spec.speed * spec.velocity_scale_m_s,
+            "response": report.response,
             "elapsed_s": elapsed_s,
         }));
     }
@@ -225,6 +241,12 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         println!("  online detector: {}{} (flag {}), amplitude {:.5} rad, reached at τ = {:.1} ({:.1} cycles), {} changes",
             d.state.name(), if d.period > 0 { format!(" period {}", d.period) } else { String::new() },
             d.flag, d.amplitude_rad, d.first_reached_tau, d.first_reached_cycles, d.state_changes);
+    }
+    if let Some(t) = &spec.turbulence {
+        let r = &report.response;
+        println!("  turbulence {t} (seed {}) at {:.2} m/s: gust RMS {:.3} m/s; pitch mean {:+.4}°, RMS {:.4}°; half-range per {:.2} s window p10 {:.4}°, p50 {:.4}°, p90 {:.4}°, max {:.4}°",
+            args.turbulence.seed, spec.speed * spec.velocity_scale_m_s, r.gust_rms_m_s, r.pitch_mean_rad.to_degrees(), r.pitch_rms_rad.to_degrees(), r.window_tau / spec.tau_per_s,
+            r.window_amplitude_rad.p10.to_degrees(), r.window_amplitude_rad.p50.to_degrees(), r.window_amplitude_rad.p90.to_degrees(), r.window_amplitude_rad.max.to_degrees());
     }
     if let Some(path) = &args.csv {
         println!("  samples written to {}", path.display());

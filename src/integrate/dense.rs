@@ -142,6 +142,9 @@ pub trait Observer<const S: usize> {
     fn needs_inflow_states(&self) -> bool {
         true
     }
+    /// The vertical gust (m/s) held over the steps that follow, until the
+    /// next call (turbulent runs only).
+    fn gust(&mut self, _gust_m_s: f64) {}
 }
 
 /// Observes nothing.
@@ -171,6 +174,10 @@ impl<const S: usize, A: Observer<S>, B: Observer<S>> Observer<S> for (A, B) {
     fn needs_inflow_states(&self) -> bool {
         self.0.needs_inflow_states() || self.1.needs_inflow_states()
     }
+    fn gust(&mut self, gust_m_s: f64) {
+        self.0.gust(gust_m_s);
+        self.1.gust(gust_m_s);
+    }
 }
 
 impl<const S: usize, O: Observer<S>> Observer<S> for Option<O> {
@@ -184,6 +191,11 @@ impl<const S: usize, O: Observer<S>> Observer<S> for Option<O> {
     fn needs_inflow_states(&self) -> bool {
         self.as_ref().is_some_and(|o| o.needs_inflow_states())
     }
+    fn gust(&mut self, gust_m_s: f64) {
+        if let Some(o) = self {
+            o.gust(gust_m_s);
+        }
+    }
 }
 
 impl<const S: usize, O: Observer<S> + ?Sized> Observer<S> for &mut O {
@@ -193,6 +205,9 @@ impl<const S: usize, O: Observer<S> + ?Sized> Observer<S> for &mut O {
     }
     fn needs_inflow_states(&self) -> bool {
         (**self).needs_inflow_states()
+    }
+    fn gust(&mut self, gust_m_s: f64) {
+        (**self).gust(gust_m_s)
     }
 }
 

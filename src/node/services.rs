@@ -89,7 +89,8 @@ fn value_in(v: &raw::ParameterValue) -> Option<Value> {
     }
 }
 
-fn value_out(v: Option<Value>) -> raw::ParameterValue {
+/// A parameter value as rcl_interfaces carries it (None: NOT_SET).
+pub fn value_out(v: Option<Value>) -> raw::ParameterValue {
     let mut out = raw::ParameterValue {
         ptype: raw::ParameterType::NOT_SET,
         boolean_value: false,

@@ -132,9 +132,11 @@ pub fn to_value(schema: &str, data: &[u8]) -> Option<Result<serde_json::Value, (
     match schema {
         "std_msgs/msg/Float64" => json(decode::<Float64>(data)),
         "sensor_msgs/msg/Imu" => json(decode::<Imu>(data)),
-        "freeplay_msgs/msg/AeroelasticState" => json(decode::<AeroelasticState>(data)),
+        // Recordings made before the gust field end their states without it.
+        "freeplay_msgs/msg/AeroelasticState" => json(decode::<AeroelasticState>(data).or_else(|| decode::<crate::msgs::AeroelasticStateBeforeGust>(data).map(Into::into))),
         "freeplay_msgs/msg/Airspeed" => json(decode::<Airspeed>(data)),
         "freeplay_msgs/msg/SurfaceCommand" => json(decode::<SurfaceCommand>(data)),
+        "freeplay_msgs/msg/Gust" => json(decode::<crate::msgs::Gust>(data)),
         _ => Some(Err(())),
     }
 }
@@ -189,6 +191,7 @@ fn default_value(schema: &str) -> Option<serde_json::Value> {
         "freeplay_msgs/msg/AeroelasticState" => serde_json::to_value(AeroelasticState::default()),
         "freeplay_msgs/msg/Airspeed" => serde_json::to_value(Airspeed::default()),
         "freeplay_msgs/msg/SurfaceCommand" => serde_json::to_value(SurfaceCommand::default()),
+        "freeplay_msgs/msg/Gust" => serde_json::to_value(crate::msgs::Gust::default()),
         _ => return None,
     };
     v.ok()
@@ -219,6 +222,7 @@ pub fn default_field(schema: &str) -> Option<&'static str> {
         "freeplay_msgs/msg/AeroelasticState" => Some("pitch_rad"),
         "freeplay_msgs/msg/Airspeed" => Some("true_airspeed_m_s"),
         "freeplay_msgs/msg/SurfaceCommand" => Some("deflection_rad"),
+        "freeplay_msgs/msg/Gust" => Some("vertical_velocity_m_s"),
         _ => None,
     }
 }

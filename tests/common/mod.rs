@@ -64,7 +64,7 @@ pub fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> ExitStatu
 pub fn check_parameter_session(r: &serde_json::Value) {
     // Read: every parameter is listed, with its value, type and description.
     let names: Vec<&str> = r["list"]["names"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
-    assert_eq!(names.len(), 6 + 22 + 1, "{names:?}");
+    assert_eq!(names.len(), 6 + 4 + 22 + 4 + 1, "{names:?}");
     for n in ["use_sim_time", "state_decimation", "limits.max_airspeed_m_s", "stabilator.detector.hysteresis_rad", "stabilator.detector.max_period", "stabilator.stiffness.delta_deg"] {
         assert!(names.contains(&n), "{n} listed: {names:?}");
     }

@@ -11,7 +11,8 @@ use thiserror::Error;
 use crate::config::Config;
 use crate::msgs::{InputEvent, Time};
 use crate::record::format::{decode_input_event, encode};
-use crate::record::replay::fields::first_difference;
+use crate::record::replay::fields::{decode_state, first_difference, first_difference_ignoring};
+use crate::record::format::decode;
 use crate::record::replay::reader::{foreign, step_of, Read, Recording, ReplayError};
 use crate::step::{Input, Output, OutputRouter, Pipeline, Sink, StepDriver, Tunables};
 use crate::surface::Fleet;
@@ -49,6 +50,8 @@ pub struct CheckReport {
     pub first_mismatch: Option<Mismatch>,
     pub truncated: Option<String>,
     pub recorded_software_version: String,
+    /// Fields left out of the comparison (`--ignore-field`), if any.
+    pub ignored_fields: Vec<String>,
 }
 
 
@@ -140,6 +143,8 @@ pub struct Checker {
     buffer: Vec<u8>,
     /// Most messages are on a handful of channels: the last lookups.
     recent: Vec<(Rc<str>, Route)>,
+    /// Fields not compared (a figure deliberately changed since the recording).
+    ignored: Vec<String>,
 }
 
 impl Checker {
@@ -164,7 +169,30 @@ impl Checker {
             mismatch: None,
             buffer: Vec::with_capacity(512),
             recent: Vec::with_capacity(16),
+            ignored: Vec::new(),
         })
+    }
+
+    /// Leaves the fields named in `fields` out of the comparison (say, a
+    /// figure a later version corrects on purpose). The report lists them.
+    pub fn ignoring(mut self, fields: Vec<String>) -> Self {
+        self.ignored = fields;
+        self
+    }
+
+    /// Whether a recorded payload that is not byte for byte the replayed
+    /// one still agrees: a state of the layout before the gust (its CDR
+    /// ends where the gust field begins, and the replayed gust is zero), or
+    /// a difference only in ignored fields.
+    fn agrees_otherwise(&self, message: &Output, data: &[u8]) -> bool {
+        match message {
+            Output::State(_, m) => {
+                let legacy = data.len() + 8 == self.buffer.len() && self.buffer.starts_with(data) && m.gust_velocity_m_s.to_bits() == 0;
+                legacy || (!self.ignored.is_empty() && decode_state(data).is_some_and(|r| first_difference_ignoring(&r, m, &self.ignored).is_none()))
+            }
+            Output::Status(_, m) => !self.ignored.is_empty() && decode::<crate::msgs::FlutterStatus>(data).is_some_and(|r| first_difference_ignoring(&r, m, &self.ignored).is_none()),
+            _ => false,
+        }
     }
 
     fn route(&mut self, topic: &Rc<str>) -> Route {
@@ -255,9 +283,12 @@ impl Checker {
             Output::InputEvent(m) => encode(m, &mut self.buffer),
         };
         encoded.map_err(|e| InvalidRecording(format!("encoding the replayed {topic}: {e}")))?;
-        if self.buffer.as_slice() != data {
+        if self.buffer.as_slice() != data && !self.agrees_otherwise(&message, data) {
             let (field, recorded, replayed) = match &message {
-                Output::State(_, m) => first_difference(data, m),
+                Output::State(_, m) => match decode_state(data) {
+                    Some(r) => first_difference_ignoring(&r, m, &self.ignored).unwrap_or_else(|| first_difference(data, m)),
+                    None => first_difference(data, m),
+                },
                 Output::Status(_, m) => first_difference(data, m),
                 Output::Flag(_, m, _) => first_difference(data, m),
                 Output::InputEvent(_) => ("payload".into(), "an input event".into(), "an output".into()),
@@ -306,6 +337,7 @@ impl Checker {
             first_mismatch: self.mismatch,
             truncated,
             recorded_software_version,
+            ignored_fields: self.ignored,
         }
     }
 }
@@ -313,8 +345,19 @@ impl Checker {
 /// Checks a stream of recorded messages (sans-I/O: any iterator of
 /// [`Read`]s, from files or made in a test). Stops at the first mismatch.
 pub fn check_messages<'a>(config: &Config, start_unix_ns: i64, recorded_software_version: String, messages: impl IntoIterator<Item = Result<Read<'a>, ReplayError>>) -> Result<Result<CheckReport, InvalidRecording>, ReplayError> {
+    check_messages_ignoring(config, start_unix_ns, recorded_software_version, messages, Vec::new())
+}
+
+/// [`check_messages`], leaving the fields named in `ignored` out.
+pub fn check_messages_ignoring<'a>(
+    config: &Config,
+    start_unix_ns: i64,
+    recorded_software_version: String,
+    messages: impl IntoIterator<Item = Result<Read<'a>, ReplayError>>,
+    ignored: Vec<String>,
+) -> Result<Result<CheckReport, InvalidRecording>, ReplayError> {
     let mut checker = match Checker::new(config, start_unix_ns) {
-        Ok(c) => c,
+        Ok(c) => c.ignoring(ignored),
         Err(e) => return Ok(Err(e)),
     };
     let mut truncated = None;
@@ -336,6 +379,11 @@ pub fn check_messages<'a>(config: &Config, start_unix_ns: i64, recorded_software
 
 /// `replay --check` of a recording. Stops at the first mismatch.
 pub fn check(recording: &Recording) -> Result<CheckReport, ReplayError> {
+    check_ignoring(recording, Vec::new())
+}
+
+/// [`check`], leaving the fields named in `ignored` out (`--ignore-field`).
+pub fn check_ignoring(recording: &Recording, ignored: Vec<String>) -> Result<CheckReport, ReplayError> {
     let version = recording.metadata.get("software_version").cloned().unwrap_or_default();
-    check_messages(&recording.config, recording.start_unix_ns, version, recording.messages())?.map_err(|e| foreign(&recording.parts[0].path, e.0))
+    check_messages_ignoring(&recording.config, recording.start_unix_ns, version, recording.messages(), ignored)?.map_err(|e| foreign(&recording.parts[0].path, e.0))
 }

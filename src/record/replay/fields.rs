@@ -107,3 +107,20 @@ pub fn first_difference<T: Fields + serde::de::DeserializeOwned>(recorded: &[u8]
     }
 }
 
+
+/// The first field where `recorded` and `replayed` differ, bit for bit,
+/// leaving out the fields named in `ignored` (None: they agree).
+pub fn first_difference_ignoring<T: Fields>(recorded: &T, replayed: &T, ignored: &[String]) -> Option<(String, String, String)> {
+    recorded
+        .fields()
+        .into_iter()
+        .zip(replayed.fields())
+        .find(|((name, a), (_, b))| a != b && !ignored.iter().any(|i| i == name))
+        .map(|((name, a), (_, b))| (name.to_string(), a.to_string(), b.to_string()))
+}
+
+/// Decodes a state, also of recordings made before `gust_velocity_m_s` was
+/// added to it (their CDR ends after `induced_flow_m_s`; the gust was zero).
+pub fn decode_state(data: &[u8]) -> Option<AeroelasticState> {
+    decode::<AeroelasticState>(data).or_else(|| decode::<crate::msgs::AeroelasticStateBeforeGust>(data).map(Into::into))
+}

@@ -9,6 +9,6 @@ pub mod integrity;
 pub mod reader;
 pub mod summary;
 
-pub use check::{check, check_messages, CheckReport, Checker, InvalidRecording, Mismatch};
+pub use check::{check, check_ignoring, check_messages, check_messages_ignoring, CheckReport, Checker, InvalidRecording, Mismatch};
 pub use reader::{read_part, Messages, PartFile, Read, RecordedMessage, Recording, ReplayError};
 pub use summary::{summarize, ChannelSummary, RecordingSummary};
