@@ -39,6 +39,8 @@ enum Command {
     Classify(cli::classify::ClassifyArgs),
     /// Bifurcation diagram over airspeed (and free play), with a PNG plot.
     Sweep(cli::sweep::SweepArgs),
+    /// The linear section's response to a vertical gust: frequency response, static twist, turbulence spectrum and RMS.
+    GustResponse(cli::gust::GustResponseArgs),
     /// Best-fit cubic of a free play (thesis Table 4.3).
     FitCubic(cli::simulate::FitCubicArgs),
     /// Probability of flutter versus flight hours since maintenance.
@@ -78,6 +80,7 @@ fn main() {
         Command::Classify(args) => cli::classify::run(args),
         Command::Sweep(args) => cli::sweep::run(args),
         Command::FitCubic(args) => cli::simulate::fit_cubic(args),
+        Command::GustResponse(args) => cli::gust::run(args),
         Command::Risk(args) => cli::risk::run(args),
         Command::DetectorEval(args) => cli::eval::run(args),
         Command::Analyze(args) => cli::analyze::run(args),

@@ -338,7 +338,7 @@ fn wrong_layout_payloads_are_counted_and_change_nothing() {
     let diag = &report["diagnostics"];
     let value = |key: &str| diag[key].as_str().unwrap_or_else(|| panic!("{key} in {diag}")).parse::<u64>().unwrap();
     let sent = &report["sent"];
-    let short = sent["short_airspeed"].as_u64().unwrap() + sent["short_command"].as_u64().unwrap();
+    let short = sent["short_airspeed"].as_u64().unwrap() + sent["short_command"].as_u64().unwrap() + sent["short_gust"].as_u64().unwrap();
     // Reliable delivery, but a DDS reader may still lose some under load:
     // most must be seen, none invented.
     let malformed = value("inputs_malformed");
@@ -346,11 +346,16 @@ fn wrong_layout_payloads_are_counted_and_change_nothing() {
     println!("inputs_malformed {malformed} of {short} short payloads; rejected_airspeed_not_finite {} of {}", value("rejected_airspeed_not_finite"), sent["long_airspeed"]);
     assert!(value("rejected_airspeed_not_finite") >= sent["long_airspeed"].as_u64().unwrap() / 2, "the long payloads' NaN refused: {diag}");
     assert!(node_err.contains("malformed input on the airspeed topic"), "logged: {node_err}");
+    // The gust topic is validated like the airspeed: NaN and absurd values refused by cause.
+    assert!(value("rejected_gust_not_finite") >= sent["nan_gust"].as_u64().unwrap() / 2, "the NaN gusts refused: {diag}");
+    assert!(value("rejected_gust_too_large") >= sent["absurd_gust"].as_u64().unwrap() / 2, "the 45 m/s gusts refused: {diag}");
+    assert!(node_err.contains("gust velocity is not finite") && node_err.contains("beyond ±30 m/s"), "logged: {node_err}");
     assert!(node_err.matches("malformed input").count() <= 10, "logged at most once a second: {node_err}");
     // The configured 30 m/s stays in force through all of it.
     let states = report["states"].as_array().unwrap();
     assert!(!states.is_empty());
     assert!(states.iter().all(|s| s["airspeed"].as_f64() == Some(30.0) && s["pitch"].as_f64().is_some_and(f64::is_finite)), "{states:?}");
+    assert!(states.iter().all(|s| s["gust"].as_f64() == Some(0.0)), "no refused gust was flown: {states:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -450,6 +455,77 @@ fn simulated_time_runs_faster_than_real_time_and_the_driver_follows_the_clock() 
     // The peer saw the same flight: its states carry the recording's airspeeds.
     let flown: std::collections::HashMap<u64, f64> = recorded.iter().map(|s| (s["step"].as_u64().unwrap(), s["true_airspeed_m_s"].as_f64().unwrap())).collect();
     assert!(states.iter().all(|s| flown.get(&s["step"].as_u64().unwrap()) == s["airspeed"].as_f64().as_ref()), "the peer's states are the recorded ones");
+    let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
+    assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Turbulence from the driver (issue 33): `freeplay drive` flies a profile
+/// with turbulence segments (on at moderate, σ_w changed at run time, off)
+/// by setting the node's turbulence parameters; the node makes the gust,
+/// every state carries it, the recording (read by the independent Python
+/// decoder) holds the gust and the settings, and it replays bit for bit.
+#[test]
+fn a_driver_flies_turbulence_segments_and_the_recording_replays() {
+    let py = python();
+    let domain = (20 + (std::process::id() + 97) % 150).to_string();
+    let dir = std::env::temp_dir().join(format!("freeplay-turbulence-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
+    let env = |c: &mut Command| {
+        c.env("ROS_DOMAIN_ID", &domain).env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST").env("CYCLONEDDS_URI", LOOPBACK);
+    };
+    // Simulated seconds: calm to 2 s, moderate (3.08 m/s) to 4 s, σ_w 1 m/s to 6 s, calm to 8 s.
+    let mut drive = Command::new(env!("CARGO_BIN_EXE_freeplay"));
+    drive.args(["drive", "--use-sim-time", "true", "--profile", "hold:50:2,turb:moderate,hold:50:2,turb:1.0,hold:50:2,turb:off,hold:50:2"]).stdout(log("drive.out")).stderr(log("drive.err"));
+    env(&mut drive);
+    let mut drive = Guard(drive.spawn().expect("the driver starts"));
+    let mut node = Command::new(env!("CARGO_BIN_EXE_freeplay"));
+    node.args(["run", "--real-time-factor", "5", "--start-on-input", "--duration", "8", "--record-dir"]).arg(dir.join("rec")).stdout(log("node.out")).stderr(log("node.err"));
+    env(&mut node);
+    let mut node = Guard(node.spawn().expect("the node starts"));
+    let status = wait_bounded(&mut node.0, Duration::from_secs(90), "the node");
+    let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
+    assert!(status.success(), "node: {node_err}");
+    let status = wait_bounded(&mut drive.0, Duration::from_secs(60), "the driver");
+    let drive_err = std::fs::read_to_string(dir.join("drive.err")).unwrap_or_default();
+    assert!(status.success(), "driver: {drive_err}");
+    assert!(drive_err.contains("turbulence on, σ_w 3.08 m/s") && drive_err.contains("turbulence on, σ_w 1.00 m/s") && drive_err.contains("turbulence off"), "{drive_err}");
+
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let rec = python_decode(&py, &files[0], &dir.join("mcap.json"));
+    // The settings, in order, at the steps they took effect.
+    let settings: Vec<(u64, String, f64)> = rec["input_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == 3)
+        .map(|e| (e["step"].as_u64().unwrap(), e["parameter"].as_str().unwrap().to_string(), e["value"].as_f64().unwrap()))
+        .collect();
+    let step_of = |name: &str, value: f64| settings.iter().find(|s| s.1 == name && s.2 == value).map(|s| s.0).unwrap_or_else(|| panic!("{name} = {value} recorded: {settings:?}"));
+    let on = step_of("turbulence.enabled", 1.0);
+    let sigma_1 = step_of("turbulence.sigma_w_m_s", 1.0);
+    let off = step_of("turbulence.enabled", 0.0);
+    assert!(settings.iter().any(|s| s.1 == "turbulence.sigma_w_m_s" && (s.2 - 10.1 * 0.3048).abs() < 1e-12), "moderate's σ_w: {settings:?}");
+    assert!(on >= 2000 && on < sigma_1 && sigma_1 < off && off < 8000, "on {on}, σ_w 1 at {sigma_1}, off {off}");
+    // Every state carries the gust flown: none before, some during, none after.
+    let states = rec["states"].as_array().unwrap();
+    assert_eq!(states.len(), 8000, "one state a step");
+    let gust = |s: &serde_json::Value| s["gust_velocity_m_s"].as_f64().unwrap();
+    let step = |s: &serde_json::Value| s["step"].as_u64().unwrap();
+    assert!(states.iter().filter(|s| step(s) <= on).all(|s| gust(s) == 0.0), "calm before the turbulence");
+    assert!(states.iter().filter(|s| step(s) > off).all(|s| gust(s) == 0.0), "calm after it");
+    let during: Vec<f64> = states.iter().filter(|s| step(s) > on && step(s) <= off).map(gust).collect();
+    assert!(during.iter().filter(|w| **w != 0.0).count() > during.len() - 2, "a gust at every step of the turbulence");
+    // σ_w sets the noise that enters: the step-to-step increments scale with it.
+    let increments = |a: u64, b: u64| {
+        let w: Vec<f64> = states.iter().filter(|s| step(s) > a && step(s) <= b).map(gust).collect();
+        (w.windows(2).map(|p| (p[1] - p[0]).powi(2)).sum::<f64>() / (w.len() - 1) as f64).sqrt()
+    };
+    let ratio = increments(on + 1, sigma_1) / increments(sigma_1 + 1, off);
+    assert!((2.5..3.7).contains(&ratio), "increments at 3.08 against 1.0 m/s: ratio {ratio} (σ ratio 3.08)");
     let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
     assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));
     std::fs::remove_dir_all(&dir).unwrap();

@@ -9,6 +9,7 @@ pub mod drive;
 pub mod eval;
 pub mod latency;
 pub mod flutter;
+pub mod gust;
 pub mod monitor;
 pub mod node;
 pub mod replay;

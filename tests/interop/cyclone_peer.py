@@ -68,6 +68,14 @@ class AeroelasticState(IdlStruct, typename="freeplay_msgs::msg::dds_::Aeroelasti
     plunge_m: types.float64
     plunge_rate_m_s: types.float64
     induced_flow_m_s: types.float64
+    gust_velocity_m_s: types.float64
+
+
+@dataclass
+@annotate.final
+class Gust(IdlStruct, typename="freeplay_msgs::msg::dds_::Gust_"):
+    header: Header
+    vertical_velocity_m_s: types.float64
 
 
 @dataclass

@@ -9,7 +9,9 @@ name), the layout is not:
 - `long`: an Airspeed with two more fields after its own, whose own fields
   are NaN: a decoder that reads the fields it knows and ignores the rest (as
   CDR decoders of final types do) gets a NaN airspeed, which the node
-  refuses.
+  refuses;
+- `short_gust`, `nan_gust`, `absurd_gust`: a Gust cut after its header, a
+  NaN vertical velocity and one of 45 m/s (beyond the 30 m/s limit).
 
 Then it listens to /diagnostics and the state, and writes one JSON report
 (--out): how many of each it sent, the last diagnostics, the last states.
@@ -34,7 +36,7 @@ from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
 sys.path.insert(0, str(Path(__file__).parent))
-from cyclone_peer import AeroelasticState, DiagnosticArray, Header, Time, real  # noqa: E402
+from cyclone_peer import AeroelasticState, DiagnosticArray, Gust, Header, Time, real  # noqa: E402
 
 
 @dataclass
@@ -46,6 +48,12 @@ class ShortAirspeed(IdlStruct, typename="freeplay_msgs::msg::dds_::Airspeed_"):
 @dataclass
 @annotate.final
 class ShortCommand(IdlStruct, typename="freeplay_msgs::msg::dds_::SurfaceCommand_"):
+    header: Header
+
+
+@dataclass
+@annotate.final
+class ShortGust(IdlStruct, typename="freeplay_msgs::msg::dds_::Gust_"):
     header: Header
 
 
@@ -71,7 +79,8 @@ def main():
     # One participant per layout: Cyclone keeps one type per topic name in a
     # participant.
     kinds = [("short_airspeed", ShortAirspeed, "rt/air_data/airspeed"), ("short_command", ShortCommand, f"rt/{args.surface}/command"),
-             ("long_airspeed", LongAirspeed, "rt/air_data/airspeed")]
+             ("long_airspeed", LongAirspeed, "rt/air_data/airspeed"), ("short_gust", ShortGust, "rt/air_data/gust"),
+             ("nan_gust", Gust, "rt/air_data/gust"), ("absurd_gust", Gust, "rt/air_data/gust")]
     listener = DomainParticipant(args.domain)
     states = DataReader(listener, Topic(listener, f"rt/{args.surface}/state", AeroelasticState), qos=best_effort)
     diagnostics = DataReader(listener, Topic(listener, "rt/diagnostics", DiagnosticArray), qos=reliable)
@@ -80,7 +89,7 @@ def main():
     def drain():
         nonlocal last_diag
         for m in real(states.take(N=10000)):
-            last_states.append({"step": m.step, "airspeed": m.true_airspeed_m_s, "pitch": m.pitch_rad})
+            last_states.append({"step": m.step, "airspeed": m.true_airspeed_m_s, "pitch": m.pitch_rad, "gust": m.gust_velocity_m_s})
             del last_states[:-50]
         for m in real(diagnostics.take(N=100)):
             last_diag = {kv.key: kv.value for st in m.status for kv in st.values}
@@ -105,6 +114,10 @@ def main():
             header = Header(Time(now // 10**9, now % 10**9), "malformed_peer")
             if cls is LongAirspeed:
                 writer.write(LongAirspeed(header, math.nan, math.nan, 1.0, "x" * (i % 40)))
+            elif name == "nan_gust":
+                writer.write(Gust(header, math.nan))
+            elif name == "absurd_gust":
+                writer.write(Gust(header, 45.0))
             else:
                 writer.write(cls(header))
             if i % 20 == 0:
