@@ -19,7 +19,8 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::model::flutter::FlutterCurve;
-use crate::excitation::turbulence::{check_scale_length, check_sigma_w, Gust, GustFilter, TurbulenceModel, TurbulenceSpec};
+use crate::excitation::atmosphere::Atmospheres;
+use crate::excitation::turbulence::{check_scale_length, check_sigma_w, TurbulenceModel, TurbulenceSpec};
 use crate::detect::{DampingTrend, Detector, DetectorConfig, FlutterState, Status, DETECTOR_FIELDS};
 use crate::error::{Error, Result};
 use crate::integrate::SemiLinearRk4;
@@ -364,27 +365,6 @@ fn flutter_curve(params: &SectionParams, scaling: &PhysicalScaling, slope: f64, 
     Ok(curve)
 }
 
-/// The index of a filter of `spec`'s model and scale in `filters`: one
-/// already there, else a slot no other surface uses (`used`), else a new
-/// one. Within the capacity reserved at start (one per surface and a
-/// spare) no case allocates.
-fn filter_for(filters: &mut Vec<GustFilter>, used: impl Fn(usize) -> bool, spec: TurbulenceSpec, step_s: f64, airspeed_m_s: f64) -> usize {
-    if let Some(j) = filters.iter().position(|f| f.model == spec.model && f.scale_length_m == spec.scale_length_m) {
-        return j;
-    }
-    let filter = GustFilter::new(spec.model, spec.scale_length_m, step_s, airspeed_m_s);
-    match (0..filters.len()).find(|&j| !used(j)) {
-        Some(j) => {
-            filters[j] = filter;
-            j
-        }
-        None => {
-            filters.push(filter);
-            filters.len() - 1
-        }
-    }
-}
-
 fn turbulence_reason(e: &crate::excitation::turbulence::TurbulenceError) -> &'static str {
     match e {
         crate::excitation::turbulence::TurbulenceError::OutOfRange { reason, .. } | crate::excitation::turbulence::TurbulenceError::Syntax { reason, .. } => reason,
@@ -413,17 +393,16 @@ pub struct Surface {
     divergence_limit_rad: f64,
     resets: u64,
     divergent_until_step: u64,
-    /// The surface's turbulence and the index of its filter in the fleet's.
-    gust: Gust,
-    filter: usize,
+    /// The surface's atmosphere (its turbulence) in the fleet's.
+    atmosphere: usize,
     /// The measured gust in force (the gust topic), m/s.
     measured_gust_m_s: f64,
-    /// b ω_θ: w̄ = w_g / (b ω_θ).
-    velocity_scale_m_s: f64,
+    /// 1/(b ω_θ): w̄ = w_g / (b ω_θ), a multiply on the step's path.
+    inverse_velocity_scale: f64,
 }
 
 impl Surface {
-    fn new(index: usize, spec: &SurfaceSpec, fleet: &FleetSpec, basis: Arc<ModalBasis>, flutter: Arc<FlutterCurve>, stiffness: Stiffness, filter: usize) -> Self {
+    fn new(index: usize, spec: &SurfaceSpec, fleet: &FleetSpec, basis: Arc<ModalBasis>, flutter: Arc<FlutterCurve>, stiffness: Stiffness, atmosphere: usize) -> Self {
         let rho = fleet.scaling.reference_density_kg_m3;
         let v = fleet.scaling.reduced_velocity(fleet.initial_airspeed_m_s);
         let mut section = Section::with_basis(&fleet.section, basis, stiffness, v);
@@ -449,10 +428,9 @@ impl Surface {
             divergence_limit_rad: fleet.divergence_limit_rad,
             resets: 0,
             divergent_until_step: 0,
-            gust: Gust::new(spec.turbulence(fleet.turbulence)),
-            filter,
+            atmosphere,
             measured_gust_m_s: 0.0,
-            velocity_scale_m_s: fleet.scaling.velocity_scale_m_s(),
+            inverse_velocity_scale: 1.0 / fleet.scaling.velocity_scale_m_s(),
         }
     }
 
@@ -506,17 +484,13 @@ impl Surface {
         self.scaling.airspeed_m_s(self.flutter.at(self.scaling.mass_ratio(self.mu_ref, density_kg_m3)))
     }
 
-    /// The turbulence this surface flies now.
-    pub fn turbulence(&self) -> &TurbulenceSpec {
-        &self.gust.spec
-    }
 
     /// The sample at the start of step `k`, then advances over step k.
-    pub fn step(&mut self, k: u64, stepper: &SemiLinearRk4<NODE_STATE_SIZE>, filters: &[GustFilter]) -> Sample {
-        let filter = &filters[self.filter];
+    /// `turbulence_m_s`: the gust of this surface's atmosphere over step k.
+    pub fn step(&mut self, k: u64, stepper: &SemiLinearRk4<NODE_STATE_SIZE>, turbulence_m_s: f64) -> Sample {
         // The gust held over this step: turbulence, then the measured input.
-        let gust_m_s = self.gust.velocity_m_s(filter) + self.measured_gust_m_s;
-        self.section.set_gust(gust_m_s / self.velocity_scale_m_s);
+        let gust_m_s = turbulence_m_s + self.measured_gust_m_s;
+        self.section.set_gust(gust_m_s * self.inverse_velocity_scale);
         let b = self.scaling.semi_chord_m;
         let omega = self.scaling.omega_theta_rad_s();
         let sim_time_s = k as f64 * self.step_s;
@@ -551,7 +525,6 @@ impl Surface {
             resets: self.resets,
         };
         stepper.advance(&mut self.section, &mut self.x);
-        self.gust.advance(filter, k);
         if !(self.x.iter().all(|v| v.is_finite()) && self.x[1].abs() <= self.divergence_limit_rad) {
             self.x = self.x0;
             self.section.reset_branch(&self.x);
@@ -572,11 +545,9 @@ pub struct Fleet {
     /// The RK4 step of the fleet's section at the current air data
     /// (integrate::semilinear), shared by every surface.
     stepper: SemiLinearRk4<NODE_STATE_SIZE>,
-    /// The turbulence filters discretised at the current airspeed, one per
-    /// (model, scale length) in use; surfaces hold an index. Capacity for
-    /// one per surface and one spare, reserved at start, so a run-time
-    /// change of scale length never allocates.
-    filters: Vec<GustFilter>,
+    /// The turbulence: one atmosphere per distinct specification, shared
+    /// by the surfaces that fly it (excitation::atmosphere).
+    atmospheres: Atmospheres,
 }
 
 impl Fleet {
@@ -610,7 +581,7 @@ impl Fleet {
         let mut curves: Vec<(f64, Arc<FlutterCurve>)> = Vec::new();
         let mut surfaces = Vec::with_capacity(spec.surfaces.len());
         let step_s = 1.0 / spec.step_rate_hz;
-        let mut filters = Vec::with_capacity(spec.surfaces.len() + 1);
+        let mut atmospheres = Atmospheres::new(step_s, spec.initial_airspeed_m_s, spec.surfaces.len());
         for (i, s) in spec.surfaces.iter().enumerate() {
             let stiffness = s.stiffness.compile()?;
             let slope = stiffness.linearisation_slope();
@@ -622,16 +593,15 @@ impl Fleet {
                     c
                 }
             };
-            let turbulence = s.turbulence(spec.turbulence);
-            let filter = filter_for(&mut filters, |_| true, turbulence, step_s, spec.initial_airspeed_m_s);
-            surfaces.push(Surface::new(i, s, &spec, basis.clone(), curve, stiffness, filter));
+            let atmosphere = atmospheres.join(s.turbulence(spec.turbulence));
+            surfaces.push(Surface::new(i, s, &spec, basis.clone(), curve, stiffness, atmosphere));
         }
         let reference_vf = surfaces[0].flutter_airspeed_m_s;
         let max_airspeed_m_s = spec.limits.max_airspeed_m_s.unwrap_or(3.0 * reference_vf);
         // Every surface flies the same section at the same air data, and the
         // RK4 table does not depend on the stiffness law: one for the fleet.
         let stepper = SemiLinearRk4::new(&surfaces[0].section, spec.scaling.tau(step_s), spec.substeps);
-        Ok(Self { spec, surfaces, max_airspeed_m_s, stepper, filters })
+        Ok(Self { spec, surfaces, max_airspeed_m_s, stepper, atmospheres })
     }
 
     pub fn surfaces(&self) -> &[Surface] {
@@ -733,9 +703,7 @@ impl Fleet {
             self.stepper.update(&first.section);
         }
         // The frozen field: each filter's time constant follows L/U.
-        for f in &mut self.filters {
-            f.set_airspeed_of(airspeed_m_s);
-        }
+        self.atmospheres.set_airspeed(airspeed_m_s);
     }
 
     /// Applies a validated measured gust (m/s, positive down) to every
@@ -773,41 +741,43 @@ impl Fleet {
                 self.spec.divergence_limit_rad = v;
                 self.surfaces.iter_mut().for_each(|s| s.apply_change(change));
             }
-            Change::Turbulence { surface, field, value } => {
-                let targets = match surface {
-                    Some(i) if i < self.surfaces.len() => i..i + 1,
-                    Some(_) => return,
-                    None => {
-                        if let Ok(spec) = field.with(self.spec.turbulence, value) {
-                            self.spec.turbulence = spec;
-                        }
-                        0..self.surfaces.len()
-                    }
-                };
-                let step_s = 1.0 / self.spec.step_rate_hz;
-                let airspeed = self.surfaces.first().map_or(self.spec.initial_airspeed_m_s, |s| s.airspeed_m_s);
-                for i in targets {
-                    // Validated by `Tunables` before it got here.
-                    let Ok(spec) = field.with(self.surfaces[i].gust.spec, value) else { continue };
-                    if (spec.model, spec.scale_length_m) != (self.surfaces[i].gust.spec.model, self.surfaces[i].gust.spec.scale_length_m) {
-                        let surfaces = &self.surfaces;
-                        let used = |j: usize| surfaces.iter().enumerate().any(|(k, s)| k != i && s.filter == j);
-                        let filter = filter_for(&mut self.filters, used, spec, step_s, airspeed);
-                        self.surfaces[i].filter = filter;
-                    }
-                    self.surfaces[i].gust.set_spec(spec);
+            Change::Turbulence { surface: Some(i), field, value } => {
+                let Some(s) = self.surfaces.get(i) else { return };
+                let a = s.atmosphere;
+                // Validated by `Tunables` before it got here.
+                let Ok(spec) = field.with(*self.atmospheres.spec(a), value) else { return };
+                let shared = self.surfaces.iter().enumerate().any(|(k, o)| k != i && o.atmosphere == a);
+                self.surfaces[i].atmosphere = self.atmospheres.change_one(a, shared, spec);
+            }
+            Change::Turbulence { surface: None, field, value } => {
+                if let Ok(spec) = field.with(self.spec.turbulence, value) {
+                    self.spec.turbulence = spec;
                 }
+                self.atmospheres.change_all(|s| field.with(s, value).unwrap_or(s));
             }
             _ => {}
         }
     }
 
+    /// The turbulence surface `i` flies now.
+    pub fn turbulence_of(&self, i: usize) -> Option<&TurbulenceSpec> {
+        self.surfaces.get(i).map(|s| self.atmospheres.spec(s.atmosphere))
+    }
+
+    /// How many distinct atmospheres the fleet flies (surfaces of one
+    /// turbulence share one).
+    pub fn atmospheres(&self) -> usize {
+        self.atmospheres.len()
+    }
+
     /// Steps every surface over step `k`, handing each sample to `out`.
     /// Allocation-free.
     pub fn step(&mut self, k: u64, mut out: impl FnMut(&Sample)) {
+        self.atmospheres.begin_step();
         for s in &mut self.surfaces {
-            let sample = s.step(k, &self.stepper, &self.filters);
+            let sample = s.step(k, &self.stepper, self.atmospheres.velocity_m_s(s.atmosphere));
             out(&sample);
         }
+        self.atmospheres.end_step(k);
     }
 }

@@ -524,7 +524,8 @@ fn a_driver_flies_turbulence_segments_and_the_recording_replays() {
         let w: Vec<f64> = states.iter().filter(|s| step(s) > a && step(s) <= b).map(gust).collect();
         (w.windows(2).map(|p| (p[1] - p[0]).powi(2)).sum::<f64>() / (w.len() - 1) as f64).sqrt()
     };
-    let ratio = increments(on + 1, sigma_1) / increments(sigma_1 + 1, off);
+    // (Up to the step before off: at off the gust drops to zero, a jump of its own.)
+    let ratio = increments(on + 1, sigma_1) / increments(sigma_1 + 1, off - 1);
     assert!((2.5..3.7).contains(&ratio), "increments at 3.08 against 1.0 m/s: ratio {ratio} (σ ratio 3.08)");
     let replay = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check"]).arg(&files[0]).output().unwrap();
     assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stdout));

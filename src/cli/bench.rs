@@ -228,6 +228,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     });
     let semilinear_ns = semilinear_s * 1e9 / rk4_steps as f64;
     x[0] = 0.0;
+    let turbulence = surface_step_bench(args.quick)?;
 
     let duration = if args.quick { 3e3 } else { 3e5 };
     // Integration and fixed points only, like the SciPy peer: no classifier or detector.
@@ -259,6 +260,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         "rhs_ns": rhs_ns,
         "rk4_step_ns": semilinear_ns,
         "rk4_generic_step_ns": rk4_ns,
+        "surface_step": turbulence,
         "thesis_run": {
             "case": "cubic C1=0.01 C3=50, V=1.3, DP45 rtol 1e-7 atol 1e-6",
             "duration_tau": duration,
@@ -288,6 +290,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     println!("  right-hand side, N = 9          {rhs_ns:8.1} ns/evaluation");
     println!("  RK4 step, N = 9 (node's form)   {semilinear_ns:8.1} ns/step  (matrix form of the step: integrate::semilinear)");
     println!("  RK4 step, N = 9 (generic)       {rk4_ns:8.1} ns/step  (four right-hand sides: integrate::rk4)");
+    for row in turbulence.as_array().into_iter().flatten() {
+        let ns = |key: &str| row[key].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "  the node's step per surface, {:>3} surface(s) (RK4, detector, sample; linear law at 50 m/s): calm {:.1} ns, Dryden turbulence {:.1} ns ({:+.1} %), von Kármán {:.1} ns ({:+.1} %)",
+            row["surfaces"], ns("calm_ns"), ns("dryden_ns"), 100.0 * (ns("dryden_ns") / ns("calm_ns") - 1.0), ns("von_karman_ns"), 100.0 * (ns("von_karman_ns") / ns("calm_ns") - 1.0)
+        );
+    }
     println!("  thesis-length run (τ = {duration:e})  {run_s:8.3} s  ({} steps, {} rejected, amplitude {:.6} rad)",
         report.stats.accepted_steps, report.stats.rejected_steps, report.steady.amplitude);
     match (scipy.get("elapsed_s").and_then(Value::as_f64), ratio) {
@@ -304,6 +313,61 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 /// stage and recorder, without DDS or real time), then checked by
 /// `replay --check`'s code. Timed: reading, rebuilding the fleet, stepping and
 /// comparing every message.
+/// The node's step per surface (`Fleet::step`: RK4, detector, trend,
+/// sample) in calm air and in Dryden and von Kármán turbulence: the cost
+/// of the gust (filter, noise, the gust's terms in the step), for a node of
+/// one surface and for a fleet of 100 that fly one atmosphere (its gust
+/// made once a step for all). The linear law at 50 m/s, so that the gust
+/// changes no switching work. The configurations are measured in turn,
+/// many short rounds, and the fastest round of each kept, so a slow spell
+/// of the host does not land on one of them.
+fn surface_step_bench(quick: bool) -> anyhow::Result<Value> {
+    use freeplay::excitation::turbulence::{TurbulenceModel, TurbulenceSpec};
+    use freeplay::surface::{Fleet, FleetSpec, SurfaceSpec};
+    let fleet_of = |surfaces: usize, turbulence: Option<TurbulenceModel>| -> anyhow::Result<Fleet> {
+        let spec = FleetSpec {
+            initial_airspeed_m_s: 50.0,
+            turbulence: match turbulence {
+                Some(model) => TurbulenceSpec { enabled: true, model, sigma_w_m_s: 2.0, ..TurbulenceSpec::default() },
+                None => TurbulenceSpec::default(),
+            },
+            surfaces: (0..surfaces).map(|i| SurfaceSpec { name: format!("s{i}"), stiffness: freeplay::model::StiffnessLaw::Linear, ..SurfaceSpec::default() }).collect(),
+            ..FleetSpec::default()
+        };
+        Ok(Fleet::new(spec)?)
+    };
+    let mut rows = Vec::new();
+    for surfaces in [1usize, 100] {
+        let steps: u64 = if quick { 100 } else { (20_000 / surfaces as u64).max(200) };
+        let mut fleets = [fleet_of(surfaces, None)?, fleet_of(surfaces, Some(TurbulenceModel::Dryden))?, fleet_of(surfaces, Some(TurbulenceModel::VonKarman))?];
+        let mut best = [f64::INFINITY; 3];
+        let mut k = [0u64; 3];
+        // Past the start's transient first (the detector's first cycles).
+        for (i, fleet) in fleets.iter_mut().enumerate() {
+            for _ in 0..(if quick { 100 } else { 5_000 }) {
+                fleet.step(k[i], |s| {
+                    black_box(s.pitch_rad);
+                });
+                k[i] += 1;
+            }
+        }
+        for _ in 0..if quick { 1 } else { 41 } {
+            for (i, fleet) in fleets.iter_mut().enumerate() {
+                let started = Instant::now();
+                let mut sink = 0.0;
+                for _ in 0..steps {
+                    fleet.step(k[i], |s| sink += s.pitch_rad);
+                    k[i] += 1;
+                }
+                black_box(sink);
+                best[i] = best[i].min(started.elapsed().as_secs_f64() * 1e9 / (steps * surfaces as u64) as f64);
+            }
+        }
+        rows.push(json!({ "surfaces": surfaces, "steps_per_round": steps, "calm_ns": best[0], "dryden_ns": best[1], "von_karman_ns": best[2] }));
+    }
+    Ok(json!(rows))
+}
+
 fn replay_bench(quick: bool) -> anyhow::Result<Value> {
     use freeplay::record::replay::{check, Recording};
     let flight_s: f64 = if quick { 120.0 } else { 3600.0 };

@@ -4,6 +4,7 @@
 //! and the detector evaluation fly them offline, so that a rap case runs
 //! without DDS. Pure: a command is a function of time.
 
+pub mod atmosphere;
 pub mod turbulence;
 
 use std::fmt;
