@@ -100,8 +100,10 @@ fn every_message_matches_its_msg_file() {
             plunge_m: 8.0,
             plunge_rate_m_s: 9.0,
             induced_flow_m_s: 10.0,
+            gust_velocity_m_s: -11.0,
         },
     );
+    check("freeplay_msgs/msg/Gust", &freeplay::msgs::Gust { header: header(), vertical_velocity_m_s: -1.5 });
     check(
         "freeplay_msgs/msg/FlutterStatus",
         &FlutterStatus {

@@ -21,40 +21,7 @@
 //! w̄ = 0, ẑ = z and every right-hand side is bit for bit the gust-free one.
 
 use crate::model::inflow::ModalBasis;
-use crate::model::system::{StructuralRows, STRUCTURAL_STATES};
-
-/// Writes B_g in the section's coordinates [h̄, θ, h̄′, θ′, ẑ…] into `out`
-/// (N + 4 long) and returns G = wᵀg. Allocation-free.
-///
-/// `rows` are the structural rows at V; `q_lambda0` is the weight of λ̄₀ in
-/// q = h̄″ + Vθ′ + (½ − a)θ″ (rows.lambda0[0] + (½ − a)·rows.lambda0[1]).
-pub fn gust_column(rows: &StructuralRows, q_lambda0: f64, basis: &ModalBasis, reduced_velocity: f64, out: &mut [f64]) -> f64 {
-    let n = basis.states;
-    let g = &basis.input;
-    let w = &basis.lambda0_weight;
-    let mut big_g = 0.0;
-    for k in 0..n {
-        big_g += w[k] * g[k];
-    }
-    // What the lift sees of the gust: λ̄₀ + w̄ = wᵀẑ + (1 − G) w̄.
-    let effective = 1.0 - big_g;
-    out.fill(0.0);
-    out[2] = rows.lambda0[0] * effective;
-    out[3] = rows.lambda0[1] * effective;
-    let q = q_lambda0 * effective;
-    for j in 0..n {
-        // (Λg)_j: Λ has (j,j) = diag, (j,j+1) = upper, (j,j−1) = lower.
-        let mut lambda_g = basis.diag[j] * g[j];
-        if j + 1 < n {
-            lambda_g += basis.upper[j] * g[j + 1];
-        }
-        if j > 0 {
-            lambda_g += basis.lower[j] * g[j - 1];
-        }
-        out[STRUCTURAL_STATES + j] = g[j] * q + reduced_velocity * lambda_g;
-    }
-    big_g
-}
+use crate::model::system::{gust_column, StructuralRows, STRUCTURAL_STATES};
 
 /// B_g of the linear model in the coordinates of
 /// [`crate::model::LinearModel::modal`] (the same basis), for

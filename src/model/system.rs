@@ -282,7 +282,7 @@ impl<const S: usize> Section<S> {
             rate_q += w[k] * self.basis.input[k];
         }
         self.lambda0_rate_q = rate_q;
-        self.gust_lambda0 = crate::model::gust::gust_column(&self.rows, self.q_lambda0, &self.basis, reduced_velocity, self.gust_column.as_mut_slice());
+        self.gust_lambda0 = gust_column(&self.rows, self.q_lambda0, &self.basis, reduced_velocity, self.gust_column.as_mut_slice());
         self.gust_lambda0_rate = inflow_dot(&self.lambda0_weight, &self.gust_column);
     }
 
@@ -487,6 +487,39 @@ impl<const S: usize> Section<S> {
         x[1] = theta0_rad;
         x
     }
+}
+
+/// Writes B_g (the gust's input column, `crate::model::gust`) in the section's coordinates [h̄, θ, h̄′, θ′, ẑ…] into `out`
+/// (N + 4 long) and returns G = wᵀg. Allocation-free.
+///
+/// `rows` are the structural rows at V; `q_lambda0` is the weight of λ̄₀ in
+/// q = h̄″ + Vθ′ + (½ − a)θ″ (rows.lambda0[0] + (½ − a)·rows.lambda0[1]).
+pub(crate) fn gust_column(rows: &StructuralRows, q_lambda0: f64, basis: &ModalBasis, reduced_velocity: f64, out: &mut [f64]) -> f64 {
+    let n = basis.states;
+    let g = &basis.input;
+    let w = &basis.lambda0_weight;
+    let mut big_g = 0.0;
+    for k in 0..n {
+        big_g += w[k] * g[k];
+    }
+    // What the lift sees of the gust: λ̄₀ + w̄ = wᵀẑ + (1 − G) w̄.
+    let effective = 1.0 - big_g;
+    out.fill(0.0);
+    out[2] = rows.lambda0[0] * effective;
+    out[3] = rows.lambda0[1] * effective;
+    let q = q_lambda0 * effective;
+    for j in 0..n {
+        // (Λg)_j: Λ has (j,j) = diag, (j,j+1) = upper, (j,j−1) = lower.
+        let mut lambda_g = basis.diag[j] * g[j];
+        if j + 1 < n {
+            lambda_g += basis.upper[j] * g[j + 1];
+        }
+        if j > 0 {
+            lambda_g += basis.lower[j] * g[j - 1];
+        }
+        out[STRUCTURAL_STATES + j] = g[j] * q + reduced_velocity * lambda_g;
+    }
+    big_g
 }
 
 /// wᵀx over the inflow entries (4..S) in three interleaved partial sums: a

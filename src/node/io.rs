@@ -177,66 +177,53 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         }
     }
 
+    /// One input message: recorded as received (accepted or not), then
+    /// validated; `Some` is the accepted value(s) for the real-time slot.
+    /// A sample that does not decode is counted and logged.
+    fn take<M: Clone>(&mut self, msg: Result<M, String>, topic: &dyn Fn() -> String, record: impl Fn(M) -> (Payload, Time), validate: impl Fn(&Validator, &M) -> Result<(f64, f64), InputError>) -> Option<(f64, f64)> {
+        let msg = match msg {
+            Ok(msg) => msg,
+            Err(reason) => {
+                self.malformed(&topic(), &reason);
+                return None;
+            }
+        };
+        if self.recorder.is_some() {
+            let (payload, stamp) = record(msg.clone());
+            self.record(payload, stamp);
+        }
+        match validate(&self.validator, &msg) {
+            Ok(values) => {
+                self.inputs.accepted += 1;
+                Some(values)
+            }
+            Err(e) => {
+                self.refused(e);
+                None
+            }
+        }
+    }
+
     /// Inputs: validate, then hand to the real-time thread. Every input is
     /// recorded as received, accepted or not.
     fn take_inputs(&mut self) {
         while let Some(msg) = self.transport.take_air() {
-            let msg = match msg {
-                Ok(msg) => msg,
-                Err(reason) => {
-                    self.malformed("the airspeed topic", &reason);
-                    continue;
-                }
-            };
-            if self.recorder.is_some() {
-                self.record(Payload::Airspeed(msg.clone()), msg.header.stamp);
-            }
-            match self.validator.validate_air_data(msg.true_airspeed_m_s, msg.air_density_kg_m3) {
-                Ok((airspeed, density)) => {
-                    self.shared.air.put(airspeed, density);
-                    self.inputs.accepted += 1;
-                }
-                Err(e) => self.refused(e),
+            let air = |m: crate::msgs::Airspeed| (Payload::Airspeed(m.clone()), m.header.stamp);
+            if let Some((airspeed, density)) = self.take(msg, &|| "the airspeed topic".into(), air, |v, m| v.validate_air_data(m.true_airspeed_m_s, m.air_density_kg_m3)) {
+                self.shared.air.put(airspeed, density);
             }
         }
         while let Some(msg) = self.transport.take_gust() {
-            let msg = match msg {
-                Ok(msg) => msg,
-                Err(reason) => {
-                    self.malformed("the gust topic", &reason);
-                    continue;
-                }
-            };
-            if self.recorder.is_some() {
-                self.record(Payload::Gust(msg.clone()), msg.header.stamp);
-            }
-            match self.validator.validate_gust(msg.vertical_velocity_m_s) {
-                Ok(w) => {
-                    self.shared.gust.put(w, 0.0);
-                    self.inputs.accepted += 1;
-                }
-                Err(e) => self.refused(e),
+            let gust = |m: crate::msgs::Gust| (Payload::Gust(m.clone()), m.header.stamp);
+            if let Some((w, _)) = self.take(msg, &|| "the gust topic".into(), gust, |v, m| v.validate_gust(m.vertical_velocity_m_s).map(|w| (w, 0.0))) {
+                self.shared.gust.put(w, 0.0);
             }
         }
         for i in 0..self.shared.commands.len() {
             while let Some(msg) = self.transport.take_command(i) {
-                let msg = match msg {
-                    Ok(msg) => msg,
-                    Err(reason) => {
-                        let topic = format!("surface {i}'s command topic");
-                        self.malformed(&topic, &reason);
-                        continue;
-                    }
-                };
-                if self.recorder.is_some() {
-                    self.record(Payload::Command(i, msg.clone()), msg.header.stamp);
-                }
-                match self.validator.validate_command(msg.deflection_rad) {
-                    Ok(deflection) => {
-                        self.shared.commands[i].put(deflection, 0.0);
-                        self.inputs.accepted += 1;
-                    }
-                    Err(e) => self.refused(e),
+                let command = |m: crate::msgs::SurfaceCommand| (Payload::Command(i, m.clone()), m.header.stamp);
+                if let Some((deflection, _)) = self.take(msg, &|| format!("surface {i}'s command topic"), command, |v, m| v.validate_command(m.deflection_rad).map(|d| (d, 0.0))) {
+                    self.shared.commands[i].put(deflection, 0.0);
                 }
             }
         }

@@ -108,11 +108,10 @@ struct SurfacePublishers {
     flag: Publisher<Bool>,
 }
 
-/// The node's [`Transport`]: its DDS endpoints.
 /// The longest a service request waits for the servers to be polled when
 /// its readiness went unseen (the I/O thread busy routing, not waiting).
 const SERVE_EVERY: std::time::Duration = std::time::Duration::from_millis(50);
-
+/// The node's [`Transport`]: its DDS endpoints.
 struct DdsTransport {
     air: Subscription<Airspeed>,
     gust: Subscription<Gust>,
@@ -205,11 +204,7 @@ impl DdsTransport {
 /// malformed sample, counted by the I/O loop. Other read errors are
 /// reported the same way, so nothing vanishes silently.
 fn taken<M>(result: ros2_client::ReadResult<Option<(M, ros2_client::MessageInfo)>>) -> Option<Result<M, String>> {
-    match result {
-        Ok(Some((m, _))) => Some(Ok(m)),
-        Ok(None) => None,
-        Err(e) => Some(Err(e.to_string())),
-    }
+    result.map(|m| m.map(|(m, _)| m)).map_err(|e| e.to_string()).transpose()
 }
 
 impl Transport for DdsTransport {
