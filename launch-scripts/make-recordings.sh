@@ -36,6 +36,7 @@ table=(
   "cubic-v1.0|15|"
   "freeplay-ramp|19|--profile hold:47.1238898038469:2,ramp:47.1238898038469:81.68140899333463:2.5,hold:81.68140899333463:2"
   "two-surfaces|14|--profile hold:62.83185307179586:12 --surface left --command step:5:1"
+  "freeplay-turbulence|18|--profile hold:40:2,turb:moderate,ramp:40:70:2.5,turb:1.0,hold:70:4"
 )
 
 want=("$@")
