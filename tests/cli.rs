@@ -63,7 +63,7 @@ fn simulate_rk4_and_csv() {
     assert_eq!(v["method"]["method"], "rk4");
     let text = std::fs::read_to_string(&csv).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines[0], "tau,plunge,pitch_rad,plunge_rate,pitch_rate,induced_flow");
+    assert_eq!(lines[0], "tau,plunge,pitch_rad,plunge_rate,pitch_rate,induced_flow,gust_m_s");
     assert_eq!(lines.len(), 1 + 101, "τ = 0, 0.5, …, 50");
     let first: Vec<f64> = lines[1].split(',').map(|f| f.parse().unwrap()).collect();
     assert!((first[2] - (-3.0f64).to_radians()).abs() < 1e-15, "starts at θ(0) = −3°");
