@@ -209,7 +209,7 @@ impl TurbulenceField {
                 s.scale_length_m = value;
             }
             TurbulenceField::Seed => {
-                if !(value >= 0.0 && value <= 9.007_199_254_740_992e15 && value.fract() == 0.0) {
+                if !((0.0..=9.007_199_254_740_992e15).contains(&value) && value.fract() == 0.0) {
                     return Err(Error::InvalidParameter { name: self.name(), value, reason: "must be a whole number from 0 to 2^53" });
                 }
                 s.seed = value as u64;

@@ -331,7 +331,7 @@ fn print_turbulent(series: &[SweepSeries], velocity_scale_m_s: f64, window_s: f6
 /// the gusts (colour), one panel per law.
 fn plot_turbulent(series: &[SweepSeries], velocity_scale_m_s: f64, window_s: f64, path: &PathBuf) -> anyhow::Result<()> {
     let pairs: Vec<&[SweepSeries]> = series.chunks(2).filter(|p| p.len() == 2).collect();
-    let columns = pairs.len().min(2).max(1);
+    let columns = pairs.len().clamp(1, 2);
     let rows = pairs.len().div_ceil(columns).max(1);
     let root = BitMapBackend::new(path, (720 * columns as u32, 480 * rows as u32)).into_drawing_area();
     root.fill(&WHITE)?;

@@ -124,8 +124,8 @@ impl<const S: usize> SemiLinearRk4<S> {
         }
         let (stages, next) = affine_rk4(section, &SVector::zeros(), [0.0; 4], 1.0, h);
         self.gust_next = next;
-        for i in 0..3 {
-            self.gust_stages[i] = stages[i][1];
+        for (g, stage) in self.gust_stages.iter_mut().zip(&stages) {
+            *g = stage[1];
         }
     }
 
