@@ -105,12 +105,13 @@ for spec in "$@"; do
     node)
       node=${enclave##*/}
       publish=("${graph[@]}" rt/rosout "rt/*/state" "rt/*/flutter_status" "rt/*/lco_flag" rt/diagnostics rt/clock "rr/$node/*" "rr/*/resetReply")
-      subscribe=("${graph[@]}" rt/air_data/airspeed "rt/*/command" "rq/$node/*" "rq/*/resetRequest") ;;
+      subscribe=("${graph[@]}" rt/air_data/airspeed rt/air_data/gust "rt/*/command" "rq/$node/*" "rq/*/resetRequest") ;;
     driver)
-      publish=("${graph[@]}" rt/rosout rt/air_data/airspeed "rt/*/command")
-      subscribe=("${graph[@]}" rt/clock) ;;
+      # set_parameters: drive's turb: segments set the node's turbulence.
+      publish=("${graph[@]}" rt/rosout rt/air_data/airspeed rt/air_data/gust "rt/*/command" "rq/*/set_parametersRequest")
+      subscribe=("${graph[@]}" rt/clock "rr/*/set_parametersReply") ;;
     peer)
-      publish=("${graph[@]}" rt/rosout rt/air_data/airspeed "rt/*/command")
+      publish=("${graph[@]}" rt/rosout rt/air_data/airspeed rt/air_data/gust "rt/*/command")
       subscribe=("${graph[@]}" "rt/*/state" "rt/*/flutter_status" "rt/*/lco_flag" rt/diagnostics rt/clock) ;;
     observer)
       publish=("${graph[@]}" rt/rosout)
