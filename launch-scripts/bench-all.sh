@@ -108,6 +108,9 @@ ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-95} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $bin 
   echo "| RK4 step, N = 9, generic four-stage form (\`integrate::rk4\`) | $(j "$tmp/model.json" "f\"{d['rk4_generic_step_ns']:.1f} ns\"") | | |"
   echo "| thesis-length run (τ = $(j "$tmp/model.json" "f\"{d['thesis_run']['duration_tau']:g}\""), DP45, RelTol 1e-7, cubic, V = 1.3) | $(j "$tmp/model.json" "f\"{d['thesis_run']['elapsed_s']:.3f} s, amplitude {d['thesis_run']['amplitude_rad']:.6f} rad\"") | $(j "$tmp/model.json" "f\"SciPy solve_ivp RK45 {d['scipy']['elapsed_s']:.1f} s, amplitude {d['scipy']['amplitude_rad']:.6f} rad → {d['speedup_vs_scipy']:.0f}×\" if d['speedup_vs_scipy'] else 'skipped'") | ≥ 200× |"
   echo "| replay --check, 1 surface at 1 kHz | $(j "$tmp/model.json" "f\"{d['replay']['flight_s']:.0f} s of flight in {d['replay']['check_s']:.2f} s = {d['replay']['speed_vs_real_time']:.0f}× real time\"") | | ≥ 1000× |"
+  for n in 0 1; do
+    echo "| the node's step per surface, $(j "$tmp/model.json" "d['surface_step'][$n]['surfaces']") surface(s) (\`Fleet::step\`: RK4, detector, sample; linear law, 50 m/s), calm → Dryden / von Kármán turbulence (σ_w 2 m/s) | $(j "$tmp/model.json" "(lambda r: f\"{r['calm_ns']:.1f} ns → {r['dryden_ns']:.1f} ns ({100 * (r['dryden_ratio_median'] - 1):+.1f} %) / {r['von_karman_ns']:.1f} ns ({100 * (r['von_karman_ratio_median'] - 1):+.1f} %); the gust's machinery alone (σ_w 1 µm/s: the detector sees still air) {r['machinery_ns']:.1f} ns ({100 * (r['machinery_ratio_median'] - 1):+.1f} %)\")(d['surface_step'][$n])") (fastest round; median of the rounds' ratios) | | within 10 % of calm |"
+  done
   echo "| recording size at 1 kHz (zstd 3) | $(j "$tmp/model.json" "f\"{d['replay']['bytes_per_surface_hour'] / 1e6:.0f} MB per surface-hour\"") | | |"
   echo
   echo "## Sweeps and detector"

@@ -293,8 +293,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     for row in turbulence.as_array().into_iter().flatten() {
         let ns = |key: &str| row[key].as_f64().unwrap_or(f64::NAN);
         println!(
-            "  the node's step per surface, {:>3} surface(s) (RK4, detector, sample; linear law at 50 m/s): calm {:.1} ns, Dryden turbulence {:.1} ns ({:+.1} %), von Kármán {:.1} ns ({:+.1} %)",
-            row["surfaces"], ns("calm_ns"), ns("dryden_ns"), 100.0 * (ns("dryden_ns") / ns("calm_ns") - 1.0), ns("von_karman_ns"), 100.0 * (ns("von_karman_ns") / ns("calm_ns") - 1.0)
+            "  the node's step per surface, {:>3} surface(s) (RK4, detector, sample; linear law at 50 m/s): calm {:.1} ns, Dryden turbulence {:.1} ns ({:+.1} %), von Kármán {:.1} ns ({:+.1} %); the gust's machinery alone (σ_w 1 µm/s) {:.1} ns ({:+.1} %) (fastest rounds; median round ratio)",
+            row["surfaces"], ns("calm_ns"), ns("dryden_ns"), 100.0 * (ns("dryden_ratio_median") - 1.0), ns("von_karman_ns"), 100.0 * (ns("von_karman_ratio_median") - 1.0),
+            ns("machinery_ns"), 100.0 * (ns("machinery_ratio_median") - 1.0)
         );
     }
     println!("  thesis-length run (τ = {duration:e})  {run_s:8.3} s  ({} steps, {} rejected, amplitude {:.6} rad)",
@@ -307,12 +308,6 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Replay speed: a recording of the default surface at 1 kHz (an hour; two
-/// minutes with --quick) with a flight-test airspeed ramp sent at 50 Hz,
-/// written by [`freeplay::record::synthesize`] (the node's own fleet, output
-/// stage and recorder, without DDS or real time), then checked by
-/// `replay --check`'s code. Timed: reading, rebuilding the fleet, stepping and
-/// comparing every message.
 /// The node's step per surface (`Fleet::step`: RK4, detector, trend,
 /// sample) in calm air and in Dryden and von Kármán turbulence: the cost
 /// of the gust (filter, noise, the gust's terms in the step), for a node of
@@ -324,11 +319,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 fn surface_step_bench(quick: bool) -> anyhow::Result<Value> {
     use freeplay::excitation::turbulence::{TurbulenceModel, TurbulenceSpec};
     use freeplay::surface::{Fleet, FleetSpec, SurfaceSpec};
-    let fleet_of = |surfaces: usize, turbulence: Option<TurbulenceModel>| -> anyhow::Result<Fleet> {
+    let fleet_of = |surfaces: usize, turbulence: Option<(TurbulenceModel, f64)>| -> anyhow::Result<Fleet> {
         let spec = FleetSpec {
             initial_airspeed_m_s: 50.0,
             turbulence: match turbulence {
-                Some(model) => TurbulenceSpec { enabled: true, model, sigma_w_m_s: 2.0, ..TurbulenceSpec::default() },
+                Some((model, sigma_w_m_s)) => TurbulenceSpec { enabled: true, model, sigma_w_m_s, ..TurbulenceSpec::default() },
                 None => TurbulenceSpec::default(),
             },
             surfaces: (0..surfaces).map(|i| SurfaceSpec { name: format!("s{i}"), stiffness: freeplay::model::StiffnessLaw::Linear, ..SurfaceSpec::default() }).collect(),
@@ -339,9 +334,19 @@ fn surface_step_bench(quick: bool) -> anyhow::Result<Value> {
     let mut rows = Vec::new();
     for surfaces in [1usize, 100] {
         let steps: u64 = if quick { 100 } else { (20_000 / surfaces as u64).max(200) };
-        let mut fleets = [fleet_of(surfaces, None)?, fleet_of(surfaces, Some(TurbulenceModel::Dryden))?, fleet_of(surfaces, Some(TurbulenceModel::VonKarman))?];
-        let mut best = [f64::INFINITY; 3];
-        let mut k = [0u64; 3];
+        // The fourth: Dryden at 1 µm/s, the gust's machinery (noise, filter,
+        // the gust's terms in the step) on a section the detector sees at
+        // rest, which parts the cost of making the gust from the detector's
+        // work on the motion it causes.
+        let mut fleets = [
+            fleet_of(surfaces, None)?,
+            fleet_of(surfaces, Some((TurbulenceModel::Dryden, 2.0)))?,
+            fleet_of(surfaces, Some((TurbulenceModel::VonKarman, 2.0)))?,
+            fleet_of(surfaces, Some((TurbulenceModel::Dryden, 1e-6)))?,
+        ];
+        let mut best = [f64::INFINITY; 4];
+        let mut ratios: [Vec<f64>; 3] = [Vec::new(), Vec::new(), Vec::new()];
+        let mut k = [0u64; 4];
         // Past the start's transient first (the detector's first cycles).
         for (i, fleet) in fleets.iter_mut().enumerate() {
             for _ in 0..(if quick { 100 } else { 5_000 }) {
@@ -352,6 +357,7 @@ fn surface_step_bench(quick: bool) -> anyhow::Result<Value> {
             }
         }
         for _ in 0..if quick { 1 } else { 41 } {
+            let mut round = [0.0; 4];
             for (i, fleet) in fleets.iter_mut().enumerate() {
                 let started = Instant::now();
                 let mut sink = 0.0;
@@ -360,14 +366,34 @@ fn surface_step_bench(quick: bool) -> anyhow::Result<Value> {
                     k[i] += 1;
                 }
                 black_box(sink);
-                best[i] = best[i].min(started.elapsed().as_secs_f64() * 1e9 / (steps * surfaces as u64) as f64);
+                round[i] = started.elapsed().as_secs_f64() * 1e9 / (steps * surfaces as u64) as f64;
+                best[i] = best[i].min(round[i]);
             }
+            ratios[0].push(round[1] / round[0]);
+            ratios[1].push(round[2] / round[0]);
+            ratios[2].push(round[3] / round[0]);
         }
-        rows.push(json!({ "surfaces": surfaces, "steps_per_round": steps, "calm_ns": best[0], "dryden_ns": best[1], "von_karman_ns": best[2] }));
+        // The ratio of each round (its three runs back to back, so under
+        // the same load), their median: steadier than a ratio of minima.
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        rows.push(json!({
+            "surfaces": surfaces, "steps_per_round": steps, "calm_ns": best[0], "dryden_ns": best[1], "von_karman_ns": best[2],
+            "dryden_ratio_median": median(&mut ratios[0]), "von_karman_ratio_median": median(&mut ratios[1]),
+            "machinery_ns": best[3], "machinery_ratio_median": median(&mut ratios[2]),
+        }));
     }
     Ok(json!(rows))
 }
 
+/// Replay speed: a recording of the default surface at 1 kHz (an hour; two
+/// minutes with --quick) with a flight-test airspeed ramp sent at 50 Hz,
+/// written by [`freeplay::record::synthesize`] (the node's own fleet, output
+/// stage and recorder, without DDS or real time), then checked by
+/// `replay --check`'s code. Timed: reading, rebuilding the fleet, stepping and
+/// comparing every message.
 fn replay_bench(quick: bool) -> anyhow::Result<Value> {
     use freeplay::record::replay::{check, Recording};
     let flight_s: f64 = if quick { 120.0 } else { 3600.0 };
