@@ -155,6 +155,7 @@ mod tests {
     #[test]
     fn the_same_air_is_shared_and_a_change_splits_it_without_a_jump() {
         let mut air = Atmospheres::new(1e-3, 50.0, 4);
+        let room = (air.filters.capacity(), air.atmospheres.capacity());
         let (a, b, c) = (air.join(on(1)), air.join(on(1)), air.join(on(2)));
         assert_eq!((a, b, c, air.len()), (0, 0, 1, 2));
         for k in 0..2000 {
@@ -173,11 +174,11 @@ mod tests {
         air.begin_step();
         assert_ne!(air.velocity_m_s(mine), air.velocity_m_s(a), "other noise from then on");
         // A scale of its own takes a filter of its own; one shared stays shared.
-        let mut vk = air.clone();
-        vk.change_one(1, false, TurbulenceSpec { model: TurbulenceModel::VonKarman, ..on(2) });
-        assert_eq!(vk.filters.len(), 2);
-        vk.change_all(|s| TurbulenceSpec { model: TurbulenceModel::Dryden, ..s });
-        assert!(vk.filters.iter().all(|f| f.model == TurbulenceModel::Dryden) || vk.atmospheres.iter().all(|a| vk.filters[a.filter].model == TurbulenceModel::Dryden));
-        assert!(vk.filters.len() <= vk.filters.capacity() && vk.atmospheres.len() <= vk.atmospheres.capacity(), "within the reserved room");
+        air.change_one(1, false, TurbulenceSpec { model: TurbulenceModel::VonKarman, ..on(2) });
+        assert_eq!(air.filters.len(), 2);
+        air.change_all(|s| TurbulenceSpec { model: TurbulenceModel::Dryden, ..s });
+        assert!(air.atmospheres.iter().all(|a| air.filters[a.filter].model == TurbulenceModel::Dryden), "every atmosphere flies a Dryden filter after the change");
+        // The room reserved at start (for 4 surfaces) was enough: nothing grew.
+        assert_eq!((air.filters.capacity(), air.atmospheres.capacity()), room, "no reallocation");
     }
 }
