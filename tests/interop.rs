@@ -380,16 +380,12 @@ fn simulated_time_runs_faster_than_real_time_and_the_driver_follows_the_clock() 
     peer.arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/cyclone_peer.py"))
         .args(["--domain", &domain, "--listen", "60", "--until-quiet", "2", "--out"])
         .arg(dir.join("peer.json"))
+        .arg("--ready-file")
+        .arg(dir.join("peer.ready"))
         .stdout(log("peer.out"))
         .stderr(log("peer.err"));
     env(&mut peer);
     let mut peer = Guard(peer.spawn().expect("the peer starts"));
-    // The profile, in simulated seconds: 40 m/s for 1 s, up at 10 m/s² to
-    // 60, held; a stick rap at 2 s.
-    let mut drive = Command::new(env!("CARGO_BIN_EXE_freeplay"));
-    drive.args(["drive", "--use-sim-time", "true", "--profile", "hold:40:1,ramp:40:60:10,hold:60:4", "--command", "pulse:2:0.05:1"]).stdout(log("drive.out")).stderr(log("drive.err"));
-    env(&mut drive);
-    let mut drive = Guard(drive.spawn().expect("the driver starts"));
     let sim_s = 6.0;
     let mut node = Command::new(env!("CARGO_BIN_EXE_freeplay"));
     node.args(["run", "--real-time-factor", "10", "--start-on-input", "--duration", &sim_s.to_string(), "--record-dir"])
@@ -398,6 +394,22 @@ fn simulated_time_runs_faster_than_real_time_and_the_driver_follows_the_clock() 
         .stderr(log("node.err"));
     env(&mut node);
     let mut node = Guard(node.spawn().expect("the node starts"));
+    // The run lasts 0.6 s of wall time: it starts (on the driver's first
+    // input) only once the peer has matched the node's writers, or a slow
+    // peer start would miss the run for want of discovery.
+    let ready = dir.join("peer.ready");
+    let waited = std::time::Instant::now();
+    while !ready.exists() {
+        assert!(waited.elapsed() < Duration::from_secs(30), "the peer did not report its match within 30 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(std::fs::read_to_string(&ready).unwrap().trim(), "matched", "the peer matched the node's writers");
+    // The profile, in simulated seconds: 40 m/s for 1 s, up at 10 m/s² to
+    // 60, held; a stick rap at 2 s.
+    let mut drive = Command::new(env!("CARGO_BIN_EXE_freeplay"));
+    drive.args(["drive", "--use-sim-time", "true", "--profile", "hold:40:1,ramp:40:60:10,hold:60:4", "--command", "pulse:2:0.05:1"]).stdout(log("drive.out")).stderr(log("drive.err"));
+    env(&mut drive);
+    let mut drive = Guard(drive.spawn().expect("the driver starts"));
     let status = wait_bounded(&mut node.0, Duration::from_secs(60), "the node");
     let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
     assert!(status.success(), "node: {node_err}");

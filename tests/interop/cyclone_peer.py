@@ -10,6 +10,7 @@ Confine it to loopback with CYCLONEDDS_URI (the test sets it).
 import argparse
 import json
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -146,6 +147,10 @@ def main():
     p.add_argument("--listen", type=float, default=0.0, help="only listen, for at most this many seconds (no inputs sent)")
     p.add_argument("--until-quiet", type=float, default=0.0,
                    help="with --listen: stop once states have arrived and none came for this many seconds")
+    p.add_argument("--ready-file", default=None,
+                   help="with --listen: once the node's state and /clock writers have matched (at most 20 s), "
+                        "write this file, so that a test starts the run only when nothing it publishes can be "
+                        "missed for want of discovery")
     args = p.parse_args()
 
     dp = DomainParticipant(args.domain)
@@ -217,6 +222,18 @@ def main():
     if args.listen:
         # Listen only (for `freeplay replay --publish`): no inputs sent.
         # With --until-quiet the end is decided by the stream, not a clock.
+        if args.ready_file:
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and not (state_reader.get_matched_publications()
+                                                        and clock_reader.get_matched_publications()):
+                time.sleep(0.01)
+            matched = bool(state_reader.get_matched_publications() and clock_reader.get_matched_publications())
+            # The writers learn of the readers in the same exchange; a
+            # moment more lets that side finish too.
+            time.sleep(0.3)
+            with open(args.ready_file + ".part", "w") as f:
+                f.write("matched\n" if matched else "not matched in 20 s\n")
+            os.replace(args.ready_file + ".part", args.ready_file)
         end = time.monotonic() + args.listen
         last_count, last_change = 0, time.monotonic()
         while time.monotonic() < end:
