@@ -24,7 +24,7 @@ use std::time::Duration;
 use freeplay::surface::{Fleet, FleetSpec};
 
 mod common;
-use common::{interrupt, python, python_decode, wait_bounded, Guard, LOOPBACK};
+use common::{interrupt, python, python_decode, wait_bounded, wait_ready, Guard, LOOPBACK};
 
 #[test]
 fn node_interoperates_with_cyclone_dds() {
@@ -398,11 +398,7 @@ fn simulated_time_runs_faster_than_real_time_and_the_driver_follows_the_clock() 
     // input) only once the peer has matched the node's writers, or a slow
     // peer start would miss the run for want of discovery.
     let ready = dir.join("peer.ready");
-    let waited = std::time::Instant::now();
-    while !ready.exists() {
-        assert!(waited.elapsed() < Duration::from_secs(30), "the peer did not report its match within 30 s");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_ready(&ready, &dir.join("peer.err"), "the Cyclone peer");
     assert_eq!(std::fs::read_to_string(&ready).unwrap().trim(), "matched", "the peer matched the node's writers");
     // The profile, in simulated seconds: 40 m/s for 1 s, up at 10 m/s² to
     // 60, held; a stick rap at 2 s.

@@ -284,11 +284,7 @@ fn over_zenoh_the_router_on_one_host_and_the_node_on_the_other() {
         &dir,
         "peer",
     );
-    let start = std::time::Instant::now();
-    while !ready.exists() {
-        assert!(start.elapsed() < Duration::from_secs(20), "the router on host B never listened: {}", read(&dir, "peer.err"));
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    common::wait_ready(&ready, &dir.join("peer.err"), "the router on host B");
     let config = dir.join("zenoh.toml");
     std::fs::write(&config, format!("[node]\nname = \"freeplay\"\nrmw = \"zenoh\"\nzenoh_connect = [\"{router}\"]\n")).unwrap();
     let node = freeplay_in(&net.hosts[0]).args(["run", "--no-record", "--config"]).arg(&config).env("ROS_DOMAIN_ID", &domain).env_remove("RMW_IMPLEMENTATION").stdout(log(&dir, "node.out")).stderr(log(&dir, "node.err")).spawn().unwrap();

@@ -20,10 +20,10 @@
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 mod common;
-use common::{interrupt, python, wait_bounded, Guard};
+use common::{interrupt, python, wait_bounded, wait_ready, Guard};
 
 /// `tests/interop/zenoh_peer.py ARGS`, logging to `<name>.out` and `<name>.err` in `dir`.
 fn zenoh_peer(py: &std::path::Path, dir: &std::path::Path, name: &str, args: &[&str]) -> Guard {
@@ -36,15 +36,6 @@ fn zenoh_peer(py: &std::path::Path, dir: &std::path::Path, name: &str, args: &[&
         .spawn()
         .unwrap_or_else(|e| panic!("{name} starts: {e}"));
     Guard(child)
-}
-
-/// Waits (at most 20 s) for the file a peer writes once it is ready.
-fn wait_ready(path: &std::path::Path, dir: &std::path::Path, name: &str) {
-    let start = Instant::now();
-    while !path.exists() {
-        assert!(start.elapsed() < Duration::from_secs(20), "{name} never got ready: {}", std::fs::read_to_string(dir.join(format!("{name}.err"))).unwrap_or_default());
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 /// How the node is put on Zenoh: `RMW_IMPLEMENTATION=rmw_zenoh_cpp`, or
@@ -91,7 +82,7 @@ fn an_rmw_zenoh_peer_finds_reads_and_flies_the_node() {
     let state_hash = freeplay::typehash::rihs01("freeplay_msgs/msg/AeroelasticState").unwrap();
     let (ready, out) = (dir.join("ready"), dir.join("peer.json"));
     let mut peer = zenoh_peer(&py, &dir, "peer", &["--endpoint", &endpoint, "--domain", &domain, "--surface", "wing", "--airspeed-m-s", "31.25", "--seconds", "40", "--ready-file", ready.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    wait_ready(&ready, &dir, "peer");
+    wait_ready(&ready, &dir.join("peer.err"), "peer");
     let config = dir.join("zenoh.toml");
     std::fs::write(
         &config,
@@ -180,7 +171,7 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let ready = dir.join("ready");
     let _router = zenoh_peer(&py, &dir, "router", &["--router-only", "--endpoint", &endpoint, "--domain", &domain, "--surface", "wing", "--seconds", "90", "--ready-file", ready.to_str().unwrap()]);
-    wait_ready(&ready, &dir, "router");
+    wait_ready(&ready, &dir.join("router.err"), "router");
     // Both find the router through rmw_zenoh's own override variable.
     let zenoh_env = |c: &mut Command| {
         c.env("RMW_IMPLEMENTATION", "rmw_zenoh_cpp").env("ROS_DOMAIN_ID", &domain).env("ZENOH_CONFIG_OVERRIDE", format!("connect/endpoints=[\"{endpoint}\"]"));
@@ -227,7 +218,7 @@ fn drive_flies_a_faster_than_real_time_node_over_zenoh_on_its_clock() {
     let ready2 = dir.join("listen");
     let listen_out = dir.join("listen.json");
     let mut listener = zenoh_peer(&py, &dir, "listen", &["--listen-only", "--endpoint", &endpoint2, "--domain", &domain, "--surface", "wing", "--seconds", "60", "--ready-file", ready2.to_str().unwrap(), "--out", listen_out.to_str().unwrap()]);
-    wait_ready(&dir.join("listen.listening"), &dir, "listen");
+    wait_ready(&dir.join("listen.listening"), &dir.join("listen.err"), "listen");
     let play = Command::new(env!("CARGO_BIN_EXE_freeplay"))
         .args(["replay", "--publish", "--rate", "5"])
         .arg(&files[0])
@@ -262,7 +253,7 @@ fn watch_flags_a_measured_oscillation_over_zenoh() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let ready = dir.join("ready");
     let _router = zenoh_peer(&py, &dir, "router", &["--router-only", "--endpoint", &endpoint, "--domain", &domain, "--surface", "rig", "--seconds", "60", "--ready-file", ready.to_str().unwrap()]);
-    wait_ready(&ready, &dir, "router");
+    wait_ready(&ready, &dir.join("router.err"), "router");
     let watch = Command::new(env!("CARGO_BIN_EXE_freeplay"))
         .args(["watch", "--topic", "/rig/pitch", "--duration", "30", "--record-dir"])
         .arg(dir.join("watch"))
@@ -327,7 +318,7 @@ fn an_rmw_zenoh_client_reads_sets_and_resets_the_node() {
         .spawn()
         .expect("the client starts");
     let mut client = Guard(client);
-    wait_ready(&ready, &dir, "client");
+    wait_ready(&ready, &dir.join("client.err"), "client");
     let config = dir.join("zenoh.toml");
     std::fs::write(&config, format!("[node]\nrmw = \"zenoh\"\nlocal_samples = false\nzenoh_connect = [\"{endpoint}\"]\n")).unwrap();
     let node_err = fly_until_peer_exits(&dir, &config, &domain, Selected::ByConfiguration, &mut client, "client", 90);

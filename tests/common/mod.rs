@@ -42,6 +42,17 @@ impl Drop for Guard {
     }
 }
 
+/// Waits until a helper process has written its ready file `path`, at most
+/// 30 s (a hang catcher); on a timeout the assertion shows the helper's
+/// stderr log `stderr_log`.
+pub fn wait_ready(path: &Path, stderr_log: &Path, what: &str) {
+    let start = Instant::now();
+    while !path.exists() {
+        assert!(start.elapsed() < Duration::from_secs(30), "{what} never got ready: {}", std::fs::read_to_string(stderr_log).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Waits for a child to exit, at most `limit` (a hang catcher, not a timing test).
 pub fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> ExitStatus {
     let started = Instant::now();

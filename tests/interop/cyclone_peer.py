@@ -224,10 +224,10 @@ def main():
         # With --until-quiet the end is decided by the stream, not a clock.
         if args.ready_file:
             deadline = time.monotonic() + 20
-            while time.monotonic() < deadline and not (state_reader.get_matched_publications()
-                                                        and clock_reader.get_matched_publications()):
+            matched = False
+            while not matched and time.monotonic() < deadline:
+                matched = bool(state_reader.get_matched_publications() and clock_reader.get_matched_publications())
                 time.sleep(0.01)
-            matched = bool(state_reader.get_matched_publications() and clock_reader.get_matched_publications())
             # The writers learn of the readers in the same exchange; a
             # moment more lets that side finish too.
             time.sleep(0.3)
