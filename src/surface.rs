@@ -397,6 +397,8 @@ pub struct Surface {
     atmosphere: usize,
     /// The measured gust in force (the gust topic), m/s.
     measured_gust_m_s: f64,
+    /// Whether a non-zero measured gust has come in since the start.
+    measured_gust_seen: bool,
     /// 1/(b ω_θ): w̄ = w_g / (b ω_θ), a multiply on the step's path.
     inverse_velocity_scale: f64,
 }
@@ -430,6 +432,7 @@ impl Surface {
             divergent_until_step: 0,
             atmosphere,
             measured_gust_m_s: 0.0,
+            measured_gust_seen: false,
             inverse_velocity_scale: 1.0 / fleet.scaling.velocity_scale_m_s(),
         }
     }
@@ -596,6 +599,9 @@ impl Fleet {
             let atmosphere = atmospheres.join(s.turbulence(spec.turbulence));
             surfaces.push(Surface::new(i, s, &spec, basis.clone(), curve, stiffness, atmosphere));
         }
+        for s in &mut surfaces {
+            s.detector.set_randomly_forced(atmospheres.spec(s.atmosphere).is_active());
+        }
         let reference_vf = surfaces[0].flutter_airspeed_m_s;
         let max_airspeed_m_s = spec.limits.max_airspeed_m_s.unwrap_or(3.0 * reference_vf);
         // Every surface flies the same section at the same air data, and the
@@ -712,6 +718,19 @@ impl Fleet {
         for s in &mut self.surfaces {
             s.measured_gust_m_s = gust_velocity_m_s;
         }
+        self.update_random_forcing();
+    }
+
+    /// Tells each surface's detector whether it is randomly forced: its
+    /// turbulence is on, or a measured gust has come in (an externally
+    /// generated or measured gust is random forcing too, and once one has
+    /// come the stream is taken to go on).
+    fn update_random_forcing(&mut self) {
+        for s in &mut self.surfaces {
+            s.measured_gust_seen |= s.measured_gust_m_s != 0.0;
+            let forced = self.atmospheres.spec(s.atmosphere).is_active() || s.measured_gust_seen;
+            s.detector.set_randomly_forced(forced);
+        }
     }
 
     /// Applies a validated command to surface `index`.
@@ -756,6 +775,9 @@ impl Fleet {
                 self.atmospheres.change_all(|s| field.with(s, value).unwrap_or(s));
             }
             _ => {}
+        }
+        if matches!(change, Change::Turbulence { .. }) {
+            self.update_random_forcing();
         }
     }
 

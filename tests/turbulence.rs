@@ -110,21 +110,26 @@ fn a_seed_fixes_the_numbers_and_another_seed_changes_them() {
 
 /// A recording made before the gust existed (tests/data, the committed
 /// freeplay-ramp of 064d35f) replays on this build bit for bit, every field
-/// of every state and status compared, but the flutter airspeed and margin
-/// that this build corrects on purpose (87.28 → 87.43 m/s).
+/// of every state compared. Left out: the flutter airspeed and margin that
+/// a later build corrected on purpose (87.28 → 87.43 m/s), and the
+/// detector's outputs, which issue 34 changed on purpose (an accel run's
+/// growing orbit is flagged sooner).
 #[test]
 fn zero_gust_changes_nothing_in_a_recording_made_before_the_gust() {
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/pre-turbulence-freeplay-ramp.mcap");
     let fixture = fixture.to_str().unwrap();
-    let out = freeplay(&["replay", "--check", "--json", "--ignore-field", "linear_flutter_airspeed_m_s", "--ignore-field", "flutter_margin", fixture]);
+    let ignore = ["--ignore-field", "linear_flutter_airspeed_m_s", "--ignore-field", "flutter_margin"];
+    let out = freeplay(&[&["replay", "--check", "--json", "--ignore-field", "detector"][..], &ignore, &[fixture]].concat());
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["identical"], true, "{report}");
-    assert!(report["messages_compared"].as_u64().unwrap() > 19_000, "{report}");
-    // Without leaving them out, the corrected figure is the one difference.
-    let plain = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--check", "--json", fixture]).output().unwrap();
-    assert_eq!(plain.status.code(), Some(1));
-    let report: serde_json::Value = serde_json::from_slice(&plain.stdout).unwrap();
-    assert_eq!(report["first_mismatch"]["field"], "linear_flutter_airspeed_m_s", "{report}");
+    // Every state of the 19 s run (one a step).
+    assert!(report["messages_compared"].as_u64().unwrap() >= 19_000, "{report}");
+    // The detector's outputs are what differs beside those two.
+    let with_detector = Command::new(env!("CARGO_BIN_EXE_freeplay")).args([&["replay", "--check", "--json"][..], &ignore, &[fixture]].concat()).output().unwrap();
+    assert_eq!(with_detector.status.code(), Some(1));
+    let report: serde_json::Value = serde_json::from_slice(&with_detector.stdout).unwrap();
+    let topic = report["first_mismatch"]["topic"].as_str().unwrap();
+    assert!(topic.ends_with("/flutter_status") || topic.ends_with("/lco_flag"), "{report}");
 }
 
 fn run(fleet: &mut Fleet, steps: std::ops::Range<u64>) -> Vec<Sample> {

@@ -50,6 +50,9 @@ pub struct ReplayArgs {
     /// e.g. `linear_flutter_airspeed_m_s` and `flutter_margin` for a
     /// recording made before a release corrected that figure. Every other
     /// field is still compared bit for bit; the report names what was left out.
+    /// `detector` leaves out the detector's outputs whole (the flutter status
+    /// and flag topics), for a recording made before the detector changed:
+    /// the states are still compared.
     #[arg(long = "ignore-field", value_name = "FIELD", requires = "check")]
     pub ignore_fields: Vec<String>,
 }

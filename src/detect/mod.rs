@@ -60,7 +60,9 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod identify;
 pub mod measured;
+pub use identify::{DampingIdentifier, IdentifiedMode};
 
 /// A new cycle this many times the last one's amplitude starts new evidence.
 const JUMP_RATIO: f64 = 5.0;
@@ -467,7 +469,29 @@ pub struct Detector {
     // The thresholds in force: the configured ones, raised by the noise.
     hysteresis_rad: f64,
     noise_floor_rad: f64,
+    // Known random forcing (turbulence): the verdict then rests on the
+    // damping identified from the response (see `set_randomly_forced`).
+    randomly_forced: bool,
+    identifier: DampingIdentifier,
+    // Solves of the identifier seen, and the newest in a row that found
+    // the mode sustained (ζ < SUSTAINED_DAMPING) or damped (ζ > DAMPED_DAMPING).
+    solves_seen: u32,
+    sustained_solves: u32,
+    damped_solves: u32,
 }
+
+/// Under random forcing, an identified damping below this is a sustained
+/// oscillation (an LCO's, or a mode at its flutter point)…
+pub const SUSTAINED_DAMPING: f64 = 0.015;
+/// … and above this the forced response of a stable mode; in between, the
+/// verdict stands.
+pub const DAMPED_DAMPING: f64 = 0.03;
+/// Solves in a row that must agree (a solve every half cycle).
+const AGREEING_SOLVES: u32 = 3;
+/// Cycles, and the largest spread of their amplitudes (standard deviation
+/// over mean), of a ring-shaped envelope under random forcing.
+const RING_CYCLES: usize = 24;
+const RING_SPREAD: f64 = 0.15;
 
 impl Detector {
     pub fn new(config: DetectorConfig) -> Self {
@@ -500,7 +524,46 @@ impl Detector {
             noise: NoiseEstimate::default(),
             hysteresis_rad: config.hysteresis_rad,
             noise_floor_rad: config.noise_floor_rad,
+            randomly_forced: false,
+            identifier: DampingIdentifier::new(),
+            solves_seen: 0,
+            sustained_solves: 0,
+            damped_solves: 0,
         }
+    }
+
+    /// Whether the surface is known to be randomly forced (turbulence on).
+    ///
+    /// The forced random response of a stable section is irregular, grows
+    /// and shrinks at random and can be large, and is not what the flag
+    /// asks about. So while it is on, the verdict rests on the damping of
+    /// the oscillation's mode identified from the response alone
+    /// ([`DampingIdentifier`]): the flag rises only once the mode is
+    /// sustained (ζ below [`SUSTAINED_DAMPING`] on three solves in a row,
+    /// with the motion above the noise floor) and drops once it is damped
+    /// again (ζ above [`DAMPED_DAMPING`], likewise); the published damping
+    /// is the identified one. The cycle tests still name the state (LCO(n),
+    /// IRREGULAR, DIVERGENT), and the amplitude limit still acts at once.
+    /// Switching it changes nothing already learnt but the identifier,
+    /// which starts afresh when it is switched on.
+    pub fn set_randomly_forced(&mut self, on: bool) {
+        if on && !self.randomly_forced {
+            self.identifier = DampingIdentifier::new();
+            self.sustained_solves = 0;
+            self.damped_solves = 0;
+            self.solves_seen = 0;
+        }
+        self.randomly_forced = on;
+    }
+
+    /// Whether the detector takes the surface to be randomly forced.
+    pub fn randomly_forced(&self) -> bool {
+        self.randomly_forced
+    }
+
+    /// The mode the identifier found (under random forcing only).
+    pub fn identified(&self) -> Option<IdentifiedMode> {
+        self.randomly_forced.then(|| self.identifier.mode()).flatten()
     }
 
     /// The sensor noise σ measured in the signal so far (rad).
@@ -563,9 +626,12 @@ impl Detector {
         self.noise_floor_rad = self.config.noise_floor_rad.max(self.config.noise_floor_sigmas * sigma);
     }
 
-    /// Forgets everything (after a reset of the surface).
+    /// Forgets everything (after a reset of the surface); whether the
+    /// surface is randomly forced stays.
     pub fn reset(&mut self) {
+        let forced = self.randomly_forced;
         *self = Self::new(self.config);
+        self.randomly_forced = forced;
     }
 
     fn cycle(&self, back: usize) -> &Cycle {
@@ -588,6 +654,9 @@ impl Detector {
         }
         self.noise.update(pitch_rad);
         self.raise_thresholds_to_the_noise();
+        if self.randomly_forced {
+            self.identify(t, pitch_rad);
+        }
         if !self.started {
             self.started = true;
             self.center = pitch_rad;
@@ -702,6 +771,49 @@ impl Detector {
         &self.status
     }
 
+    /// Feeds the identifier and counts its agreeing solves.
+    fn identify(&mut self, t: f64, pitch_rad: f64) {
+        self.identifier.update(t, pitch_rad);
+        let solves = self.identifier.solves();
+        if solves == self.solves_seen {
+            return;
+        }
+        // A new solve (or a restart at a retune: fewer solves than seen).
+        self.solves_seen = solves;
+        match self.identifier.mode() {
+            Some(mode) => {
+                let z = mode.damping_ratio;
+                self.sustained_solves = if z < SUSTAINED_DAMPING { self.sustained_solves + 1 } else { 0 };
+                self.damped_solves = if z > DAMPED_DAMPING { self.damped_solves + 1 } else { 0 };
+            }
+            None => {
+                self.sustained_solves = 0;
+                self.damped_solves = 0;
+            }
+        }
+        self.publish_identified();
+    }
+
+    /// Under random forcing the published growth and damping are the
+    /// identified mode's (NaN while none is).
+    fn publish_identified(&mut self) {
+        if !self.randomly_forced {
+            return;
+        }
+        match self.identifier.mode() {
+            Some(mode) => {
+                let z = mode.damping_ratio;
+                let omega = 2.0 * std::f64::consts::PI * mode.frequency;
+                self.status.damping_ratio = z;
+                self.status.growth_rate = -z * omega / (1.0 - z * z).max(1e-12).sqrt();
+            }
+            None => {
+                self.status.damping_ratio = f64::NAN;
+                self.status.growth_rate = f64::NAN;
+            }
+        }
+    }
+
     fn reset_span(&mut self, pitch_rad: f64) {
         self.span_max = pitch_rad;
         self.span_min = pitch_rad;
@@ -750,12 +862,16 @@ impl Detector {
         if mean_period > 0.0 {
             self.status.frequency = 1.0 / mean_period;
             self.quiet_limit = quiet_limit_for(&self.config, 1.0 / self.status.frequency);
+            if self.randomly_forced && n_period >= 4 {
+                self.identifier.observe_period(mean_period);
+            }
         }
         // Growth: least squares of ln(amplitude) against time over up to 8 cycles.
         let growth = self.growth_over(all.min(8));
         self.status.growth_rate = growth;
         let omega = 2.0 * std::f64::consts::PI * self.status.frequency;
         self.status.damping_ratio = if growth.is_finite() && omega.is_finite() { -growth / (growth * growth + omega * omega).sqrt() } else { f64::NAN };
+        self.publish_identified();
         let evidence_growth = if cycles == all { growth } else { self.growth_over(cycles.min(8)) };
         let growth_per_cycle = evidence_growth * mean_period;
         // Noise widens what counts as a steady amplitude.
@@ -773,7 +889,7 @@ impl Detector {
             // The response to an excitation dying out is evidence of
             // stability, whatever its cycles look like meanwhile.
             (FlutterState::Stable, 0)
-        } else if let Some(n) = self.period_of_cycles(amplitude, cycles).filter(|&n| self.held_over_periods(n as usize, amplitude, cycles)) {
+        } else if let Some(n) = self.period_of_cycles(amplitude, cycles).filter(|&n| self.held_over_periods(n as usize, amplitude, cycles) || (n == 1 && self.growing_steadily(cycles))) {
             (FlutterState::Lco, n)
         } else if growth_per_cycle < -steady_tolerance && monotone(3, false) {
             // Decaying: STABLE while the flag is down. A raised flag stays up
@@ -799,11 +915,70 @@ impl Detector {
         } else {
             (self.pending, self.pending_period)
         };
+        let (candidate, period) = if self.randomly_forced { self.under_random_forcing(candidate, period, amplitude) } else { (candidate, period) };
         // Above the noise-widened tolerance the LCO evidence is sharp enough
         // for `lco_confirm_cycles`; a small orbit near the floor must hold
         // for the full `confirm_cycles`.
         let sharp = amplitude * self.config.periodicity_tolerance >= 0.5 * self.hysteresis_rad;
         self.consider(candidate, period, sharp);
+    }
+
+    /// The cycle verdict under random forcing, where the identified damping
+    /// decides whether there is a sustained oscillation at all (see
+    /// [`Detector::set_randomly_forced`]): a flag the cycles raise stands
+    /// only on a sustained mode; a sustained mode the cycles see as
+    /// anything else (gusts make an LCO's cycles unequal) is an LCO; with the
+    /// mode neither sustained nor damped, a raised flag stands.
+    fn under_random_forcing(&self, candidate: FlutterState, period: u32, amplitude: f64) -> (FlutterState, u32) {
+        let sustained = (self.sustained_solves >= AGREEING_SOLVES || self.ring_shaped()) && amplitude >= self.noise_floor_rad;
+        let damped = self.damped_solves >= AGREEING_SOLVES;
+        let flagged = self.status.state.flag();
+        match (sustained, candidate.flag()) {
+            (true, true) => (candidate, period),
+            (true, false) => (FlutterState::Lco, 1),
+            (false, _) if flagged && !damped => (self.status.state, self.status.period),
+            (false, _) => (FlutterState::Stable, 0),
+        }
+    }
+
+    /// Whether the envelope is ring-shaped over the newest `RING_CYCLES`
+    /// cycles: their amplitudes within `RING_SPREAD` of their mean (the
+    /// coefficient of variation). A stable section's random response has a
+    /// Rayleigh-like envelope (a spread of 0.52, with amplitudes near
+    /// zero); an LCO the gusts push about keeps its ring. This catches the
+    /// free play's LCO in gusts, which the identifier reads as damped (the
+    /// orbit is only weakly attracting and the gusts move it off and back).
+    fn ring_shaped(&self) -> bool {
+        let n = RING_CYCLES;
+        if self.evidence() < n {
+            return false;
+        }
+        let mean = (0..n).map(|k| self.cycle(k).amplitude()).sum::<f64>() / n as f64;
+        let variance = (0..n).map(|k| (self.cycle(k).amplitude() - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        variance.sqrt() <= RING_SPREAD * mean
+    }
+
+    /// An accel run's LCO: a periodic orbit whose amplitude grows slowly and
+    /// smoothly because the airspeed does (about 1 % a cycle at 1.5 m/s²),
+    /// so it is neither steady to the LCO test's 0.25–0.5 % nor growing
+    /// fast enough for DIVERGENT. It is a sustained oscillation, whatever
+    /// its amplitude does: over the newest `decay_window_cycles + 2`
+    /// cycles (8 by default), every cycle larger than the one before it
+    /// but by less than `steady_bound_per_cycle`, and the least-squares
+    /// growth measurably positive. A decaying response never passes, and a
+    /// transient's beat rises for a few cycles only.
+    fn growing_steadily(&self, cycles: usize) -> bool {
+        let n = (self.config.decay_window_cycles as usize + 2).min(RING - 1);
+        if cycles <= n {
+            return false;
+        }
+        let bound = self.config.steady_bound_per_cycle;
+        let each = (0..n).all(|k| {
+            let (newer, older) = (self.cycle(k).amplitude(), self.cycle(k + 1).amplitude());
+            newer > older && (newer / older).ln() <= bound
+        });
+        let (slope, se, _) = self.ln_amplitude_fit(n);
+        each && slope > self.config.decay_sigmas * se && slope <= bound
     }
 
     /// The least-squares line of ln(amplitude) against the cycle index over

@@ -55,6 +55,10 @@ pub struct CheckReport {
 }
 
 
+/// The `--ignore-field` that leaves out the detector's outputs: the
+/// flutter status and flag topics (the states are still compared).
+pub const DETECTOR: &str = "detector";
+
 /// Where a recorded message goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
@@ -199,7 +203,13 @@ impl Checker {
         if let Some((_, r)) = self.recent.iter().find(|(t, _)| Rc::ptr_eq(t, topic) || **t == **topic) {
             return *r;
         }
-        let r = route(&self.table, topic);
+        let mut r = route(&self.table, topic);
+        // `--ignore-field detector`: the detector's outputs are left out
+        // whole (they are published on change, so a deliberately changed
+        // detector moves their steps, not only their fields).
+        if matches!(r, Route::Output(_, Kind::Status | Kind::Flag)) && self.ignored.iter().any(|f| f == DETECTOR) {
+            r = Route::NotCompared;
+        }
         if self.recent.len() < 16 {
             self.recent.push((topic.clone(), r));
         }
@@ -310,6 +320,7 @@ impl Checker {
                 .iter()
                 .enumerate()
                 .filter_map(|(j, q)| q.front().filter(|(s, _, _)| *s <= last).map(|(s, _, _)| (*s, j / 3, KINDS[j % 3])))
+                .filter(|&(_, _, kind)| kind == Kind::State || !self.ignored.iter().any(|f| f == DETECTOR))
                 .collect();
             leftovers.sort_by_key(|&(s, i, _)| (s, i));
             if let Some(&(s, i, kind)) = leftovers.first() {
