@@ -81,6 +81,13 @@ pub struct WatchArgs {
     /// Drop below a running extremum that confirms it (after --scale).
     #[arg(long)]
     pub hysteresis: Option<f64>,
+    /// The signal is the response to random forcing (flown in turbulence):
+    /// the flag then rests on the damping identified from the signal and on
+    /// its envelope, not on the cycles alone, so the forced random response
+    /// of a stable structure raises none (docs/analysis.md, "Detection under
+    /// random excitation"). Leave it off for raps, releases and calm air.
+    #[arg(long)]
+    pub random_forcing: bool,
     /// Record here (default: recordings/).
     #[arg(long, default_value = "recordings", conflicts_with = "no_record")]
     pub record_dir: PathBuf,
@@ -268,6 +275,7 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<()> {
     let stop = stop_flag();
     let start = Instant::now();
     let mut signal = MeasuredSignal::new(config, args.scale);
+    signal.set_randomly_forced(args.random_forcing);
     let (mut undecodable, mut stamped_samples, mut arrival_samples) = (0u64, 0u64, 0u64);
     let mut last_flag = None;
     let mut buf = Vec::with_capacity(512);

@@ -82,6 +82,12 @@ impl MeasuredSignal {
         Some(self.detector.update(t, value * self.scale))
     }
 
+    /// The signal is the response to random forcing (see
+    /// [`Detector::set_randomly_forced`]).
+    pub fn set_randomly_forced(&mut self, on: bool) {
+        self.detector.set_randomly_forced(on);
+    }
+
     pub fn counters(&self) -> SignalCounters {
         self.counters
     }
