@@ -23,8 +23,16 @@ pub enum ConfigError {
     Serialize(#[from] toml::ser::Error),
     #[error("{0}")]
     Invalid(String),
-    #[error("the fleet")]
-    Fleet(#[from] crate::error::Error),
+    // The reason is in the message, not a `source`: callers turn this into
+    // a usage error by its message (`run` printed "the fleet" and no reason).
+    #[error("the fleet: {0}")]
+    Fleet(crate::error::Error),
+}
+
+impl From<crate::error::Error> for ConfigError {
+    fn from(e: crate::error::Error) -> Self {
+        ConfigError::Fleet(e)
+    }
 }
 
 fn invalid(reason: impl Into<String>) -> ConfigError {

@@ -103,6 +103,26 @@ fn malformed_or_out_of_range_flags_exit_2_with_a_reason() {
     }
 }
 
+/// A configuration `run` refuses is refused by `run --print-config` too, and
+/// both say why (a surface name that is no ROS 2 name token printed fine,
+/// then `run` exited 2 with "the fleet" and no reason: issue 35).
+#[test]
+fn a_refused_configuration_names_its_reason_in_run_and_print_config() {
+    let dir = std::env::temp_dir().join(format!("freeplay-cli-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("bad-name.toml");
+    std::fs::write(&config, "[[fleet.surfaces]]\nname = \"fd$$x\"\n").unwrap();
+    let config = config.to_str().unwrap();
+    for args in [&["run", "--config", config, "--print-config"][..], &["run", "--config", config, "--duration", "1", "--no-record"]] {
+        let out = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(args).env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST").output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains("surface name") && stderr.contains("ROS 2 name tokens"), "{args:?}: the reason in: {stderr}");
+        assert!(out.stdout.is_empty(), "{args:?} printed a configuration it refuses");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn help_explains_the_stiffness_syntax() {
     let out = freeplay(&["simulate", "--help"]);

@@ -81,6 +81,9 @@ pub struct RunArgs {
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let mut config = super::load_config(args.config.as_deref())?;
     if args.print_config {
+        // What `run` would refuse is refused here too (a surface name that
+        // is no ROS 2 name token printed fine, then `run` exited 2).
+        config.validate().map_err(|e| UsageError(e.to_string()))?;
         print!("{}", toml::to_string(&config)?);
         return Ok(());
     }
