@@ -666,6 +666,41 @@ fn a_second_sigint_exits_at_once_leaving_a_readable_recording() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A disk too full for the recorder's reserve refuses the start, says why,
+/// and leaves nothing behind: no reserve, no empty part (issue 35). A
+/// 256 KiB tmpfs in a private mount namespace, for both file layouts.
+#[test]
+fn a_start_refused_for_disk_space_leaves_no_files_behind() {
+    let dir = temp_dir("disk-too-full");
+    for (layout, bag) in [("file", false), ("bag", true)] {
+        let (small, out_dir) = (dir.join(format!("small-{layout}")), dir.join(format!("out-{layout}")));
+        std::fs::create_dir_all(&small).unwrap();
+        std::fs::create_dir_all(&out_dir).unwrap();
+        let config = dir.join(format!("{layout}.toml"));
+        std::fs::write(&config, format!("[node]\nlocal_samples = false\n[record]\nbag_directory = {bag}\n")).unwrap();
+        let script = r#"mount -t tmpfs -o size=256k freeplay-test "$1" || exit 99; shift; out=$1; shift; "$@"; rc=$?; cp -a "$SMALL/." "$out/"; exit $rc"#;
+        let out = Command::new("unshare")
+            .args(["--mount", "sh", "-c", script, "sh"])
+            .arg(&small)
+            .arg(&out_dir)
+            .arg(env!("CARGO_BIN_EXE_freeplay"))
+            .args(["run", "--duration", "2", "--config", config.to_str().unwrap(), "--record-dir", small.to_str().unwrap()])
+            .env("SMALL", &small)
+            .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 139) % 150).to_string())
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .stdout(Stdio::null())
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_ne!(out.status.code(), Some(99), "cannot mount a tmpfs in a private mount namespace (needs root or user namespaces): {stderr}");
+        assert_ne!(out.status.code(), Some(0), "{layout}: a start with no room for the reserve is refused: {stderr}");
+        assert!(stderr.contains("No space left on device") && stderr.contains(".reserve"), "{layout}: the reason: {stderr}");
+        let left: Vec<String> = std::fs::read_dir(&out_dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        assert!(left.is_empty(), "{layout}: files left behind: {left:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The disk fills under a recording node: a 1.5 MiB tmpfs in a private
 /// mount namespace (`unshare`; the files are copied out before it goes).
 #[test]

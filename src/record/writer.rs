@@ -309,7 +309,20 @@ impl Recorder {
         let part = open_part(&settings.dir, &info, topics.specs(), 0, &settings, None)?;
         let first_path = part.path.clone();
         let reserve = reserve_path(&first_path);
-        make_reserve(&reserve).map_err(|source| RecordError::Io { path: reserve.clone(), source })?;
+        if let Err(source) = make_reserve(&reserve) {
+            // Refused at the start (a disk too full for the reserve): leave
+            // nothing behind, neither the partial reserve nor the empty part
+            // (nor its bag directory).
+            let _ = std::fs::remove_file(&reserve);
+            drop(part);
+            let _ = std::fs::remove_file(&first_path);
+            if settings.bag_directory {
+                if let Some(bag) = first_path.parent() {
+                    let _ = std::fs::remove_dir(bag);
+                }
+            }
+            return Err(RecordError::Io { path: reserve, source });
+        }
         let (tx, rx) = sync_channel(settings.queue_capacity);
         let drops = Arc::new(AtomicU64::new(0));
         let failure = Arc::new(OnceLock::new());
