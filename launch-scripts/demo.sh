@@ -14,6 +14,15 @@
 # the offline analyses instead.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+case "${1:-}" in
+  ""|--quick|--offline) ;;
+  -h|--help)
+    sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'
+    echo
+    echo "usage: bash launch-scripts/demo.sh [--quick | --offline | --help]"
+    exit 0 ;;
+  *) echo "demo.sh: unknown option $1 (try --help)" >&2; exit 2 ;;
+esac
 cargo build --release --quiet
 bin=target/release/freeplay
 
