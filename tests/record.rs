@@ -666,6 +666,29 @@ fn a_second_sigint_exits_at_once_leaving_a_readable_recording() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Runs freeplay with `args` where `small` is a tmpfs of `size` in a private
+/// mount namespace (`unshare`), DDS on loopback in `domain`; what it leaves
+/// in `small` is copied to `out_dir` before the namespace goes. Returns the
+/// output and its stderr; a tmpfs that cannot be mounted fails the test.
+fn freeplay_on_a_small_tmpfs(size: &str, small: &Path, out_dir: &Path, domain: &str, args: &[&str]) -> (std::process::Output, String) {
+    let script = format!(r#"mount -t tmpfs -o size={size} freeplay-test "$1" || exit 99; shift; out=$1; shift; "$@"; rc=$?; cp -a "$SMALL/." "$out/"; exit $rc"#);
+    let out = Command::new("unshare")
+        .args(["--mount", "sh", "-c", &script, "sh"])
+        .arg(small)
+        .arg(out_dir)
+        .arg(env!("CARGO_BIN_EXE_freeplay"))
+        .args(args)
+        .env("SMALL", small)
+        .env("ROS_DOMAIN_ID", domain)
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_ne!(out.status.code(), Some(99), "cannot mount a tmpfs in a private mount namespace (needs root or user namespaces): {stderr}");
+    (out, stderr)
+}
+
 /// A disk too full for the recorder's reserve refuses the start, says why,
 /// and leaves nothing behind: no reserve, no empty part (issue 35). A
 /// 256 KiB tmpfs in a private mount namespace, for both file layouts.
@@ -678,21 +701,8 @@ fn a_start_refused_for_disk_space_leaves_no_files_behind() {
         std::fs::create_dir_all(&out_dir).unwrap();
         let config = dir.join(format!("{layout}.toml"));
         std::fs::write(&config, format!("[node]\nlocal_samples = false\n[record]\nbag_directory = {bag}\n")).unwrap();
-        let script = r#"mount -t tmpfs -o size=256k freeplay-test "$1" || exit 99; shift; out=$1; shift; "$@"; rc=$?; cp -a "$SMALL/." "$out/"; exit $rc"#;
-        let out = Command::new("unshare")
-            .args(["--mount", "sh", "-c", script, "sh"])
-            .arg(&small)
-            .arg(&out_dir)
-            .arg(env!("CARGO_BIN_EXE_freeplay"))
-            .args(["run", "--duration", "2", "--config", config.to_str().unwrap(), "--record-dir", small.to_str().unwrap()])
-            .env("SMALL", &small)
-            .env("ROS_DOMAIN_ID", (20 + (std::process::id() + 139) % 150).to_string())
-            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            .stdout(Stdio::null())
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_ne!(out.status.code(), Some(99), "cannot mount a tmpfs in a private mount namespace (needs root or user namespaces): {stderr}");
+        let domain = (20 + (std::process::id() + 139) % 150).to_string();
+        let (out, stderr) = freeplay_on_a_small_tmpfs("256k", &small, &out_dir, &domain, &["run", "--duration", "2", "--config", config.to_str().unwrap(), "--record-dir", small.to_str().unwrap()]);
         assert_ne!(out.status.code(), Some(0), "{layout}: a start with no room for the reserve is refused: {stderr}");
         assert!(stderr.contains("No space left on device") && stderr.contains(".reserve"), "{layout}: the reason: {stderr}");
         let left: Vec<String> = std::fs::read_dir(&out_dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
@@ -732,21 +742,13 @@ fn a_full_disk_stops_the_recorder_loudly_seals_the_file_and_the_node_steps_on() 
     let summary = dir.join("summary.json");
     // The node's recording fills the 512 KiB its 1 MiB reserve leaves in
     // about two seconds (four surfaces at 1 kHz); it runs for eight.
-    let script = r#"mount -t tmpfs -o size=1536k freeplay-test "$1" || exit 99; shift; out=$1; shift; "$@"; rc=$?; cp -a "$SMALL/." "$out/"; exit $rc"#;
-    let out = Command::new("unshare")
-        .args(["--mount", "sh", "-c", script, "sh"])
-        .arg(&small)
-        .arg(&out_dir)
-        .arg(env!("CARGO_BIN_EXE_freeplay"))
-        .args(["run", "--duration", "8", "--config", config.to_str().unwrap(), "--record-dir", small.to_str().unwrap(), "--summary-json", summary.to_str().unwrap()])
-        .env("SMALL", &small)
-        .env("ROS_DOMAIN_ID", &domain)
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .stdout(Stdio::null())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_ne!(out.status.code(), Some(99), "cannot mount a tmpfs in a private mount namespace (needs root or user namespaces): {stderr}");
+    let (out, stderr) = freeplay_on_a_small_tmpfs(
+        "1536k",
+        &small,
+        &out_dir,
+        &domain,
+        &["run", "--duration", "8", "--config", config.to_str().unwrap(), "--record-dir", small.to_str().unwrap(), "--summary-json", summary.to_str().unwrap()],
+    );
     // Non-zero at the end, having stepped the whole run.
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("freeplay: error: the recorder stopped: the disk is full"), "{stderr}");
