@@ -599,15 +599,14 @@ impl Fleet {
             let atmosphere = atmospheres.join(s.turbulence(spec.turbulence));
             surfaces.push(Surface::new(i, s, &spec, basis.clone(), curve, stiffness, atmosphere));
         }
-        for s in &mut surfaces {
-            s.detector.set_randomly_forced(atmospheres.spec(s.atmosphere).is_active());
-        }
         let reference_vf = surfaces[0].flutter_airspeed_m_s;
         let max_airspeed_m_s = spec.limits.max_airspeed_m_s.unwrap_or(3.0 * reference_vf);
         // Every surface flies the same section at the same air data, and the
         // RK4 table does not depend on the stiffness law: one for the fleet.
         let stepper = SemiLinearRk4::new(&surfaces[0].section, spec.scaling.tau(step_s), spec.substeps);
-        Ok(Self { spec, surfaces, max_airspeed_m_s, stepper, atmospheres })
+        let mut fleet = Self { spec, surfaces, max_airspeed_m_s, stepper, atmospheres };
+        fleet.update_random_forcing();
+        Ok(fleet)
     }
 
     pub fn surfaces(&self) -> &[Surface] {

@@ -67,8 +67,6 @@ pub struct IdentifiedMode {
     /// Per the caller's time unit.
     pub frequency: f64,
     pub damping_ratio: f64,
-    /// Solves since the identifier last (re)started.
-    pub solves: u32,
 }
 
 /// The on-line identifier of one signal.
@@ -257,11 +255,11 @@ impl DampingIdentifier {
             }
             let power = damping_ratio.abs().max(1e-3) * s.im / den.norm_sqr();
             if best.map_or(true, |(p, _)| power > p) {
-                best = Some((power, IdentifiedMode { frequency, damping_ratio, solves: 0 }));
+                best = Some((power, IdentifiedMode { frequency, damping_ratio }));
             }
         }
         self.solves += 1;
-        self.mode = best.map(|(_, m)| IdentifiedMode { solves: self.solves, ..m });
+        self.mode = best.map(|(_, m)| m);
     }
 }
 

@@ -62,7 +62,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod identify;
 pub mod measured;
-pub use identify::{DampingIdentifier, IdentifiedMode};
+use identify::DampingIdentifier;
 
 /// A new cycle this many times the last one's amplitude starts new evidence.
 const JUMP_RATIO: f64 = 5.0;
@@ -554,16 +554,6 @@ impl Detector {
             self.solves_seen = 0;
         }
         self.randomly_forced = on;
-    }
-
-    /// Whether the detector takes the surface to be randomly forced.
-    pub fn randomly_forced(&self) -> bool {
-        self.randomly_forced
-    }
-
-    /// The mode the identifier found (under random forcing only).
-    pub fn identified(&self) -> Option<IdentifiedMode> {
-        self.randomly_forced.then(|| self.identifier.mode()).flatten()
     }
 
     /// The sensor noise σ measured in the signal so far (rad).
