@@ -84,7 +84,7 @@ pub struct WatchArgs {
     /// The signal is the response to random forcing (flown in turbulence):
     /// the flag then rests on the damping identified from the signal and on
     /// its envelope, not on the cycles alone, so the forced random response
-    /// of a stable structure raises none (docs/analysis.md, "Detection under
+    /// of a stable structure raises none (docs/analysis.md, "Accel runs and
     /// random excitation"). Leave it off for raps, releases and calm air.
     #[arg(long)]
     pub random_forcing: bool,

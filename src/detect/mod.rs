@@ -51,6 +51,13 @@
 //!    periods (or `quiet_time`), the oscillation has stopped: STABLE, and the
 //!    centre moves to the current pitch.
 //!
+//! 5. **Accel runs and random forcing.** A period-1 orbit growing slowly
+//!    and smoothly (an accel run's LCO tracking the airspeed) is an LCO
+//!    (`growing_steadily`). Under known random forcing
+//!    ([`Detector::set_randomly_forced`]) the verdict rests on the damping
+//!    identified from the response ([`identify`]) and on a ring-shaped
+//!    envelope.
+//!
 //! Limitation: a period-n orbit whose small loops do not cross the cycle
 //! centre is one detector cycle per orbit, so it reads as period 1 at the
 //! orbit's frequency (the offline classifier counts the loops).
