@@ -1,6 +1,7 @@
 //! The offline analyses of the thesis (chapter 4) on top of the core.
 
 pub mod classify;
+pub mod correlation;
 pub mod evaluate;
 pub mod history;
 pub mod linear;

@@ -237,6 +237,30 @@ pub fn find_free_decays(channels: &[&[f64]], excitation: Option<&[f64]>, dt_s: f
     out
 }
 
+/// A burst in a random response is not a free decay: the free decays that
+/// stand out of the span's own response, their largest excursion above
+/// `sigmas` robust standard deviations (1.4826 × the median absolute
+/// deviation of the channel's values) on some channel. A Gaussian random
+/// response passes 5σ about once in 10⁶ samples; a rap meant for a decay
+/// analysis stands far above the turbulence response, or it is no use.
+/// Applied where the span's response is random (its correlations gave
+/// modes, [`crate::analysis::correlation`]).
+pub fn decays_above_the_response(decays: Vec<std::ops::Range<usize>>, channels: &[&[f64]], sigmas: f64) -> Vec<std::ops::Range<usize>> {
+    let spread: Vec<(f64, f64)> = channels
+        .iter()
+        .map(|c| {
+            let mut v: Vec<f64> = c.iter().copied().filter(|v| v.is_finite()).collect();
+            let mid = median(&mut v);
+            let mut dev: Vec<f64> = v.iter().map(|x| (x - mid).abs()).collect();
+            (mid, 1.4826 * median(&mut dev))
+        })
+        .collect();
+    decays
+        .into_iter()
+        .filter(|r| channels.iter().zip(&spread).any(|(c, (mid, sd))| c.get(r.start).is_some_and(|v| (v - mid).abs() > sigmas * sd)))
+        .collect()
+}
+
 /// Discrete-time poles of an order-`order` ERA realisation of free
 /// responses of one system (`records`, each channels × samples), with
 /// `rows` block rows in the Hankel matrix. Several records (decays after
@@ -356,7 +380,7 @@ fn amplitudes(y: &[Vec<f64>], poles: &[Complex<f64>]) -> Vec<(Complex<f64>, f64)
 
 /// One pole from one fit, in physical terms.
 #[derive(Debug, Clone, Copy)]
-struct Candidate {
+pub(crate) struct Candidate {
     fit: usize,
     frequency_hz: f64,
     damping_ratio: f64,
@@ -373,7 +397,7 @@ pub fn identify_modes(decays: &[Vec<Vec<f64>>], dt_s: f64, options: &ModalOption
     let Some((records, dt)) = prepare(decays, dt_s) else { return Vec::new() };
     let refs: Vec<&Vec<Vec<f64>>> = records.iter().collect();
     let fit = |set: &[&Vec<Vec<f64>>]| -> Vec<Mode> {
-        let (candidates, fits) = candidates(set, dt, options);
+        let (candidates, fits) = era_candidates(set, dt, options);
         cluster(candidates, fits)
     };
     if refs.len() == 1 {
@@ -403,7 +427,7 @@ pub fn identify_modes(decays: &[Vec<Vec<f64>>], dt_s: f64, options: &ModalOption
 }
 
 /// The candidate poles of the fits of one set of records at every order.
-fn candidates(records: &[&Vec<Vec<f64>>], dt: f64, options: &ModalOptions) -> (Vec<Candidate>, usize) {
+pub(crate) fn era_candidates(records: &[&Vec<Vec<f64>>], dt: f64, options: &ModalOptions) -> (Vec<Candidate>, usize) {
     let mut out = Vec::new();
     let mut fits = 0;
     let shortest = records.iter().map(|r| r[0].len()).min().unwrap_or(0);
@@ -495,7 +519,9 @@ fn dominant_frequency_hz(decay: &[Vec<f64>], n: usize, dt_s: f64) -> Option<f64>
     Some(k as f64 / (len as f64 * dt_s))
 }
 
-fn cluster(mut candidates: Vec<Candidate>, fits: usize) -> Vec<Mode> {
+/// The stabilisation diagram read automatically: poles grouped within 3 %
+/// in frequency, a group kept when present in at least half the fits.
+pub(crate) fn cluster(mut candidates: Vec<Candidate>, fits: usize) -> Vec<Mode> {
     candidates.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));
     let mut groups: Vec<Vec<Candidate>> = Vec::new();
     for c in candidates {
@@ -537,7 +563,7 @@ fn median_and_spread(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (med, 1.4826 * median(&mut dev))
 }
 
-fn sd(values: impl Iterator<Item = f64>) -> f64 {
+pub(crate) fn sd(values: impl Iterator<Item = f64>) -> f64 {
     let v: Vec<f64> = values.collect();
     if v.len() < 2 {
         return 0.0;
@@ -571,14 +597,51 @@ pub struct TestPoint {
     pub end_s: f64,
     /// How many free decays were analysed.
     pub decays: usize,
+    /// Where the modes came from: "free decays", "response correlation"
+    /// (output-only, [`crate::analysis::correlation`]) or "both".
+    pub method: &'static str,
     pub modes: Vec<Mode>,
+}
+
+/// A test point's modes from its free decays and from its random response,
+/// combined: a mode both find is merged by inverse variance
+/// ([`crate::analysis::correlation::combine`]); one found by only one method
+/// is kept as it is. Returns the modes and the method's name.
+pub fn merge_methods(from_decays: Vec<Mode>, from_response: Vec<Mode>) -> (Vec<Mode>, &'static str) {
+    match (from_decays.is_empty(), from_response.is_empty()) {
+        (_, true) => (from_decays, "free decays"),
+        (true, false) => (from_response, "response correlation"),
+        (false, false) => {
+            let mut out = Vec::new();
+            let mut used = vec![false; from_response.len()];
+            for d in &from_decays {
+                let nearest = from_response
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, r)| !used[*i] && (r.frequency_hz / d.frequency_hz - 1.0).abs() < 0.05)
+                    .min_by(|a, b| (a.1.frequency_hz - d.frequency_hz).abs().total_cmp(&(b.1.frequency_hz - d.frequency_hz).abs()));
+                match nearest {
+                    Some((i, r)) => {
+                        used[i] = true;
+                        out.push(crate::analysis::correlation::combine(d, r));
+                    }
+                    None => out.push(*d),
+                }
+            }
+            out.extend(from_response.iter().zip(&used).filter(|(_, u)| !**u).map(|(r, _)| *r));
+            out.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));
+            (out, "both")
+        }
+    }
 }
 
 /// A predicted flutter airspeed.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Prediction {
     pub airspeed_m_s: f64,
-    /// 5th to 95th percentile over the Monte Carlo draws.
+    /// 5th to 95th percentile over the Monte Carlo draws (a draw that
+    /// reaches no flutter in the search range counts as +∞; an upper end of
+    /// +∞, null in JSON, means the data bound flutter from below only).
     pub interval_m_s: [f64; 2],
     /// "zimmerman-weissenburger" or "damping-trend".
     pub method: &'static str,
@@ -609,40 +672,50 @@ pub fn track_modes(points: &[TestPoint]) -> Vec<Vec<(f64, f64, Mode)>> {
     tracks
 }
 
-/// Both predictions the data allow, the better first: ZW where two modes
-/// coalesce (their frequencies closer at the fastest point than at the
-/// slowest) at three or more points; the damping trend of the mode that
-/// reaches zero first.
+/// The prediction the data allow: ZW where two modes coalesce (their
+/// frequencies closer at the fastest point than at the slowest) at three
+/// or more points; otherwise the damping trend of the mode that reaches
+/// zero first.
 pub fn predict_flutter(points: &[TestPoint], seed: u64) -> Vec<Prediction> {
     let tracks = track_modes(points);
-    let mut out = Vec::new();
     if let Some(p) = zw_prediction(&tracks, seed) {
-        out.push(p);
+        // Where two modes coalesce, the flutter mode's damping is not
+        // monotone in airspeed (it rises, then falls: a hump) and a
+        // polynomial through it extrapolates a shape, not the physics; on
+        // turbulence-only points it gave intervals that missed the truth
+        // (docs/analysis.md). So ZW stands alone there.
+        return vec![p];
     }
-    let best_trend = tracks
+    tracks
         .iter()
         .enumerate()
         .filter_map(|(k, t)| damping_trend_prediction(t, k, seed))
-        .min_by(|a, b| a.airspeed_m_s.total_cmp(&b.airspeed_m_s));
-    out.extend(best_trend);
-    out
+        .min_by(|a, b| a.airspeed_m_s.total_cmp(&b.airspeed_m_s))
+        .into_iter()
+        .collect()
 }
 
 const DRAWS: usize = 2000;
 
 /// Monte Carlo over draws of the estimates: `root(draw)` of each; returns
-/// the nominal root, the 5–95 % interval and the share of draws with a root.
+/// the 5–95 % interval, the share of draws with a root, and the nominal
+/// root. A draw without a root in the search range is flutter beyond it:
+/// it counts as +∞ in the percentiles, so an interval whose upper end is
+/// +∞ says "no upper bound", not a narrow interval of the lucky draws.
+/// Fewer than half the draws with a root: no prediction (the median is
+/// beyond the range).
 fn monte_carlo(nominal: Option<f64>, seed: u64, mut root: impl FnMut(&mut rand_chacha::ChaCha8Rng) -> Option<f64>) -> Option<([f64; 2], f64, f64)> {
     let nominal = nominal?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut roots: Vec<f64> = (0..DRAWS).filter_map(|_| root(&mut rng)).collect();
-    let confidence = roots.len() as f64 / DRAWS as f64;
-    if roots.len() < DRAWS / 2 {
+    let mut roots: Vec<f64> = (0..DRAWS).map(|_| root(&mut rng).unwrap_or(f64::INFINITY)).collect();
+    let reached = roots.iter().filter(|r| r.is_finite()).count();
+    let confidence = reached as f64 / DRAWS as f64;
+    if reached < DRAWS / 2 {
         return None;
     }
     roots.sort_by(f64::total_cmp);
-    let pick = |q: f64| roots[((q * (roots.len() - 1) as f64).round() as usize).min(roots.len() - 1)];
-    Some(([pick(0.05), pick(0.95)], confidence, nominal))
+    let pick = |q: f64| roots[((q * (DRAWS - 1) as f64).round() as usize).min(DRAWS - 1)];
+    Some(([pick(0.05).min(nominal), pick(0.95).max(nominal)], confidence, nominal))
 }
 
 fn normal(mean: f64, sd: f64) -> Normal<f64> {
@@ -714,7 +787,21 @@ fn zw_prediction(tracks: &[Vec<(f64, f64, Mode)>], seed: u64) -> Option<Predicti
     let q_max = q.iter().copied().fold(f64::MIN, f64::max);
     let density = low[n - 1].1;
     let degree = 2;
-    let w = vec![1.0; n];
+    let nominal_modes: Vec<(Mode, Mode)> = (0..n).map(|i| (low[i].2, high[i].2)).collect();
+    // Each point weighed by 1/σ of its margin, propagated from its modes'
+    // uncertainties (a point whose dampings are poorly known, as a short
+    // turbulence record gives, moves the fit less).
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x3b);
+    let w: Vec<f64> = nominal_modes
+        .iter()
+        .map(|(a, b)| {
+            let draws: Vec<f64> = (0..200).map(|_| zimmerman_weissenburger(jitter(a, &mut rng).pole(), jitter(b, &mut rng).pole())).collect();
+            let spread = sd(draws.iter().copied());
+            if spread > 0.0 { 1.0 / spread } else { 1.0 }
+        })
+        .collect();
+    let top = w.iter().copied().fold(0.0, f64::max);
+    let w: Vec<f64> = w.iter().map(|v| v / top).collect();
     let solve = |modes: &[(Mode, Mode)]| -> Option<f64> {
         let f: Vec<f64> = modes.iter().map(|(a, b)| zimmerman_weissenburger(a.pole(), b.pole())).collect();
         // Scale F to order one for the fit.
@@ -727,7 +814,6 @@ fn zw_prediction(tracks: &[Vec<(f64, f64, Mode)>], seed: u64) -> Option<Predicti
         let qf = first_root_above(&c, q_max, 4.0 * q_max)?;
         Some((2.0 * qf / density).sqrt())
     };
-    let nominal_modes: Vec<(Mode, Mode)> = (0..n).map(|i| (low[i].2, high[i].2)).collect();
     let nominal = solve(&nominal_modes);
     let (interval, confidence, airspeed) = monte_carlo(nominal, seed ^ 0x2a, |rng| {
         let draw: Vec<(Mode, Mode)> = nominal_modes.iter().map(|(a, b)| (jitter(a, rng), jitter(b, rng))).collect();
@@ -817,6 +903,18 @@ mod tests {
         let f0 = zimmerman_weissenburger(pole_of(4.0, 0.0), b);
         assert!(f0.abs() < 1e-9 * zimmerman_weissenburger(a, b).abs().max(1.0), "{f0}");
         assert!(zimmerman_weissenburger(pole_of(4.0, -0.01), b) < 0.0);
+    }
+
+    #[test]
+    fn a_point_with_decays_and_random_response_uses_both() {
+        let m = |f: f64, z: f64, sd: f64| Mode { frequency_hz: f, damping_ratio: z, frequency_sd_hz: 0.01, damping_ratio_sd: sd, stability: 1.0, participation: 1.0 };
+        let (modes, method) = merge_methods(vec![m(4.0, 0.05, 0.004)], vec![m(4.05, 0.07, 0.004), m(11.0, 0.1, 0.01)]);
+        assert_eq!(method, "both");
+        assert_eq!(modes.len(), 2, "{modes:?}");
+        assert!((modes[0].damping_ratio - 0.06).abs() < 1e-9 && modes[0].damping_ratio_sd < 0.004, "equal σ: the mean, a smaller σ: {modes:?}");
+        assert_eq!(modes[1].frequency_hz, 11.0, "a mode only the response found is kept");
+        assert_eq!(merge_methods(vec![m(4.0, 0.05, 0.004)], vec![]).1, "free decays");
+        assert_eq!(merge_methods(vec![], vec![m(4.0, 0.05, 0.004)]).1, "response correlation");
     }
 
     #[test]

@@ -9,6 +9,7 @@ use plotters::prelude::*;
 use serde_json::json;
 
 use super::{print_json, UsageError};
+use freeplay::analysis::correlation::identify_modes_from_response;
 use freeplay::analysis::modal::{self, find_free_decays, find_test_points, identify_modes, predict_flutter, ModalOptions, Prediction, TestPoint};
 use freeplay::record::foreign::{self, FieldReader};
 use freeplay::record::replay::Recording;
@@ -108,6 +109,10 @@ struct ModelInfo {
     linear_flutter_airspeed_m_s: f64,
 }
 
+/// A decay in a random response must start this many of the response's
+/// standard deviations out ([`modal::decays_above_the_response`]).
+const RAP_SIGMAS: f64 = 5.0;
+
 pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
     if !(args.hold_tolerance_m_s > 0.0 && args.min_hold_s > 0.0 && args.density_kg_m3 > 0.0 && args.max_modes >= 2) {
         return Err(UsageError("--hold-tolerance-m-s, --min-hold-s and --density-kg-m3 must be positive, --max-modes at least 2".into()).into());
@@ -134,20 +139,26 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
     for span in spans {
         let slices: Vec<&[f64]> = series.channels.iter().map(|(_, c)| &c[span.clone()]).collect();
         let excitation = series.excitation.as_ref().map(|(_, e)| &e[span.clone()]);
-        let decays: Vec<Vec<Vec<f64>>> = find_free_decays(&slices, excitation, dt, &options)
-            .into_iter()
-            .map(|r| slices.iter().map(|c| c[r.clone()].to_vec()).collect())
-            .collect();
+        let from_response = identify_modes_from_response(&slices, dt, &options);
+        let mut ranges = find_free_decays(&slices, excitation, dt, &options);
+        if !from_response.is_empty() {
+            // A random response: its bursts are not decays (see the function).
+            ranges = modal::decays_above_the_response(ranges, &slices, RAP_SIGMAS);
+        }
+        let decays: Vec<Vec<Vec<f64>>> = ranges.into_iter().map(|r| slices.iter().map(|c| c[r.clone()].to_vec()).collect()).collect();
         let mut airspeeds: Vec<f64> = series.airspeed_m_s[span.clone()].to_vec();
         airspeeds.sort_by(f64::total_cmp);
         let density = series.density_kg_m3[span.start + span.len() / 2];
+        let from_decays = identify_modes(&decays, dt, &options);
+        let (modes, method) = modal::merge_methods(from_decays, from_response);
         points.push(TestPoint {
             airspeed_m_s: airspeeds[airspeeds.len() / 2],
             density_kg_m3: if density > 0.0 { density } else { args.density_kg_m3 },
             start_s: series.time_s[span.start],
             end_s: series.time_s[span.end - 1],
             decays: decays.len(),
-            modes: identify_modes(&decays, dt, &options),
+            method,
+            modes,
         });
     }
     let predictions = predict_flutter(&points, 0x5eed);
@@ -173,6 +184,7 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
                 "start_s": p.start_s,
                 "end_s": p.end_s,
                 "decays": p.decays,
+                "method": p.method,
                 "modes": p.modes,
                 "model_modes": m.map(|m| m.iter().map(|(f, z)| json!({"frequency_hz": f, "damping_ratio": z})).collect::<Vec<_>>()),
             })).collect::<Vec<_>>(),
@@ -211,9 +223,9 @@ fn print_text(series: &Series, points: &[TestPoint], predictions: &[Prediction],
     }
     println!("{} test points (ERA, model orders 4–16, stable modes kept):", points.len());
     for (p, m) in points.iter().zip(model) {
-        println!("  {:6.1} m/s  {:7.2}–{:7.2} s  {} decays", p.airspeed_m_s, p.start_s, p.end_s, p.decays);
+        println!("  {:6.1} m/s  {:7.2}–{:7.2} s  {} decays; modes from {}", p.airspeed_m_s, p.start_s, p.end_s, p.decays, p.method);
         if p.modes.is_empty() {
-            println!("      no mode identified (no decay above the noise?)");
+            println!("      no mode identified (no decay above the noise, and no stable mode in the response's correlations)");
         }
         for mode in &p.modes {
             let nearest = m.and_then(|m| m.iter().copied().min_by(|a, b| (a.0 - mode.frequency_hz).abs().total_cmp(&(b.0 - mode.frequency_hz).abs())));
@@ -233,12 +245,12 @@ fn print_text(series: &Series, points: &[TestPoint], predictions: &[Prediction],
         println!("flutter prediction: none (needs two modes at two or more test points, and a damping trend that reaches zero)");
     }
     for (i, p) in predictions.iter().enumerate() {
+        let upper = if p.interval_m_s[1].is_finite() { format!("{:.1} m/s", p.interval_m_s[1]) } else { "no upper bound".to_string() };
         println!(
-            "{} {:.1} m/s  (90 % interval {:.1}–{:.1} m/s; {}{}, {} points, {:.0} % of draws reach flutter)",
+            "{} {:.1} m/s  (90 % interval {:.1} m/s – {upper}; {}{}, {} points, {:.0} % of draws reach flutter)",
             if i == 0 { "flutter prediction:" } else { "              also:" },
             p.airspeed_m_s,
             p.interval_m_s[0],
-            p.interval_m_s[1],
             p.method,
             p.mode.map_or(String::new(), |m| format!(" of mode {}", m + 1)),
             p.points,
@@ -440,7 +452,10 @@ fn uniform(source: String, mut rows: Vec<Vec<f64>>, names: Vec<String>) -> anyho
         }
         let (a, b) = (&rows[j], &rows[(j + 1).min(rows.len() - 1)]);
         let w = if b[0] > a[0] { ((t - a[0]) / (b[0] - a[0])).clamp(0.0, 1.0) } else { 0.0 };
-        if (a[0] - t).abs() > 0.01 * dt && w > 0.0 {
+        // A sample on the grid (to 1 % of the interval) is not repaired,
+        // whichever neighbour it is (the grid drifts from the stamps by
+        // rounding over a long record).
+        if (a[0] - t).abs().min((b[0] - t).abs()) > 0.01 * dt {
             repaired += 1;
         }
         for (c, column) in grid.iter_mut().enumerate() {
@@ -462,7 +477,7 @@ fn plot(points: &[TestPoint], predictions: &[Prediction], model: &[Option<[(f64,
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(400);
     let v_max_data = points.iter().map(|p| p.airspeed_m_s).fold(0.0, f64::max);
-    let v_hi = predictions.iter().map(|p| p.interval_m_s[1]).chain(linear_vf).filter(|v| v.is_finite()).fold(v_max_data, f64::max) * 1.08;
+    let v_hi = predictions.iter().flat_map(|p| [p.interval_m_s[1], p.airspeed_m_s * 1.1]).chain(linear_vf).filter(|v| v.is_finite()).fold(v_max_data, f64::max) * 1.08;
     let v_lo = points.iter().map(|p| p.airspeed_m_s).fold(f64::INFINITY, f64::min) * 0.9;
     let tracks = modal::track_modes(points);
     let colours = [BLUE, RED, GREEN, MAGENTA];
@@ -483,15 +498,43 @@ fn plot(points: &[TestPoint], predictions: &[Prediction], model: &[Option<[(f64,
         .y_label_area_size(60)
         .build_cartesian_2d(v_lo..v_hi, 0.0..f_hi)?;
     f.configure_mesh().x_desc("airspeed, m/s").y_desc("frequency, Hz").draw()?;
-    // Every identified mode as a point with its error bar; tracked modes joined.
+    // Every identified mode as a point with its error bar, its marker the
+    // method of its test point (circle: free decays; triangle: the
+    // response's correlations; square: both); tracked modes joined.
+    let c = BLACK.mix(0.35);
+    macro_rules! mark {
+        ($chart:expr, $method:expr, $at:expr) => {
+            match $method {
+                "response correlation" => {
+                    $chart.draw_series(std::iter::once(TriangleMarker::new($at, 5, c.filled())))?;
+                }
+                "both" => {
+                    $chart.draw_series(std::iter::once(EmptyElement::at($at) + Rectangle::new([(-3, -3), (3, 3)], c.filled())))?;
+                }
+                _ => {
+                    $chart.draw_series(std::iter::once(Circle::new($at, 3, c.filled())))?;
+                }
+            }
+        };
+    }
     for p in points {
         for m in &p.modes {
-            let c = BLACK.mix(0.35);
             g.draw_series(LineSeries::new([(p.airspeed_m_s, m.damping_ratio - m.damping_ratio_sd), (p.airspeed_m_s, m.damping_ratio + m.damping_ratio_sd)], c.stroke_width(2)))?;
-            g.draw_series(std::iter::once(Circle::new((p.airspeed_m_s, m.damping_ratio), 3, c.filled())))?;
-            f.draw_series(std::iter::once(Circle::new((p.airspeed_m_s, m.frequency_hz), 3, c.filled())))?;
+            mark!(g, p.method, (p.airspeed_m_s, m.damping_ratio));
+            mark!(f, p.method, (p.airspeed_m_s, m.frequency_hz));
         }
     }
+    let used = |method: &str| points.iter().any(|p| p.method == method);
+    if used("free decays") {
+        f.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?.label("modes from free decays").legend(move |(x, y)| Circle::new((x + 8, y), 3, c.filled()));
+    }
+    if used("response correlation") {
+        f.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?.label("modes from the response's correlations").legend(move |(x, y)| TriangleMarker::new((x + 8, y), 5, c.filled()));
+    }
+    if used("both") {
+        f.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?.label("modes from both").legend(move |(x, y)| Rectangle::new([(x + 5, y - 3), (x + 11, y + 3)], c.filled()));
+    }
+    f.configure_series_labels().position(SeriesLabelPosition::LowerLeft).border_style(BLACK).background_style(WHITE.mix(0.85)).draw()?;
     for (k, track) in tracks.iter().enumerate() {
         let colour = colours[k % colours.len()];
         g.draw_series(LineSeries::new(track.iter().map(|t| (t.0, t.2.damping_ratio)), colour.stroke_width(2)))?.label(format!("mode {}", k + 1)).legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
@@ -510,7 +553,7 @@ fn plot(points: &[TestPoint], predictions: &[Prediction], model: &[Option<[(f64,
     }
     for (i, p) in predictions.iter().enumerate() {
         let colour = if i == 0 { RED.mix(0.9) } else { BLACK.mix(0.5) };
-        g.draw_series(std::iter::once(Rectangle::new([(p.interval_m_s[0], -0.02), (p.interval_m_s[1], g_hi)], colour.mix(0.12).filled())))?;
+        g.draw_series(std::iter::once(Rectangle::new([(p.interval_m_s[0], -0.02), (p.interval_m_s[1].min(v_hi), g_hi)], colour.mix(0.12).filled())))?;
         g.draw_series(LineSeries::new([(p.airspeed_m_s, -0.02), (p.airspeed_m_s, g_hi)], colour.stroke_width(2)))?
             .label(format!("{}: {:.1} m/s", p.method, p.airspeed_m_s))
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2)));

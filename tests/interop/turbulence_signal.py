@@ -22,7 +22,7 @@ import numpy as np
 from scipy import signal
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from gust_reference import OMEGA_THETA, SEMI_CHORD_M, section  # noqa: E402
+from turbulence_test_points import augmented  # noqa: E402
 
 
 def main():
@@ -38,29 +38,10 @@ def main():
     p.add_argument("--out", required=True)
     a = p.parse_args()
 
-    scale = SEMI_CHORD_M * OMEGA_THETA
-    v = a.airspeed_m_s / scale
-    A, b1, b2 = section(v)
-    n = A.shape[0]
-    # Physical time: x' = w_th (A x + b1 w_nd) + b2 dw_nd/dt, w_nd = w / (b w_th).
-    # Dryden: w = K (1 + sqrt(3) T s) / (1 + T s)^2 n, T = L / U; states z, z'.
-    T = a.scale_length / a.airspeed_m_s
-    size = n + 2
-    F = np.zeros((size, size))
-    G = np.zeros(size)
-    F[:n, :n] = OMEGA_THETA * A
-    F[n, n + 1] = 1.0
-    F[n + 1, n] = -1.0 / T ** 2
-    F[n + 1, n + 1] = -2.0 / T
-    G[n + 1] = 1.0 / T ** 2
-    # w (unit K) = z + sqrt(3) T z'; w' = z' + sqrt(3) T z''.
-    w_row = np.zeros(size)
-    w_row[n], w_row[n + 1] = 1.0, math.sqrt(3.0) * T
-    wdot_row = F[n + 1] * math.sqrt(3.0) * T
-    wdot_row[n + 1] += 1.0
-    wdot_in = G[n + 1] * math.sqrt(3.0) * T
-    F[:n] += np.outer(OMEGA_THETA * b1 / scale, w_row) + np.outer(b2 / scale, wdot_row)
-    G[:n] += b2 / scale * wdot_in
+    # The section and the Dryden filter (T = L / U) as one system, shared with
+    # turbulence_test_points.py.
+    F, G, w_row = augmented(a.airspeed_m_s, a.scale_length)
+    size = F.shape[0]
     dt = 1e-3
     Fd, Gd, _, _, _ = signal.cont2discrete((F, G[:, None], np.eye(size), np.zeros((size, 1))), dt, method="zoh")
     Gd = Gd[:, 0]
