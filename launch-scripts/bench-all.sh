@@ -71,7 +71,8 @@ for label, name in [('none (the node\\'s own signals)', '0'), ('1e-4 rad, 1e-4 m
         print(f\"| sensor noise {label} | no prediction ({len(d['test_points'])} points, modes {[len(p['modes']) for p in d['test_points']]}) | | within 5 % (aim 2 %) |\")
         continue
     lo, hi = f['interval_m_s']
-    print(f\"| sensor noise {label} | {f['airspeed_m_s']:.1f} m/s ({lo:.1f}–{hi:.1f}), {f['method']}; model V_f {v_f:.1f} m/s: {100 * (f['airspeed_m_s'] / v_f - 1):+.1f} % | {len(d['test_points'])} points; worst mode {100 * df:.2f} % in frequency, {dz:.4f} in ζ | within 5 % (aim 2 %); modes 3 %, ζ 0.01 |\")
+    hi = 'no upper bound' if hi is None else f'{hi:.1f}'
+    print(f\"| sensor noise {label} | {f['airspeed_m_s']:.1f} m/s ({lo:.1f}–{hi}), {f['method']}; model V_f {v_f:.1f} m/s: {100 * (f['airspeed_m_s'] / v_f - 1):+.1f} % | {len(d['test_points'])} points; worst mode {100 * df:.2f} % in frequency, {dz:.4f} in ζ | within 5 % (aim 2 %); modes 3 %, ζ 0.01 |\")
 ")
 echo "bench-all: fuzzed decoders (mutated recordings through replay and the log reader; the binary on mutated files)" >&2
 fuzz_cases=10000; fuzz_bin=200
