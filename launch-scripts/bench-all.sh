@@ -42,6 +42,9 @@ $bin detector-eval --json $eval_args > "$tmp/eval.json"
 held_args=""; if [ -n "$quick" ]; then held_args="--duration 3000"; fi
 # shellcheck disable=SC2086
 $bin detector-eval --set held-out --json $held_args > "$tmp/eval_held.json"
+echo "bench-all: detector on flights (ramps, turbulence)" >&2
+$bin detector-eval --set ramps --json > "$tmp/eval_ramps.json"
+$bin detector-eval --set turbulence --json > "$tmp/eval_turbulence.json"
 echo "bench-all: flutter clearance from measured data (the live node through 4 test points, then analyze, clean and with sensor noise)" >&2
 mkdir -p "$tmp/points"
 bash launch-scripts/flight-test.sh --test-points --record-dir "$tmp/points" > "$tmp/points.log" 2>&1 || { cat "$tmp/points.log"; exit 1; }
@@ -127,6 +130,8 @@ ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-95} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $bin 
   echo "| the LCO state itself (its period named) after settling | $(j "$tmp/eval.json" "f\"median {d['lco_state_latency_cycles_median']:.1f}, worst {d['lco_state_latency_cycles_max']:.1f} cycles\"") | |"
   echo "| flags on stable cases during the transient only; state changes in all | $(j "$tmp/eval.json" "f\"{d['transient_flags']}; {sum(c['state_changes'] for c in d['cases'])}\"") | |"
   echo "| held-out cases (\`detector-eval --set held-out\`: dead bands of 0.5° and 2°, another best-fit cubic, releases from −1.5° and +4°, other raps, 3e-4 rad sensor noise), $(j "$tmp/eval_held.json" "len(d['cases'])") cases | $(j "$tmp/eval_held.json" "f\"{100 * d['agreement']:.1f} % agreement, {d['false_alarms']} false alarms on {d['stable_cases']} stable cases ({d['rap_false_alarms']} on {d['rap_cases']} rap cases); LCO flagged median {d['latency_cycles_median']:.1f}, worst {d['latency_cycles_max']:.1f} cycles after settling\"") | ≥ 95 %, 0 false alarms, ≤ 5 cycles |"
+  echo "| airspeed ramps (\`detector-eval --set ramps\`: 0.5–3 m/s² through the free play's onset, δ 0.3–1°, with and without raps; the linear law through V_f with raps), $(j "$tmp/eval_ramps.json" "d['flights']") flights | $(j "$tmp/eval_ramps.json" "f\"{d['false_alarms']} false alarms on {d['stable_flights']} flights; {d['events'] - d['misses']} of {d['events']} sustained oscillations flagged, median {d['latency_median_s']:.1f} s, worst {d['latency_max_s']:.1f} s after their start or rap\"") | 0 false alarms, within 3 s |"
+  echo "| turbulence (\`detector-eval --set turbulence\`: light, moderate, severe at stable airspeeds of the linear law, free play and cubic, two seeds; the free play's LCO in gusts), $(j "$tmp/eval_turbulence.json" "d['flights']") flights of 60 s | $(j "$tmp/eval_turbulence.json" "f\"{d['false_alarms'] - d['false_alarms_severe']} false alarms up to moderate, {d['false_alarms_severe']} in severe, on {d['stable_flights']} stable flights; {d['events'] - d['misses']} of {d['events']} sustained oscillations flagged, median {d['latency_median_s']:.1f} s, worst {d['latency_max_s']:.1f} s; published ζ within max(0.02, 30 %) on {d['damping_within']} of {d['damping_flights']} linear-law flights\"") | 0 up to moderate, within 5 s, ζ within max(0.02, 30 %) |"
   echo
   echo "## Fuzzed decoders (\`tests/fuzz.rs\`)"
   echo

@@ -430,3 +430,15 @@ fn the_stall_probe_measures_one_cpu_or_all() {
     let out = freeplay(&["bench", "--all-cpus"]);
     assert_eq!(out.status.code(), Some(2), "--all-cpus needs --stall-probe");
 }
+
+#[test]
+fn detector_eval_flies_the_ramp_set_and_reports_it() {
+    let v = json(&["detector-eval", "--set", "ramps", "--json"]);
+    assert_eq!(v["set"], "ramps");
+    assert!(v["flights"].as_u64().unwrap() >= 15, "{v}");
+    assert!(v["results"].as_array().unwrap().iter().any(|r| r["flight"]["name"].as_str().unwrap().contains("demo")), "the demo's profile is one of the flights");
+    let out = freeplay(&["detector-eval", "--set", "ramps"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("false alarms") && text.contains("latency"), "{text}");
+}

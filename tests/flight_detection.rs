@@ -9,34 +9,12 @@
 //! fifteenth of it. Every case flies more than the one the issue names:
 //! other free plays, ramp rates, raps, intensities and seeds.
 
-use freeplay::excitation::turbulence::{TurbulenceModel, TurbulenceSpec};
-use freeplay::surface::{Fleet, FleetSpec, SurfaceSpec};
+use freeplay::analysis::flights::{amplitudes_per_second, flagged_share, fly as fly_flight, sustained_seconds, FlownStep, Flight as FlightSpec, FREE_PLAY_ONSET_M_S, FREE_PLAY_STABLE_BELOW_M_S};
+use freeplay::surface::FleetSpec;
 
-/// One flown step: time, airspeed, pitch, flag, state.
-#[derive(Debug, Clone, Copy)]
-struct Step {
-    t: f64,
-    airspeed_m_s: f64,
-    pitch_rad: f64,
-    flag: bool,
-    state: u8,
-    damping: f64,
-    frequency_hz: f64,
-}
-
-/// An airspeed profile: piecewise-linear (time s, airspeed m/s).
-fn profile_at(points: &[(f64, f64)], t: f64) -> f64 {
-    let i = points.iter().position(|p| p.0 > t).unwrap_or(points.len());
-    if i == 0 {
-        return points[0].1;
-    }
-    if i == points.len() {
-        return points[i - 1].1;
-    }
-    let (a, b) = (points[i - 1], points[i]);
-    a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0)
-}
-
+/// The flight harness is the library's (`freeplay::analysis::flights`, what
+/// `detector-eval --set ramps|turbulence` flies); these tests name their
+/// flights by the few fields they vary.
 struct Flight<'a> {
     law: &'a str,
     theta0_deg: f64,
@@ -47,74 +25,38 @@ struct Flight<'a> {
     seconds: f64,
 }
 
-fn fly(f: &Flight) -> Vec<Step> {
-    let mut spec = FleetSpec {
-        initial_airspeed_m_s: profile_at(&f.profile, 0.0),
-        surfaces: vec![SurfaceSpec { name: "s".into(), stiffness: f.law.parse().unwrap(), theta0_deg: f.theta0_deg, ..SurfaceSpec::default() }],
-        ..FleetSpec::default()
+fn fly(f: &Flight) -> Vec<FlownStep> {
+    let spec = FlightSpec {
+        name: String::new(),
+        law: f.law.into(),
+        theta0_deg: f.theta0_deg,
+        profile: f.profile.clone(),
+        raps: f.raps.clone(),
+        turbulence: f.turbulence,
+        seconds: f.seconds,
+        stable_below_m_s: 0.0,
+        onset_m_s: f64::INFINITY,
+        floor_rad: f64::INFINITY,
+        noise_free_band: false,
+        intensity: String::new(),
     };
-    if let Some((sigma, seed)) = f.turbulence {
-        spec.turbulence = TurbulenceSpec { enabled: true, model: TurbulenceModel::Dryden, sigma_w_m_s: sigma, seed, ..TurbulenceSpec::default() };
-    }
-    let mut fleet = Fleet::new(spec).unwrap();
-    let steps = (f.seconds * 1000.0) as u64;
-    let mut out = Vec::with_capacity(steps as usize);
-    let mut command = 0.0;
-    for k in 0..steps {
-        let t = k as f64 * 1e-3;
-        // The driver's 50 Hz air data.
-        if k % 20 == 0 {
-            fleet.apply_air_data(profile_at(&f.profile, t), 1.225);
-        }
-        let c = f.raps.iter().find(|r| t >= r.0 && t < r.0 + r.1).map_or(0.0, |r| r.2.to_radians());
-        if c != command {
-            command = c;
-            fleet.apply_command(0, c);
-        }
-        fleet.step(k, |s| {
-            out.push(Step { t: s.sim_time_s, airspeed_m_s: s.airspeed_m_s, pitch_rad: s.pitch_rad, flag: s.status.flag, state: s.status.state as u8, damping: s.status.damping_ratio, frequency_hz: s.status.frequency })
-        });
-    }
-    out
+    fly_flight(&spec).unwrap()
 }
 
-/// Half peak-to-peak of the pitch over each whole second.
-fn amplitudes_per_second(run: &[Step]) -> Vec<f64> {
-    run.chunks(1000).map(|c| 0.5 * (c.iter().map(|s| s.pitch_rad).fold(f64::MIN, f64::max) - c.iter().map(|s| s.pitch_rad).fold(f64::MAX, f64::min))).collect()
-}
-
-fn report(name: &str, run: &[Step]) {
+fn report(name: &str, run: &[FlownStep]) {
     let amps = amplitudes_per_second(run);
     let mut line = String::new();
     for (i, a) in amps.iter().enumerate() {
         let c = &run[i * 1000..((i + 1) * 1000).min(run.len())];
         let up = c.iter().filter(|s| s.flag).count() as f64 / c.len() as f64;
-        let state = c.last().unwrap().state;
-        let z = c.last().unwrap().damping;
-        let f = c.last().unwrap().frequency_hz;
-        line += &format!("\n  {i:3}s {:5.1}m/s amp {:6.3}° flag {:3.0}% state {state} ζ {z:.3} f {f:.2}", c[0].airspeed_m_s, a.to_degrees(), 100.0 * up);
+        let last = c.last().unwrap();
+        line += &format!("\n  {i:3}s {:5.1}m/s amp {:6.3}° flag {:3.0}% state {} ζ {:.3} f {:.2}", c[0].airspeed_m_s, a.to_degrees(), 100.0 * up, last.state, last.damping_ratio, last.frequency_hz);
     }
     eprintln!("{name}:{line}");
 }
 
-/// Seconds of the flight where the pitch sustains an oscillation: above
-/// `onset_m_s`, half peak-to-peak at least `floor_rad` in each of the last
-/// three whole seconds.
-fn sustained_seconds(run: &[Step], onset_m_s: f64, floor_rad: f64) -> Vec<bool> {
-    let amps = amplitudes_per_second(run);
-    (0..amps.len()).map(|i| i >= 2 && run[i * 1000].airspeed_m_s > onset_m_s && amps[i - 2..=i].iter().all(|&a| a >= floor_rad)).collect()
-}
-
-/// Share of the second `i` with the flag up.
-fn flagged_share(run: &[Step], i: usize) -> f64 {
-    let c = &run[i * 1000..((i + 1) * 1000).min(run.len())];
-    c.iter().filter(|s| s.flag).count() as f64 / c.len() as f64
-}
-
-/// The free play's LCO onset is V ≈ 1.26 (≈ 40 m/s at the default scale)
-/// for any δ; every rap response below 38 m/s dies out.
-const STABLE_BELOW_M_S: f64 = 38.0;
-const ONSET_M_S: f64 = 41.0;
+const STABLE_BELOW_M_S: f64 = FREE_PLAY_STABLE_BELOW_M_S;
+const ONSET_M_S: f64 = FREE_PLAY_ONSET_M_S;
 
 fn accel_run(delta_deg: f64, rate_m_s2: f64, rap_deg: f64, rap_every_s: f64) -> Flight<'static> {
     let law: &'static str = Box::leak(format!("freeplay:{delta_deg}").into_boxed_str());
@@ -139,7 +81,7 @@ fn accel_runs_flag_the_growing_orbit_and_only_it() {
         assert!(stable.iter().map(|s| s.pitch_rad.abs()).fold(0.0, f64::max) > 0.3f64.to_radians(), "{name}: the raps excited the section");
         if let Some(s) = stable.iter().find(|s| s.flag) {
             report(&name, &run);
-            panic!("{name}: flag up at {:.2} s, {:.1} m/s, on a decaying response", s.t, s.airspeed_m_s);
+            panic!("{name}: flag up at {:.2} s, {:.1} m/s, on a decaying response", s.t_s, s.airspeed_m_s);
         }
         let sustained = sustained_seconds(&run, ONSET_M_S, (delta / 3.0f64).to_radians());
         assert!(sustained.iter().filter(|&&s| s).count() >= 10, "{name}: the LCO was flown");
@@ -187,12 +129,12 @@ fn turbulence_on_a_stable_section_raises_no_flag_and_reads_its_damping() {
             assert!(rms > 5e-4, "{name}: the gusts moved the section ({rms} rad rms)");
             if let Some(s) = run.iter().find(|s| s.flag) {
                 report(&name, &run);
-                panic!("{name}: flag up at {:.2} s (state {}) on the forced response of a stable section", s.t, s.state);
+                panic!("{name}: flag up at {:.2} s (state {}) on the forced response of a stable section", s.t_s, s.state);
             }
             if law == "linear" {
                 let truth = true_damping(airspeed);
                 // The published damping over the last 30 s, each second.
-                let readings: Vec<f64> = (10..40).map(|i| run[i * 1000 + 999].damping).collect();
+                let readings: Vec<f64> = (10..40).map(|i| run[i * 1000 + 999].damping_ratio).collect();
                 let known: Vec<f64> = readings.iter().copied().filter(|z| z.is_finite()).collect();
                 assert!(known.len() >= 27, "{name}: a damping published: {readings:?}");
                 let mut sorted = known.clone();
@@ -223,7 +165,7 @@ fn an_lco_in_turbulence_is_flagged() {
         let name = format!("δ {delta}° at {airspeed} m/s, σ_w {sigma} m/s, seed {seed}");
         let sustained = sustained_seconds(&run, ONSET_M_S, (delta / 3.0f64).to_radians());
         assert!(sustained[10..].iter().all(|&s| s), "{name}: the LCO held through the gusts");
-        let first = run.iter().find(|s| s.flag).map(|s| s.t);
+        let first = run.iter().find(|s| s.flag).map(|s| s.t_s);
         if !first.is_some_and(|t| t <= 8.0) || (10..30).any(|i| flagged_share(&run, i) < 1.0) {
             report(&name, &run);
             panic!("{name}: first flagged at {first:?} s, and not throughout after 10 s");
@@ -277,4 +219,29 @@ fn lco_bursts_in_turbulence_raise_the_flag_and_quiet_spells_drop_it() {
     // (a small δ's orbit is pushed about by as much as it is large): 5 of
     // the 8 here when this test was written; the rest is open work.
     assert!(flagged * 2 >= bursts, "{flagged} of {bursts} bursts flagged");
+}
+
+/// `detector-eval --set ramps` and `--set turbulence`: the sets are flown
+/// and scored as the command does (the figures go to BENCHMARKS.md). What
+/// holds at this commit is asserted; the issue's targets (within 3 s on
+/// ramps, 5 s in turbulence) are the benchmark's.
+#[test]
+fn the_flight_sets_raise_no_false_alarm_and_flag_the_sustained_oscillations() {
+    use freeplay::analysis::flights::{evaluate_flights, ramp_set, turbulence_set};
+    let ramps = evaluate_flights("ramps", &ramp_set(), &|| {}).unwrap();
+    eprintln!("ramps: {} false alarms on {}; {} of {} flagged; latency median {:?} worst {:?}", ramps.false_alarms, ramps.stable_flights, ramps.events - ramps.misses, ramps.events, ramps.latency_median_s, ramps.latency_max_s);
+    assert_eq!(ramps.false_alarms, 0, "a flag on a decaying response in a ramp");
+    assert!(ramps.events >= 10, "the ramps flew sustained oscillations: {}", ramps.events);
+    assert_eq!(ramps.misses, 0, "a sustained oscillation in a ramp never flagged");
+    assert!(ramps.latency_max_s.unwrap() <= 4.0, "worst latency {:?} s", ramps.latency_max_s);
+    let gusts = evaluate_flights("turbulence", &turbulence_set(), &|| {}).unwrap();
+    eprintln!(
+        "turbulence: {} false alarms ({} severe) on {}; {} of {} flagged; latency median {:?} worst {:?}; ζ within on {} of {}",
+        gusts.false_alarms, gusts.false_alarms_severe, gusts.stable_flights, gusts.events - gusts.misses, gusts.events, gusts.latency_median_s, gusts.latency_max_s, gusts.damping_within, gusts.damping_flights
+    );
+    assert_eq!(gusts.false_alarms - gusts.false_alarms_severe, 0, "a false alarm in light or moderate turbulence");
+    assert!(gusts.events >= 6, "the free play's LCO rode through some gusts: {}", gusts.events);
+    assert!((gusts.events - gusts.misses) * 5 >= gusts.events * 4, "{} of {} LCOs in gusts flagged", gusts.events - gusts.misses, gusts.events);
+    // Severe turbulence is reported, not asserted (the issue asks for none
+    // up to moderate); the damping's accuracy is the benchmark's figure.
 }

@@ -194,6 +194,38 @@ fn dominant_frequency_hz(channels: &[&[f64]], n: usize, dt_s: f64) -> Option<f64
     (power[k] > 0.0).then(|| k as f64 / (len as f64 * dt_s))
 }
 
+/// A test point's modes from its free decays and from its random response,
+/// combined: a mode both find is merged by inverse variance
+/// ([`combine`]); one found by only one method
+/// is kept as it is. Returns the modes and the method's name.
+pub fn merge_methods(from_decays: Vec<Mode>, from_response: Vec<Mode>) -> (Vec<Mode>, &'static str) {
+    match (from_decays.is_empty(), from_response.is_empty()) {
+        (_, true) => (from_decays, "free decays"),
+        (true, false) => (from_response, "response correlation"),
+        (false, false) => {
+            let mut out = Vec::new();
+            let mut used = vec![false; from_response.len()];
+            for d in &from_decays {
+                let nearest = from_response
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, r)| !used[*i] && (r.frequency_hz / d.frequency_hz - 1.0).abs() < 0.05)
+                    .min_by(|a, b| (a.1.frequency_hz - d.frequency_hz).abs().total_cmp(&(b.1.frequency_hz - d.frequency_hz).abs()));
+                match nearest {
+                    Some((i, r)) => {
+                        used[i] = true;
+                        out.push(combine(d, r));
+                    }
+                    None => out.push(*d),
+                }
+            }
+            out.extend(from_response.iter().zip(&used).filter(|(_, u)| !**u).map(|(r, _)| *r));
+            out.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));
+            (out, "both")
+        }
+    }
+}
+
 /// One mode's estimate from two methods, combined by inverse variance
 /// (σ floors: 0.1 % of the frequency, 0.002 in damping, so that a scatter
 /// of zero does not take all the weight).
@@ -281,6 +313,18 @@ mod tests {
         let mut y = random_response(&[(4.0, 0.05)], 1e-3, 60_000, 1);
         y[0][100] = f64::NAN;
         assert!(identify_modes_from_response(&[&y[0]], 1e-3, &ModalOptions::default()).is_empty());
+    }
+
+    #[test]
+    fn a_point_with_decays_and_random_response_uses_both() {
+        let m = |f: f64, z: f64, sd: f64| Mode { frequency_hz: f, damping_ratio: z, frequency_sd_hz: 0.01, damping_ratio_sd: sd, stability: 1.0, participation: 1.0 };
+        let (modes, method) = merge_methods(vec![m(4.0, 0.05, 0.004)], vec![m(4.05, 0.07, 0.004), m(11.0, 0.1, 0.01)]);
+        assert_eq!(method, "both");
+        assert_eq!(modes.len(), 2, "{modes:?}");
+        assert!((modes[0].damping_ratio - 0.06).abs() < 1e-9 && modes[0].damping_ratio_sd < 0.004, "equal σ: the mean, a smaller σ: {modes:?}");
+        assert_eq!(modes[1].frequency_hz, 11.0, "a mode only the response found is kept");
+        assert_eq!(merge_methods(vec![m(4.0, 0.05, 0.004)], vec![]).1, "free decays");
+        assert_eq!(merge_methods(vec![], vec![m(4.0, 0.05, 0.004)]).1, "response correlation");
     }
 
     #[test]

@@ -3,6 +3,7 @@
 pub mod classify;
 pub mod correlation;
 pub mod evaluate;
+pub mod flights;
 pub mod history;
 pub mod linear;
 pub mod modal;

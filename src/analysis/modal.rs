@@ -244,7 +244,7 @@ pub fn find_free_decays(channels: &[&[f64]], excitation: Option<&[f64]>, dt_s: f
 /// response passes 5σ about once in 10⁶ samples; a rap meant for a decay
 /// analysis stands far above the turbulence response, or it is no use.
 /// Applied where the span's response is random (its correlations gave
-/// modes, [`crate::analysis::correlation`]).
+/// modes: the correlation module).
 pub fn decays_above_the_response(decays: Vec<std::ops::Range<usize>>, channels: &[&[f64]], sigmas: f64) -> Vec<std::ops::Range<usize>> {
     let spread: Vec<(f64, f64)> = channels
         .iter()
@@ -598,41 +598,9 @@ pub struct TestPoint {
     /// How many free decays were analysed.
     pub decays: usize,
     /// Where the modes came from: "free decays", "response correlation"
-    /// (output-only, [`crate::analysis::correlation`]) or "both".
+    /// (output-only, the correlation module) or "both".
     pub method: &'static str,
     pub modes: Vec<Mode>,
-}
-
-/// A test point's modes from its free decays and from its random response,
-/// combined: a mode both find is merged by inverse variance
-/// ([`crate::analysis::correlation::combine`]); one found by only one method
-/// is kept as it is. Returns the modes and the method's name.
-pub fn merge_methods(from_decays: Vec<Mode>, from_response: Vec<Mode>) -> (Vec<Mode>, &'static str) {
-    match (from_decays.is_empty(), from_response.is_empty()) {
-        (_, true) => (from_decays, "free decays"),
-        (true, false) => (from_response, "response correlation"),
-        (false, false) => {
-            let mut out = Vec::new();
-            let mut used = vec![false; from_response.len()];
-            for d in &from_decays {
-                let nearest = from_response
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, r)| !used[*i] && (r.frequency_hz / d.frequency_hz - 1.0).abs() < 0.05)
-                    .min_by(|a, b| (a.1.frequency_hz - d.frequency_hz).abs().total_cmp(&(b.1.frequency_hz - d.frequency_hz).abs()));
-                match nearest {
-                    Some((i, r)) => {
-                        used[i] = true;
-                        out.push(crate::analysis::correlation::combine(d, r));
-                    }
-                    None => out.push(*d),
-                }
-            }
-            out.extend(from_response.iter().zip(&used).filter(|(_, u)| !**u).map(|(r, _)| *r));
-            out.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));
-            (out, "both")
-        }
-    }
 }
 
 /// A predicted flutter airspeed.
@@ -903,18 +871,6 @@ mod tests {
         let f0 = zimmerman_weissenburger(pole_of(4.0, 0.0), b);
         assert!(f0.abs() < 1e-9 * zimmerman_weissenburger(a, b).abs().max(1.0), "{f0}");
         assert!(zimmerman_weissenburger(pole_of(4.0, -0.01), b) < 0.0);
-    }
-
-    #[test]
-    fn a_point_with_decays_and_random_response_uses_both() {
-        let m = |f: f64, z: f64, sd: f64| Mode { frequency_hz: f, damping_ratio: z, frequency_sd_hz: 0.01, damping_ratio_sd: sd, stability: 1.0, participation: 1.0 };
-        let (modes, method) = merge_methods(vec![m(4.0, 0.05, 0.004)], vec![m(4.05, 0.07, 0.004), m(11.0, 0.1, 0.01)]);
-        assert_eq!(method, "both");
-        assert_eq!(modes.len(), 2, "{modes:?}");
-        assert!((modes[0].damping_ratio - 0.06).abs() < 1e-9 && modes[0].damping_ratio_sd < 0.004, "equal σ: the mean, a smaller σ: {modes:?}");
-        assert_eq!(modes[1].frequency_hz, 11.0, "a mode only the response found is kept");
-        assert_eq!(merge_methods(vec![m(4.0, 0.05, 0.004)], vec![]).1, "free decays");
-        assert_eq!(merge_methods(vec![], vec![m(4.0, 0.05, 0.004)]).1, "response correlation");
     }
 
     #[test]

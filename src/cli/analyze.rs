@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use serde_json::json;
 
 use super::{print_json, UsageError};
-use freeplay::analysis::correlation::identify_modes_from_response;
+use freeplay::analysis::correlation::{identify_modes_from_response, merge_methods};
 use freeplay::analysis::modal::{self, find_free_decays, find_test_points, identify_modes, predict_flutter, ModalOptions, Prediction, TestPoint};
 use freeplay::record::foreign::{self, FieldReader};
 use freeplay::record::replay::Recording;
@@ -150,7 +150,7 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
         airspeeds.sort_by(f64::total_cmp);
         let density = series.density_kg_m3[span.start + span.len() / 2];
         let from_decays = identify_modes(&decays, dt, &options);
-        let (modes, method) = modal::merge_methods(from_decays, from_response);
+        let (modes, method) = merge_methods(from_decays, from_response);
         points.push(TestPoint {
             airspeed_m_s: airspeeds[airspeeds.len() / 2],
             density_kg_m3: if density > 0.0 { density } else { args.density_kg_m3 },
