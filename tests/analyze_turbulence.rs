@@ -125,14 +125,14 @@ fn the_uncertainty_shrinks_with_the_record_and_short_points_are_never_confidentl
         (mean, analysis["flutter_prediction"].clone(), f(&truth["flutter_airspeed_m_s"]))
     };
     let (long, _, _) = sigma(120.0, 5);
-    for seed in [5, 6] {
-        let (short, prediction, vf) = sigma(30.0, seed);
-        eprintln!("seed {seed}: mean σζ of the flutter mode {short:.4} at 30 s, {long:.4} at 120 s (seed 5); prediction {prediction}");
-        assert!(short > 1.5 * long, "σζ {short:.4} from 30 s points is not larger than {long:.4} from 120 s");
+    for (seconds, seed) in [(30.0, 5), (30.0, 6), (20.0, 7), (20.0, 8)] {
+        let (short, prediction, vf) = sigma(seconds, seed);
+        eprintln!("seed {seed}: mean σζ of the flutter mode {short:.4} at {seconds} s, {long:.4} at 120 s (seed 5); prediction {prediction}");
+        assert!(short > 1.5 * long, "σζ {short:.4} from {seconds} s points is not larger than {long:.4} from 120 s");
         if !prediction.is_null() {
             let lower = f(&prediction["interval_m_s"][0]);
             let upper = prediction["interval_m_s"][1].as_f64().unwrap_or(f64::INFINITY);
-            assert!(lower <= vf && vf <= upper, "30 s points: the interval {lower:.1}–{upper:.1} m/s misses {vf:.1} m/s");
+            assert!(lower <= vf && vf <= upper, "{seconds} s points: the interval {lower:.1}–{upper:.1} m/s misses {vf:.1} m/s");
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -22,7 +22,7 @@
 //!   noise differenced), and past 8 periods a damped mode is below the
 //!   estimate's own noise. The gust's colour (the Dryden filter) adds real
 //!   poles only; ERA keeps complex pairs.
-//! - **Uncertainty.** The record is split into segments of at least 50
+//! - **Uncertainty.** The record is split into segments of at least 40
 //!   periods each (2 to 8), each identified alone. A mode is kept only when
 //!   at least half the segments find it within 5 % in frequency (a mode of
 //!   the structure is in every stretch; a noise pole is not). Its 1σ is the
@@ -41,7 +41,7 @@ use statrs::distribution::{ContinuousCDF, StudentsT};
 use crate::analysis::modal::{cluster, era_candidates, sd, ModalOptions, Mode};
 
 /// Shortest segment, in periods of the dominant frequency.
-const SEGMENT_PERIODS: f64 = 50.0;
+const SEGMENT_PERIODS: f64 = 40.0;
 /// Most segments (more add little to the uncertainty and cost fits).
 const MAX_SEGMENTS: usize = 8;
 /// Correlation lags used, in periods of the dominant frequency.
@@ -53,7 +53,7 @@ const SAMPLES_PER_PERIOD: f64 = 16.0;
 
 /// The modes of one test point's random response (`channels`, uniformly
 /// `dt_s` apart), with their uncertainties from the record's segments.
-/// Empty when the record is too short (fewer than two segments of 50
+/// Empty when the record is too short (fewer than two segments of 40
 /// periods) or nothing stable is found.
 pub fn identify_modes_from_response(channels: &[&[f64]], dt_s: f64, options: &ModalOptions) -> Vec<Mode> {
     let n = channels.iter().map(|c| c.len()).min().unwrap_or(0);

@@ -243,8 +243,8 @@ pub fn find_free_decays(channels: &[&[f64]], excitation: Option<&[f64]>, dt_s: f
 /// deviation of the channel's values) on some channel. A Gaussian random
 /// response passes 5σ about once in 10⁶ samples; a rap meant for a decay
 /// analysis stands far above the turbulence response, or it is no use.
-/// Applied where the span's response is random (its correlations gave
-/// modes: the correlation module).
+/// Applied to every span: a rap's decay passes it by far, even where the
+/// decays fill most of the span.
 pub fn decays_above_the_response(decays: Vec<std::ops::Range<usize>>, channels: &[&[f64]], sigmas: f64) -> Vec<std::ops::Range<usize>> {
     let spread: Vec<(f64, f64)> = channels
         .iter()

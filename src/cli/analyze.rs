@@ -140,11 +140,10 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
         let slices: Vec<&[f64]> = series.channels.iter().map(|(_, c)| &c[span.clone()]).collect();
         let excitation = series.excitation.as_ref().map(|(_, e)| &e[span.clone()]);
         let from_response = identify_modes_from_response(&slices, dt, &options);
-        let mut ranges = find_free_decays(&slices, excitation, dt, &options);
-        if !from_response.is_empty() {
-            // A random response: its bursts are not decays (see the function).
-            ranges = modal::decays_above_the_response(ranges, &slices, RAP_SIGMAS);
-        }
+        // A burst of random response is not a decay (see the function);
+        // on a point too short for its correlations, such bursts gave modes
+        // at 0.2–2 Hz and a confident wrong prediction.
+        let ranges = modal::decays_above_the_response(find_free_decays(&slices, excitation, dt, &options), &slices, RAP_SIGMAS);
         let decays: Vec<Vec<Vec<f64>>> = ranges.into_iter().map(|r| slices.iter().map(|c| c[r.clone()].to_vec()).collect()).collect();
         let mut airspeeds: Vec<f64> = series.airspeed_m_s[span.clone()].to_vec();
         airspeeds.sort_by(f64::total_cmp);
@@ -242,7 +241,7 @@ fn print_text(series: &Series, points: &[TestPoint], predictions: &[Prediction],
         }
     }
     if predictions.is_empty() {
-        println!("flutter prediction: none (needs two modes at two or more test points, and a damping trend that reaches zero)");
+        println!("flutter prediction: none (the data do not support one: it needs two modes at two or more test points, and a margin or damping trend that reaches zero in at least half the draws within the modes' uncertainties)");
     }
     for (i, p) in predictions.iter().enumerate() {
         let upper = if p.interval_m_s[1].is_finite() { format!("{:.1} m/s", p.interval_m_s[1]) } else { "no upper bound".to_string() };
