@@ -364,6 +364,55 @@ pub struct Config {
     pub node: NodeSettings,
     pub fleet: FleetSpec,
     pub record: RecordSettings,
+    pub view: ViewSettings,
+}
+
+/// The live view (the `[view]` table): a Foxglove WebSocket server and the
+/// node's own page on one port (see [`crate::view`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ViewSettings {
+    /// `None` (the default): on, unless SROS2 enforces security
+    /// (`ROS_SECURITY_STRATEGY=Enforce`), where an unauthenticated socket
+    /// must be asked for explicitly. `--no-view` turns it off.
+    pub enabled: Option<bool>,
+    /// Address and port. Loopback by default: the WebSocket has no
+    /// authentication (docs/view.md). Port 0 picks a free one.
+    pub listen: String,
+    /// States per second and surface to each client (the rest are left
+    /// out, not queued).
+    pub state_rate_hz: f64,
+    /// Messages queued into the view's thread (more are dropped and counted).
+    pub queue_capacity: usize,
+    /// Status, flag, diagnostics and replies queued per client (more are
+    /// dropped and counted).
+    pub client_queue: usize,
+}
+
+impl Default for ViewSettings {
+    fn default() -> Self {
+        Self { enabled: None, listen: "127.0.0.1:8765".into(), state_rate_hz: 30.0, queue_capacity: 16384, client_queue: 4096 }
+    }
+}
+
+impl ViewSettings {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.listen.parse::<std::net::SocketAddr>().is_err() {
+            return Err(invalid(format!("[view] listen = {:?}: an address and port, such as \"127.0.0.1:8765\"", self.listen)));
+        }
+        if !(self.state_rate_hz.is_finite() && self.state_rate_hz > 0.0 && self.state_rate_hz <= 1000.0) {
+            return Err(invalid(format!("[view] state_rate_hz = {}: must be in (0, 1000]", self.state_rate_hz)));
+        }
+        if self.queue_capacity == 0 || self.client_queue == 0 {
+            return Err(invalid("[view] queue_capacity and client_queue must be positive"));
+        }
+        Ok(())
+    }
+
+    /// Whether the view runs, given whether SROS2 enforces security.
+    pub fn runs(&self, security_enforced: bool) -> bool {
+        self.enabled.unwrap_or(!security_enforced)
+    }
 }
 
 impl Config {
@@ -389,6 +438,7 @@ impl Config {
     pub fn validate(&self) -> Result<Fleet, ConfigError> {
         self.node.validate()?;
         self.record.validate()?;
+        self.view.validate()?;
         Ok(Fleet::new(self.fleet.clone())?)
     }
 

@@ -45,6 +45,8 @@
 //!   synthesis, and [`record::replay`], which re-simulates a recording and
 //!   compares every output bit for bit.
 //! - [`playback`]: `replay --publish`, a recording back onto DDS.
+//! - [`view`]: the live view: a Foxglove WebSocket server and the node's
+//!   own page on one port (tokio, a thread of its own).
 //! - [`local`]: the iceoryx2 zero-copy path (`freeplay/<domain>/<surface>/sample`).
 //! - [`error`]: the core's error type.
 //!
@@ -72,5 +74,6 @@ pub mod step;
 pub mod surface;
 pub mod topics;
 pub mod typehash;
+pub mod view;
 
 pub use error::{Error, Result};

@@ -18,8 +18,8 @@ use std::path::{Path, PathBuf};
 
 const CORE: &[&str] = &["model", "integrate", "detect", "analysis", "surface", "stats", "error", "excitation"];
 const MIDDLE: &[&str] = &["msgs", "config", "topics", "step", "typehash"];
-const ADAPTERS: &[&str] = &["node", "record", "local", "playback", "cli"];
-const MIDDLEWARE: &[&str] = &["ros2_client", "rustdds", "mcap", "iceoryx2", "zenoh", "tokio", "memmap2"];
+const ADAPTERS: &[&str] = &["node", "record", "local", "playback", "view", "cli"];
+const MIDDLEWARE: &[&str] = &["ros2_client", "rustdds", "mcap", "iceoryx2", "zenoh", "tokio", "tokio_tungstenite", "memmap2"];
 
 fn src() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("src")

@@ -70,6 +70,14 @@ pub struct RunArgs {
     /// Do not record.
     #[arg(long)]
     pub no_record: bool,
+    /// No live view (the Foxglove WebSocket server and page, `[view]`).
+    #[arg(long, conflicts_with = "view_listen")]
+    pub no_view: bool,
+    /// Serve the live view here (default `[view] listen`, 127.0.0.1:8765;
+    /// port 0 picks a free one, printed at start). Not loopback: anyone who
+    /// reaches it can fly the node (docs/view.md).
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub view_listen: Option<String>,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -80,6 +88,12 @@ pub struct RunArgs {
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let mut config = super::load_config(args.config.as_deref())?;
+    if args.no_view {
+        config.view.enabled = Some(false);
+    }
+    if let Some(listen) = &args.view_listen {
+        config.view.listen = listen.clone();
+    }
     if args.print_config {
         // What `run` would refuse is refused here too (a surface name that
         // is no ROS 2 name token printed fine, then `run` exited 2).

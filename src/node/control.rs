@@ -14,6 +14,7 @@ use crate::node::rt::Shared;
 use crate::step::settings::{Descriptor, Kind};
 use crate::step::{Input, Setting, Tunables, Value};
 use crate::surface::Validator;
+use crate::view::{Answer, Asked};
 
 /// A service request, decoded by the transport. A value of a type this
 /// node has no parameter of (string, array, not set) is `None`.
@@ -198,5 +199,54 @@ impl Control {
         }
         self.tunables = trial;
         Ok(())
+    }
+}
+
+impl Control {
+    /// A view client's question, answered as the ROS 2 services answer
+    /// (the same checks, the same queue to the real-time thread, the same
+    /// `/parameter_events`).
+    pub fn answer_view(&mut self, validator: &mut Validator, asked: Asked) -> Answer {
+        let get = |control: &mut Control, validator: &mut Validator, names: Vec<String>| match control.handle(Request::Get(names.clone()), validator) {
+            Reply::Get(values) => names.into_iter().zip(values).filter_map(|(n, v)| v.map(|v| (n, v))).collect(),
+            _ => Vec::new(),
+        };
+        match asked {
+            Asked::Get(names) => {
+                let names = match names.is_empty() {
+                    true => self.parameter_names(validator),
+                    false => names,
+                };
+                Answer::Values(get(self, validator, names))
+            }
+            Asked::Set(values) => {
+                let names: Vec<String> = values.iter().map(|(n, _)| n.clone()).collect();
+                let results = match self.handle(Request::Set(values.into_iter().map(|(n, v)| (n, Some(v))).collect()), validator) {
+                    Reply::Set(results) => results,
+                    _ => Vec::new(),
+                };
+                Answer::Set(names.iter().cloned().zip(results).collect(), get(self, validator, names))
+            }
+            Asked::Reset(surface) => match self.handle(Request::Reset(surface), validator) {
+                Reply::Reset(result) => Answer::Reset(result),
+                _ => Answer::Reset(Err("an unexpected answer".into())),
+            },
+        }
+    }
+
+    pub fn parameter_names(&mut self, validator: &mut Validator) -> Vec<String> {
+        match self.handle(Request::List { prefixes: Vec::new(), depth: 0 }, validator) {
+            Reply::List { names, .. } => names,
+            _ => Vec::new(),
+        }
+    }
+
+    /// Every parameter with its type, for the view's clients.
+    pub fn parameter_kinds(&mut self, validator: &mut Validator) -> Vec<(String, Kind)> {
+        let names = self.parameter_names(validator);
+        match self.handle(Request::Types(names.clone()), validator) {
+            Reply::Types(kinds) => names.into_iter().zip(kinds).filter_map(|(n, k)| k.map(|k| (n, k))).collect(),
+            _ => Vec::new(),
+        }
     }
 }

@@ -92,6 +92,7 @@ pub fn diagnostic_array(
     record_drops: u64,
     latest: &[Option<Sample>],
     last_states: &[&'static str],
+    view: Option<crate::view::ViewCounters>,
     stamp: Time,
 ) -> DiagnosticArray {
     let load = |a: &AtomicU64| a.load(Ordering::Relaxed).to_string();
@@ -120,6 +121,14 @@ pub fn diagnostic_array(
                 kv("local_drops", load(&shared.local_drops)),
             ];
             let local_off = shared.local_unpublished.get().and_then(|v| v.get(i).cloned().flatten());
+            // What the live view's clients lost (the node never waits for them).
+            if let Some(v) = view {
+                values.push(kv("view_clients", v.clients.to_string()));
+                values.push(kv("view_offer_drops", v.offer_drops.to_string()));
+                values.push(kv("view_states_skipped", v.states_skipped.to_string()));
+                values.push(kv("view_events_dropped", v.events_dropped.to_string()));
+                values.push(kv("view_inputs_dropped", v.inputs_dropped.to_string()));
+            }
             values.push(kv("local_samples", local_off.as_ref().map_or_else(|| "on".to_string(), |why| format!("off: {why}"))));
             values.push(kv("local_unpublished", shared.local_unpublished.get().map_or(0, |v| v.iter().filter(|w| w.is_some()).count()).to_string()));
             for (cause, n) in InputError::CAUSES.iter().zip(inputs.rejected) {
@@ -150,7 +159,7 @@ mod tests {
         let names = vec!["left".to_string(), "right".to_string()];
         let shared = Shared::new(2);
         shared.local_unpublished.set(vec![None, Some("another node has it".into())]).unwrap();
-        let array = diagnostic_array("n", &names, &shared, &InputCounters::default(), RecorderHealth::Recording, 0, &[None, None], &["STABLE", "STABLE"], Time::default());
+        let array = diagnostic_array("n", &names, &shared, &InputCounters::default(), RecorderHealth::Recording, 0, &[None, None], &["STABLE", "STABLE"], None, Time::default());
         let value = |s: &DiagnosticStatus, key: &str| s.values.iter().find(|v| v.key == key).map(|v| v.value.clone()).unwrap();
         assert_eq!(value(&array.status[0], "local_samples"), "on");
         assert_eq!(array.status[0].level, 0);
@@ -167,7 +176,7 @@ mod tests {
         let mut inputs = InputCounters::default();
         inputs.refuse(InputError::AirspeedNotFinite(f64::NAN), Duration::ZERO);
         let why = "the disk is full: x.mcap: No space left on device (os error 28)";
-        let array = diagnostic_array("n", &names, &shared, &inputs, RecorderHealth::Stopped(why), 7, &[None, None], &["STABLE", "LCO"], Time::default());
+        let array = diagnostic_array("n", &names, &shared, &inputs, RecorderHealth::Stopped(why), 7, &[None, None], &["STABLE", "LCO"], None, Time::default());
         let value = |s: &DiagnosticStatus, key: &str| s.values.iter().find(|v| v.key == key).map(|v| v.value.clone()).unwrap();
         for (status, state) in array.status.iter().zip(["STABLE", "LCO"]) {
             assert_eq!(status.level, ERROR);
@@ -175,7 +184,7 @@ mod tests {
             assert_eq!(value(status, "record_drops"), "7");
             assert!(status.message.starts_with(state) && status.message.contains(why), "{}", status.message);
         }
-        let healthy = diagnostic_array("n", &names, &shared, &InputCounters::default(), RecorderHealth::Off, 0, &[None, None], &["STABLE", "STABLE"], Time::default());
+        let healthy = diagnostic_array("n", &names, &shared, &InputCounters::default(), RecorderHealth::Off, 0, &[None, None], &["STABLE", "STABLE"], None, Time::default());
         assert_eq!(value(&healthy.status[0], "recorder"), "off");
         assert_eq!(healthy.status[0].level, OK);
     }

@@ -16,9 +16,10 @@ use std::time::Duration;
 use crate::msgs::Time;
 use crate::node::diagnostics::{diagnostic_array, InputCounters, RecorderHealth};
 use crate::node::rt::Shared;
-use crate::record::{Entry, Payload, Recorder};
+use crate::record::{Payload, Recorder};
 use crate::step::{OutputRouter, StepEvent};
-use crate::surface::{InputError, Sample, Validator};
+use crate::surface::{Sample, Validator};
+use crate::view::{Answer, Asked, Replier, View};
 
 pub use crate::node::clock::{unix_now_ns, Clock, SimTime, SystemClock};
 use crate::node::control::Control;
@@ -34,27 +35,32 @@ pub struct IoReport {
 
 /// The I/O thread's state.
 pub struct IoLoop<C: Clock, T: Transport> {
-    clock: C,
-    transport: T,
-    shared: Arc<Shared>,
-    events: Receiver<StepEvent>,
-    router: OutputRouter,
-    recorder: Option<Recorder>,
-    validator: Validator,
-    node_name: String,
-    inputs: InputCounters,
-    last_states: Vec<&'static str>,
-    latest: Vec<Option<Sample>>,
-    next_diagnostics: Duration,
-    diagnostics_period: Duration,
+    pub(super) clock: C,
+    pub(super) transport: T,
+    pub(super) shared: Arc<Shared>,
+    pub(super) events: Receiver<StepEvent>,
+    pub(super) router: OutputRouter,
+    pub(super) recorder: Option<Recorder>,
+    pub(super) validator: Validator,
+    pub(super) node_name: String,
+    pub(super) inputs: InputCounters,
+    pub(super) last_states: Vec<&'static str>,
+    pub(super) latest: Vec<Option<Sample>>,
+    pub(super) next_diagnostics: Duration,
+    pub(super) diagnostics_period: Duration,
     /// Print a line on each detector state change (the node's console).
-    print_changes: bool,
+    pub(super) print_changes: bool,
     /// The recorder's stop has been logged (once).
-    recorder_stop_logged: bool,
+    pub(super) recorder_stop_logged: bool,
     /// With simulated time: `/clock`, and diagnostics stamped in it.
-    sim_time: Option<SimTime>,
+    pub(super) sim_time: Option<SimTime>,
     /// Parameters and services (None: the loop serves none).
-    control: Option<Control>,
+    pub(super) control: Option<Control>,
+    /// The live view (None: off).
+    pub(super) view: Option<View>,
+    /// Its clients' questions, taken with the inputs, answered with the
+    /// services.
+    pub(super) view_asks: Vec<(Asked, Replier)>,
 }
 
 /// The step the idle loop waits for: the number of steps ended when the
@@ -101,7 +107,19 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
             recorder_stop_logged: false,
             sim_time: None,
             control: None,
+            view: None,
+            view_asks: Vec::new(),
         }
+    }
+
+    /// Serve the live view's clients too, if it runs (see [`crate::view`]).
+    pub fn with_view(mut self, view: Option<View>) -> Self {
+        self.view = view;
+        self
+    }
+
+    pub fn view(&self) -> Option<&View> {
+        self.view.as_ref()
     }
 
     /// Serve parameters and resets with `control`.
@@ -117,10 +135,16 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
     /// Service requests; then the accepted changes on `/parameter_events`.
     fn serve(&mut self) {
         let Some(control) = &mut self.control else {
+            for (_, replier) in self.view_asks.drain(..) {
+                replier.answer(Answer::Reset(Err("this node serves no parameters or resets".into())));
+            }
             return;
         };
         let validator = &mut self.validator;
         self.transport.serve(&mut |request| control.handle(request, validator));
+        for (asked, replier) in self.view_asks.drain(..) {
+            replier.answer(control.answer_view(validator, asked));
+        }
         if control.changed.is_empty() {
             return;
         }
@@ -128,6 +152,9 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         let stamp = self.diagnostics_stamp();
         if let Err(e) = self.transport.publish_parameter_event(&changed, stamp) {
             eprintln!("freeplay: warning: publishing /parameter_events: {e}");
+        }
+        if let Some(view) = &self.view {
+            view.parameters_changed(&changed);
         }
     }
 
@@ -156,85 +183,13 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         &mut self.transport
     }
 
-    fn record(&self, payload: Payload, publish_time: Time) {
-        if let Some(r) = &self.recorder {
-            r.record(Entry { log_time_ns: self.clock.unix_ns() as u64, publish_time_ns: ns(publish_time), payload });
-        }
-    }
-
-    /// A sample that does not decode: counted, logged at most once a
-    /// second, and nothing changes (the previous input stays in force).
-    fn malformed(&mut self, topic: &str, reason: &str) {
-        if self.inputs.malformed(self.clock.monotonic()) {
-            eprintln!("freeplay: warning: malformed input on {topic} ({} so far): {reason}", self.inputs.malformed);
-        }
-    }
-
-    fn refused(&mut self, error: InputError) {
-        if self.inputs.refuse(error, self.clock.monotonic()) {
-            let cause = error.cause();
-            eprintln!("freeplay: warning: input refused ({}; {} so far): {error}", InputError::CAUSES[cause], self.inputs.rejected[cause]);
-        }
-    }
-
-    /// One input message: recorded as received (accepted or not), then
-    /// validated; `Some` is the accepted value(s) for the real-time slot.
-    /// A sample that does not decode is counted and logged.
-    fn take<M: Clone>(&mut self, msg: Result<M, String>, topic: &dyn Fn() -> String, record: impl Fn(M) -> (Payload, Time), validate: impl Fn(&Validator, &M) -> Result<(f64, f64), InputError>) -> Option<(f64, f64)> {
-        let msg = match msg {
-            Ok(msg) => msg,
-            Err(reason) => {
-                self.malformed(&topic(), &reason);
-                return None;
-            }
-        };
-        if self.recorder.is_some() {
-            let (payload, stamp) = record(msg.clone());
-            self.record(payload, stamp);
-        }
-        match validate(&self.validator, &msg) {
-            Ok(values) => {
-                self.inputs.accepted += 1;
-                Some(values)
-            }
-            Err(e) => {
-                self.refused(e);
-                None
-            }
-        }
-    }
-
-    /// Inputs: validate, then hand to the real-time thread. Every input is
-    /// recorded as received, accepted or not.
-    fn take_inputs(&mut self) {
-        while let Some(msg) = self.transport.take_air() {
-            let air = |m: crate::msgs::Airspeed| (Payload::Airspeed(m.clone()), m.header.stamp);
-            if let Some((airspeed, density)) = self.take(msg, &|| "the airspeed topic".into(), air, |v, m| v.validate_air_data(m.true_airspeed_m_s, m.air_density_kg_m3)) {
-                self.shared.air.put(airspeed, density);
-            }
-        }
-        while let Some(msg) = self.transport.take_gust() {
-            let gust = |m: crate::msgs::Gust| (Payload::Gust(m.clone()), m.header.stamp);
-            if let Some((w, _)) = self.take(msg, &|| "the gust topic".into(), gust, |v, m| v.validate_gust(m.vertical_velocity_m_s).map(|w| (w, 0.0))) {
-                self.shared.gust.put(w, 0.0);
-            }
-        }
-        for i in 0..self.shared.commands.len() {
-            while let Some(msg) = self.transport.take_command(i) {
-                let command = |m: crate::msgs::SurfaceCommand| (Payload::Command(i, m.clone()), m.header.stamp);
-                if let Some((deflection, _)) = self.take(msg, &|| format!("surface {i}'s command topic"), command, |v, m| v.validate_command(m.deflection_rad).map(|d| (d, 0.0))) {
-                    self.shared.commands[i].put(deflection, 0.0);
-                }
-            }
-        }
-    }
-
     /// Routes up to [`EVENTS_PER_PASS`] events; returns how many.
     fn route_events(&mut self) -> usize {
         let mut sink = NodeSink {
             clock: &self.clock,
             transport: &mut self.transport,
             recorder: self.recorder.as_ref(),
+            view: self.view.as_mut(),
             last_states: &mut self.last_states,
             latest: &mut self.latest,
             print_changes: self.print_changes,
@@ -310,10 +265,14 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
             record_drops,
             &self.latest,
             &self.last_states,
+            self.view.as_ref().map(|v| v.stats().counters()),
             self.diagnostics_stamp(),
         );
         if self.recorder.is_some() {
             self.record(Payload::Diagnostics(array.clone()), array.header.stamp);
+        }
+        if let Some(view) = &mut self.view {
+            view.offer_payload(&Payload::Diagnostics(array.clone()), ns(array.header.stamp));
         }
         if let Err(e) = self.transport.publish_diagnostics(array) {
             eprintln!("freeplay: warning: publishing diagnostics: {e}");
@@ -397,3 +356,4 @@ impl<C: Clock, T: Transport> IoLoop<C, T> {
         (self.recorder, report)
     }
 }
+

@@ -5,8 +5,8 @@
 //! Files, one responsibility each:
 //! - [`rt`]: the real-time thread (the [`StepDriver`] half of the step
 //!   driver, deadlines, input slots, timing statistics);
-//! - [`io`]: the I/O thread (validation, the [`OutputRouter`] half,
-//!   recording, diagnostics), generic over transport and clock;
+//! - [`io`]: the I/O thread (the [`OutputRouter`] half, recording,
+//!   diagnostics), generic over transport and clock; [`inputs`]: its inputs;
 //! - [`transport`]: what the I/O thread speaks through; [`sink`]: where
 //!   the router's outputs go; [`clock`]: host and simulated time;
 //! - [`control`]: parameters and resets, apart from DDS; [`services`]: their
@@ -17,17 +17,17 @@
 //!   (`RMW_IMPLEMENTATION=rmw_zenoh_cpp` or `[node] rmw = "zenoh"`);
 //!   [`zenoh_services`]: the parameter services and resets as queryables;
 //! - [`dds`]: the participant, QoS and endpoints; [`os`]: scheduling and
-//!   affinity; [`diagnostics`]: the `/diagnostics` message;
+//!   affinity; [`diagnostics`]: the `/diagnostics` message; [`viewing`]: the view;
 //! - this file: wiring them into [`run`].
 //!
 //! The real-time thread hands events to the I/O thread through one bounded
-//! queue; what it cannot hand over is counted (`queue_drops`), never waited
-//! for.
+//! queue; what it cannot hand over is counted (`queue_drops`), never waited for.
 
 pub mod clock;
 pub mod control;
 pub mod dds;
 pub mod diagnostics;
+pub mod inputs;
 pub mod io;
 pub mod os;
 pub mod rmw_zenoh;
@@ -38,6 +38,7 @@ pub mod zenoh_services;
 pub mod zenoh_transport;
 pub mod sink;
 pub mod transport;
+pub mod viewing;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::sync_channel;
@@ -123,8 +124,7 @@ struct DdsTransport {
     /// The input subscriptions, registered for readiness: the I/O thread
     /// wakes when a sample arrives instead of polling.
     poll: Option<(rustdds::mio1::Poll, rustdds::mio1::Events)>,
-    /// Registered in that poll: ends a wait to the microsecond (an epoll
-    /// timeout alone is rounded up to whole milliseconds).
+    /// Registered in that poll: ends a wait to the µs (epoll's timeout is in ms).
     timer: Option<os::WakeTimer>,
     /// A service request has been signalled since the last serve (or the
     /// poll cannot tell): the servers are polled only then, or every
@@ -278,7 +278,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let fleet = config.validate()?;
     let settings = config.node.clone();
     os::raise_open_file_limit();
-    let validator = fleet.validator();
+    let mut validator = fleet.validator();
     let names = fleet.names();
     let step_s = config.step_s();
     let table = settings.topics(&names);
@@ -304,7 +304,7 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
     let shared = Arc::new(Shared::new(names.len()));
     let (tx, rx) = sync_channel(settings.queue_capacity);
     let (changes_tx, changes_rx) = sync_channel(control::CHANGE_QUEUE);
-    let control = control::Control::new(config.tunables(&fleet, sim_time), changes_tx, shared.clone());
+    let mut control = control::Control::new(config.tunables(&fleet, sim_time), changes_tx, shared.clone());
     let metadata = if record { Some(config.run_metadata(&fleet)?) } else { None };
     let ((ready_tx, ready_rx), (start_tx, start_rx)) = (std::sync::mpsc::channel(), std::sync::mpsc::channel());
     let cpus = os::cpu_count();
@@ -367,17 +367,17 @@ pub fn run(config: Config, duration_s: Option<f64>, stop: Arc<AtomicBool>, recor
         }
         None => None,
     };
+    let view = viewing::start(&config, &names, &table, &mut control, &mut validator, sim_time);
     let router = OutputRouter::new(names, start_ns, step_s, settings.state_decimation as u64, settings.status_every(step_s));
     let io = IoLoop::new(SystemClock::default(), transport, shared.clone(), rx, router, recorder, validator, settings.name.clone(), settings.diagnostics_rate_hz);
-    let io = io.with_control(control);
+    let io = io.with_control(control).with_view(view);
     let io = if sim_time { io.with_sim_time(SimTime { start_unix_ns: start_ns, clock_every: settings.clock_every(step_s) }) } else { io };
     // The I/O thread (this one) wakes at each step's end: no timer slack.
     let _ = os::minimal_timer_slack();
     let (recorder, report) = io.run();
     rt.join().map_err(|_| NodeError::RealTime("panicked"))?;
-    // Finish the file (summary, index). A recorder that stopped during the
-    // run (a full disk) is in the report (`stopped`), not an error here: the
-    // summary is written either way, and the command exits non-zero.
+    // Finish the file (summary, index). A recorder stopped by a full disk is in the
+    // report (`stopped`), not an error here: the command exits non-zero.
     let recording = recorder.map(|r| r.finish_with_error().map(|(report, _)| report)).transpose()?;
     let load = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
     Ok(RunSummary {

@@ -13,6 +13,7 @@ pub struct NodeSink<'a, C: Clock, T: Transport> {
     pub clock: &'a C,
     pub transport: &'a mut T,
     pub recorder: Option<&'a Recorder>,
+    pub view: Option<&'a mut crate::view::View>,
     pub last_states: &'a mut [&'static str],
     pub latest: &'a mut [Option<Sample>],
     pub print_changes: bool,
@@ -27,6 +28,9 @@ impl<C: Clock, T: Transport> Sink for NodeSink<'_, C, T> {
     fn emit(&mut self, output: Output) {
         if let Some(r) = self.recorder {
             r.record(Entry { log_time_ns: self.clock.unix_ns() as u64, publish_time_ns: ns(output.stamp()), payload: Payload::Output(output.clone()) });
+        }
+        if let (Some(view), false) = (self.view.as_deref_mut(), matches!(output, Output::InputEvent(_))) {
+            view.offer_output(&output);
         }
         let what = match &output {
             Output::InputEvent(_) => return,

@@ -72,7 +72,8 @@ impl Payload {
         }
     }
 
-    fn encode(&self, out: &mut Vec<u8>) -> Result<(), RecordError> {
+    /// CDR as the recorder writes it (the view sends the same bytes).
+    pub fn encode(&self, out: &mut Vec<u8>) -> Result<(), RecordError> {
         match self {
             Payload::Airspeed(m) => encode(m, out),
             Payload::Gust(m) => encode(m, out),
