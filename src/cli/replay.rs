@@ -12,7 +12,7 @@ use freeplay::record::replay::{check_ignoring, summarize, Recording};
 
 #[derive(Debug, Args)]
 #[command(after_help = "Exit status of --check: 0 identical, 1 a difference (the first is named: topic, step, field), 2 an unreadable, foreign or corrupt file (a CRC mismatch, named by record and byte offset). Every file is checked either way; 2 wins over 1.\n\
-Examples:\n  freeplay replay --check recordings/*.mcap      (each file on its own; parts of a rotated run are given together with --parts)\n  freeplay replay --check --junit report.xml recordings/*.mcap   (a JUnit XML report for CI dashboards)\n  freeplay replay --summary recordings/stabilator-20261212T094512Z.mcap\n  freeplay replay --check recordings/stabilator-20261212T094512Z/   (a bag directory: its parts, as one run)\n  freeplay replay --publish --rate 2 FILE        (twice real time over DDS, on loopback)")]
+Examples:\n  freeplay replay --check recordings/*.mcap      (each file on its own; parts of a rotated run are given together with --parts)\n  freeplay replay --check --junit report.xml recordings/*.mcap   (a JUnit XML report for CI dashboards)\n  freeplay replay --summary recordings/stabilator-20261212T094512Z.mcap\n  freeplay replay --check recordings/stabilator-20261212T094512Z/   (a bag directory: its parts, as one run)\n  freeplay replay --publish --rate 2 FILE        (twice real time over DDS, on loopback)\n  freeplay replay --view FILE                    (the page at http://127.0.0.1:8765/, and Foxglove on ws://127.0.0.1:8765)")]
 pub struct ReplayArgs {
     /// Recording(s). With --parts, the parts of one rotated run (any order);
     /// otherwise each file is a recording of its own. A directory is a
@@ -29,8 +29,19 @@ pub struct ReplayArgs {
     /// (in the run's time: a simulated run's stamps, not the host's pace).
     #[arg(long, group = "mode")]
     pub publish: bool,
-    /// Playback speed for --publish (2 = twice real time).
-    #[arg(long, default_value_t = 1.0, requires = "publish")]
+    /// Serve the recording to the live view's page (http://ADDR/) and to
+    /// Foxglove or Lichtblick (ws://ADDR), with play, pause and speed, in
+    /// the run's time; then keep serving until Ctrl-C (or --exit-at-end).
+    #[arg(long, group = "mode")]
+    pub view: bool,
+    /// Where --view listens (port 0: any free one, printed at start).
+    #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8765", requires = "view")]
+    pub view_listen: String,
+    /// With --view: exit at the recording's end.
+    #[arg(long, requires = "view")]
+    pub exit_at_end: bool,
+    /// Playback speed for --publish and --view (2 = twice real time).
+    #[arg(long, default_value_t = 1.0)]
     pub rate: f64,
     /// With --publish, also publish the recorded inputs (air data, commands): careful, a live node would fly them.
     #[arg(long, requires = "publish")]
@@ -55,6 +66,32 @@ pub struct ReplayArgs {
     /// the states are still compared.
     #[arg(long = "ignore-field", value_name = "FIELD", requires = "check")]
     pub ignore_fields: Vec<String>,
+}
+
+/// `--view`: the recording served to the page and to Foxglove.
+fn view(args: &ReplayArgs, groups: &[Vec<PathBuf>]) -> anyhow::Result<()> {
+    if groups.len() != 1 {
+        return Err(UsageError("--view serves one recording (use --parts for the parts of one run)".into()).into());
+    }
+    let recording = open(&groups[0], false)?;
+    let settings = freeplay::config::ViewSettings { listen: args.view_listen.clone(), ..Default::default() };
+    settings.validate().map_err(|e| UsageError(e.to_string()))?;
+    let stop = super::node::stop_flag();
+    let file = groups[0][0].display().to_string();
+    let rate = args.rate;
+    let report = freeplay::view::replay::serve(&recording, settings, rate, !args.exit_at_end, stop, |addr| {
+        eprintln!("freeplay replay: serving {file} at {rate}× on http://{addr}/ (Foxglove, Lichtblick: ws://{addr}); Ctrl-C ends it");
+    })
+    .map_err(|e| match e {
+        freeplay::view::replay::ReplayViewError::Read(e) => anyhow::Error::new(e),
+        other => UsageError(other.to_string()).into(),
+    })?;
+    if args.json {
+        print_json(&serde_json::to_value(&report)?)?;
+    } else {
+        println!("served {} messages, {:.1} s of the run{}", report.served, report.played_s, if report.ended { "" } else { " (stopped before its end)" });
+    }
+    Ok(())
 }
 
 fn open(files: &[PathBuf], from_start: bool) -> anyhow::Result<Recording> {
@@ -100,8 +137,11 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
+    if args.view {
+        return view(args, &groups);
+    }
     if !args.check && !args.summary {
-        return Err(UsageError("say what to do: --check, --summary or --publish".into()).into());
+        return Err(UsageError("say what to do: --check, --summary, --publish or --view".into()).into());
     }
     let mut reports = Vec::new();
     let mut failed = Vec::new();

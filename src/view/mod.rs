@@ -4,9 +4,10 @@
 //! The node and `replay --view` feed it; docs/view.md is the user's guide
 //! and the threat model.
 //!
-//! Files: [`protocol`] (the wire format, pure), [`server`] (tokio: HTTP or
+//! Files: [`protocol`] (the wire format, pure), `server` (tokio: HTTP or
 //! WebSocket on each connection, the hub, one task per client), [`page`]
-//! (the page's files), this file (the handle the node holds).
+//! (the page's files), [`replay`] (`replay --view`), this file (the handle
+//! the node holds).
 //!
 //! **Why not the `foxglove` crate's server.** It gives each client one data
 //! queue that drops the oldest message, with no count the node can read,
@@ -28,11 +29,12 @@
 
 pub mod page;
 pub mod protocol;
+pub mod replay;
 mod server;
 
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::sync::Arc;
 
 use thiserror::Error;
@@ -220,15 +222,25 @@ impl View {
         }
     }
 
-    /// One of the node's outputs or its diagnostics (inputs are not served).
+    /// One of the node's outputs or its diagnostics (inputs are not
+    /// served), if a client is connected.
     pub fn offer_payload(&self, payload: &Payload, stamp_ns: u64) {
+        if self.stats.clients.load(Ordering::Relaxed) == 0 {
+            return;
+        }
         if let Some(&channel) = self.channels.get(&payload.role()) {
             self.offer(Offer::Message { channel, stamp_ns, body: Body::Payload(payload.clone()) });
         }
     }
 
-    /// One of the node's outputs: states at most at the clients' rate.
+    /// One of the node's outputs: states at most at the clients' rate;
+    /// nothing while no client is connected (a fleet's outputs would cost
+    /// the I/O thread a copy each, for nobody; statuses and flags go out at
+    /// their rate, so a new client has them within a period).
     pub fn offer_output(&mut self, output: &crate::step::Output) {
+        if self.stats.clients.load(Ordering::Relaxed) == 0 {
+            return;
+        }
         let stamp_ns = output.stamp().to_nanos().max(0) as u64;
         if let crate::step::Output::State(i, _) = output {
             match self.last_state_ns.get_mut(*i) {
@@ -252,10 +264,7 @@ impl View {
 
     /// The next thing a client sent, if any.
     pub fn try_input(&self) -> Option<ViewInput> {
-        match self.inputs.try_recv() {
-            Ok(input) => Some(input),
-            Err(TryRecvError::Empty | TryRecvError::Disconnected) => None,
-        }
+        self.inputs.try_recv().ok()
     }
 }
 

@@ -32,6 +32,22 @@ const ANSWER_TIMEOUT: Duration = Duration::from_secs(3);
 const MAX_REQUEST: usize = 16 * 1024;
 /// Least interval between two time messages, ns of the run's time.
 const TIME_EVERY_NS: u64 = 50_000_000;
+/// Bytes a client's socket may hold unsent before a state tick is skipped:
+/// a slow reader must not fill the kernel's buffers with stale states, or
+/// every status after them would wait behind seconds of them.
+const STATE_BACKLOG_BYTES: i32 = 8 * 1024;
+
+/// Bytes written to a socket and not yet sent (Linux SIOCOUTQ); 0 if the
+/// kernel does not say.
+fn unsent_bytes(fd: std::os::fd::RawFd) -> i32 {
+    let mut n: libc::c_int = 0;
+    // SAFETY: TIOCOUTQ (= SIOCOUTQ on a socket) writes one int; fd is the
+    // client's socket, open for as long as its task runs.
+    match unsafe { libc::ioctl(fd, libc::TIOCOUTQ, &mut n) } {
+        0 => n,
+        _ => 0,
+    }
+}
 
 /// One encoded message, shared by every client that gets it.
 #[derive(Debug)]
@@ -203,9 +219,11 @@ impl Server {
                     };
                     *slot += 1;
                     let encoded = Arc::new(Encoded { channel, stamp_ns, seq: *slot, cdr: bytes });
-                    if self.is_state[channel] {
-                        *lock(&self.latest[channel]) = Some(encoded);
-                    } else {
+                    // The newest of every channel: states go out from it at
+                    // each client's rate; a new subscriber to a status or
+                    // flag gets it at once (the ROS 2 topics are latched).
+                    *lock(&self.latest[channel]) = Some(encoded.clone());
+                    if !self.is_state[channel] {
                         let clients = lock(&self.clients);
                         for c in clients.iter().filter(|c| lock(&c.subs).channels.contains_key(&channel)) {
                             self.queue(c, Event::Data(encoded.clone()));
@@ -312,6 +330,7 @@ impl Server {
 
     /// One WebSocket client until it goes.
     async fn client(self: Arc<Self>, ws: WebSocketStream<TcpStream>, peer: SocketAddr) {
+        let fd = std::os::fd::AsRawFd::as_raw_fd(ws.get_ref());
         let (mut sink, mut stream) = ws.split();
         let (events_tx, mut events) = mpsc::channel(self.setup.settings.client_queue);
         let subs = Arc::new(Mutex::new(Subscriptions::default()));
@@ -363,9 +382,14 @@ impl Server {
                     let wanted: Vec<(usize, u32)> = lock(&subs).channels.iter().filter(|(c, _)| self.is_state[**c]).map(|(c, s)| (*c, *s)).collect();
                     let mut news = 0;
                     let mut failed = false;
+                    let backlogged = unsent_bytes(fd) > STATE_BACKLOG_BYTES;
                     for (channel, sub) in wanted {
                         let Some(e) = lock(&self.latest[channel]).clone() else { continue };
                         if sent_seq.get(&channel).is_some_and(|&s| s >= e.seq) {
+                            continue;
+                        }
+                        if backlogged {
+                            self.stats.states_skipped.fetch_add(1, Ordering::Relaxed);
                             continue;
                         }
                         news += 1;
@@ -427,7 +451,13 @@ impl Server {
                 for sub in list("subscriptions") {
                     match (sub.get("id").and_then(Json::as_u64), sub.get("channelId").and_then(Json::as_u64)) {
                         (Some(id), Some(ch)) if ch >= 1 && (ch as usize) <= self.channels.len() => {
-                            s.channels.insert(ch as usize - 1, id as u32);
+                            let channel = ch as usize - 1;
+                            s.channels.insert(channel, id as u32);
+                            if let (false, Some(latest)) = (self.is_state[channel], lock(&self.latest[channel]).clone()) {
+                                if events.try_send(Event::Data(latest)).is_err() {
+                                    self.stats.events_dropped.fetch_add(1, Ordering::Relaxed);
+                                }
+                            }
                         }
                         _ => warn(format!("subscribe: no channel {sub}")),
                     }
