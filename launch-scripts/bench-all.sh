@@ -87,6 +87,8 @@ fuzz_replay=$(grep -o -m1 'fuzz: replay of.*' "$tmp/fuzz.log" | sed 's/^fuzz: //
 fuzz_binary=$(grep -o -m1 'fuzz: the binary on.*' "$tmp/fuzz.log" | sed 's/^fuzz: //')
 echo "bench-all: node (loop timing, DDS latency with the Cyclone peer, capacity, recorder)" >&2
 bash launch-scripts/bench-node.sh $quick > "$tmp/node.md"
+echo "bench-all: the live view's cost to the node (off, on, one client)" >&2
+bash launch-scripts/bench-view.sh $quick > "$tmp/view.md"
 echo "bench-all: the cost of SROS2 security (latency and node CPU, off against Enforce)" >&2
 bash launch-scripts/bench-security.sh "$([ -n "$quick" ] && echo 100 || echo 1500)" > "$tmp/security.md"
 # The soak: 100 surfaces for 30 minutes (FREEPLAY_SOAK_MINUTES to change);
@@ -151,6 +153,12 @@ ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-95} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $bin 
   echo "$clearance"
   echo
   sed 's/^## Node benchmarks.*/## Node (`launch-scripts\/bench-node.sh`)/' "$tmp/node.md"
+  echo
+  echo "## The live view (\`launch-scripts/bench-view.sh\`)"
+  echo
+  echo "The node (one surface at 1 kHz, sleep mode) with its view off (\`--no-view\`), on with no client, and on with one client (\`tests/interop/view_client.py read\`: Python \`websockets\`, on the same 2 CPUs) subscribed to every channel and reading as fast as it can, at the default 30 states a second and at every state (\`[view] state_rate_hz = 1000\`)."
+  echo
+  cat "$tmp/view.md"
   echo
   echo "## Security (\`launch-scripts/bench-security.sh\`)"
   echo

@@ -35,6 +35,13 @@ if ! command -v openssl >/dev/null; then
 fi
 openssl version
 
+log "chromium (tests/view.rs loads the node's page in it, headless)"
+if ! command -v chromium >/dev/null; then
+  sudo=""; [ "$(id -u)" -eq 0 ] || sudo=sudo
+  $sudo apt-get update -qq && $sudo apt-get install -y -qq chromium
+fi
+chromium --version
+
 log "build"
 cargo build --release --all-targets
 
@@ -45,7 +52,7 @@ log "cargo test"
 # The tests that start nodes (DDS, iceoryx2, real-time threads) run one at
 # a time: on a 2-core machine they would compete for the CPUs they measure.
 # Every other test runs in parallel.
-node_tests="interop services security zenoh record cli monitor two_hosts"
+node_tests="interop services security zenoh record cli monitor two_hosts view"
 parallel=()
 for f in tests/*.rs; do
   name=$(basename "$f" .rs)

@@ -266,3 +266,36 @@ fn replay_view_serves_a_recording_with_pause_and_speed() {
     let speed = r["run_s_per_wall_s_at_speed_4"].as_f64().unwrap();
     assert!((2.5..=5.0).contains(&speed), "about 4 s of the run a second: {speed}");
 }
+
+#[test]
+fn the_foxglove_layout_plots_topics_and_fields_the_default_node_publishes() {
+    let text = std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("launch-scripts/foxglove-layout.json")).unwrap();
+    let layout: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let config = freeplay::config::Config::default();
+    let table = config.node.topics(&config.fleet.surface_names());
+    let mut paths = Vec::new();
+    fn walk(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, v) in m {
+                    match (k.as_str(), v.as_str()) {
+                        ("value" | "path" | "topicPath", Some(p)) if p.starts_with('/') => out.push(p.to_string()),
+                        _ => walk(v, out),
+                    }
+                }
+            }
+            serde_json::Value::Array(a) => a.iter().for_each(|v| walk(v, out)),
+            _ => {}
+        }
+    }
+    walk(&layout["configById"], &mut paths);
+    assert!(paths.len() >= 6, "{paths:?}");
+    for p in paths {
+        let (topic, field) = p.split_once('.').unwrap_or((&p, ""));
+        let spec = table.specs().iter().find(|s| s.topic == topic).unwrap_or_else(|| panic!("{topic} is not a topic of the default node"));
+        if !field.is_empty() {
+            let schema = freeplay::msgs::schema_text(spec.type_name).unwrap();
+            assert!(schema.lines().any(|l| l.split_whitespace().nth(1) == Some(field)), "{field} is not a field of {}", spec.type_name);
+        }
+    }
+}

@@ -12,6 +12,8 @@ ros2msg schemas it advertises.
     view_client.py replay URL --out REPORT.json
         a served recording: states while playing, none while paused, and the
         run's time against the wall's at speed 4.
+    view_client.py read URL --out REPORT.json --seconds S
+        subscribes to everything and reads as fast as it can (the benchmark).
     view_client.py slow URL --out REPORT.json --seconds S --read-hz R
         subscribes to everything with a small receive buffer and reads R
         messages a second: a slow client.
@@ -295,9 +297,20 @@ async def slow(url, out, seconds, read_hz):
         json.dump(report, f, indent=1, default=str)
 
 
+async def read(url, out, seconds):
+    """Subscribes to everything and reads as fast as it can."""
+    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+        c = Client(ws)
+        await c.hello()
+        await c.subscribe({ch["topic"] for ch in c.channels.values()})
+        await c.pump(seconds)
+    with open(out, "w") as f:
+        json.dump({"received": {t: len(v) for t, v in c.received.items()}}, f)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("mode", choices=["session", "slow", "replay"])
+    p.add_argument("mode", choices=["session", "slow", "replay", "read"])
     p.add_argument("url")
     p.add_argument("--out", required=True)
     p.add_argument("--airspeed-topic", default="/air_data/airspeed")
@@ -306,6 +319,8 @@ def main():
     a = p.parse_args()
     if a.mode == "session":
         asyncio.run(asyncio.wait_for(session(a.url, a.out, a.airspeed_topic), 60))
+    elif a.mode == "read":
+        asyncio.run(read(a.url, a.out, a.seconds))
     elif a.mode == "replay":
         asyncio.run(asyncio.wait_for(replay(a.url, a.out), 60))
     else:

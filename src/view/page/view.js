@@ -87,10 +87,10 @@ function showPanel(s) {
   document.getElementById("panels").appendChild(panel);
   s.panel = panel;
   s.plot = new uPlot({
-    width: 540, height: 200,
+    width: 610, height: 200,
     scales: { x: { time: false } },
     axes: [{ label: "time, s" }, { label: "pitch, °", scale: "deg" }, { label: "plunge, mm", scale: "mm", side: 1, grid: { show: false } }],
-    series: [{}, { label: "pitch °", stroke: "#1f5fbf", scale: "deg" }, { label: "plunge mm", stroke: "#d9822b", scale: "mm" }],
+    series: [{}, { label: "pitch °", stroke: "#1f5fbf", scale: "deg", width: 1.5 }, { label: "plunge mm", stroke: "#d9822b", scale: "mm", width: 1 }],
   }, [[], [], []], plot);
   subscribeSurface(s.name);
   s.dirty = true;
