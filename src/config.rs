@@ -474,6 +474,19 @@ impl Config {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_view_is_on_unless_off_and_under_enforce_only_if_asked_for() {
+        let mut v = ViewSettings::default();
+        assert!(v.runs(false) && !v.runs(true));
+        v.enabled = Some(true);
+        assert!(v.runs(true));
+        v.enabled = Some(false);
+        assert!(!v.runs(false));
+        v.listen = "localhost".into();
+        assert!(v.validate().unwrap_err().to_string().contains("address and port"));
+    }
+
     use super::*;
 
     #[test]

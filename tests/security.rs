@@ -149,6 +149,8 @@ fn a_secured_node_admits_only_authenticated_permitted_participants() {
     let node_err = std::fs::read_to_string(dir.join("node.err")).unwrap_or_default();
     assert!(status.success(), "{node_err}");
     assert!(node_err.contains("SROS2 security on: enclave /freeplay"), "{node_err}");
+    // The view's WebSocket has no authentication: off under Enforce unless asked for.
+    assert!(node_err.contains("the view is off under SROS2 Enforce") && !node_err.contains("view on http://"), "{node_err}");
     assert!(node_err.contains("Remote participant has incompatible Security, not matching with it"), "the refusal of the unsecured participants is logged: {node_err}");
     assert!(node_err.contains("Validating permissions for remote failed"), "the forged permissions are refused, and logged: {node_err}");
 

@@ -299,3 +299,28 @@ fn the_foxglove_layout_plots_topics_and_fields_the_default_node_publishes() {
         }
     }
 }
+
+#[test]
+fn the_page_lists_a_fleet_and_draws_each_surface_of_a_served_recording() {
+    let chromium = ["/usr/bin/chromium", "/usr/bin/chromium-browser"].into_iter().find(|p| Path::new(p).exists()).expect("Debian's chromium (launch-scripts/test.sh installs it)");
+    let dir = scratch("fleet");
+    let file = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("recordings/two-surfaces.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_freeplay")).args(["replay", "--view", "--view-listen", "127.0.0.1:0"]).arg(&file).stdout(log(&dir, "replay.out")).stderr(log(&dir, "replay.err")).spawn().unwrap();
+    let addr = view_addr(&mut child, &dir.join("replay.err"));
+    let mut child = Guard(child);
+    let shot = dir.join("fleet.png");
+    let r = run_py(&dir, "browser_view.py", &[&format!("http://{addr}/"), "--chromium", chromium, "--screenshot", shot.to_str().unwrap(), "--wait-samples", "20"], Duration::from_secs(90));
+    interrupt(&child.0);
+    assert!(wait_bounded(&mut child.0, Duration::from_secs(20), "replay --view").success());
+    let rec = freeplay::record::replay::Recording::open(&[file]).unwrap();
+    let names = rec.config.fleet.surface_names();
+    assert_eq!(names.len(), 2);
+    let second = &r["second"];
+    assert_eq!(second["rows"], serde_json::json!(names), "the fleet table lists every surface: {second}");
+    let panels: Vec<&str> = second["panels"].as_array().unwrap().iter().map(|p| p["surface"].as_str().unwrap()).collect();
+    assert_eq!(panels, names, "a panel each");
+    for p in second["panels"].as_array().unwrap() {
+        assert!(p["samples"].as_u64().unwrap() > 5, "{p}");
+    }
+    assert!(second["title"].as_str().unwrap().contains("two-surfaces"), "{second}");
+}
