@@ -4,7 +4,6 @@
 //! per channel, queues the rest to each subscriber), and a task per client.
 
 use std::collections::{HashMap, HashSet};
-use std::net::SocketAddr;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::SyncSender;
 use std::sync::{Arc, Mutex};
@@ -170,9 +169,9 @@ impl Server {
                 async move {
                     loop {
                         match listener.accept().await {
-                            Ok((stream, peer)) => {
+                            Ok((stream, _)) => {
                                 let _ = stream.set_nodelay(true);
-                                tokio::spawn(server.clone().connection(stream, peer));
+                                tokio::spawn(server.clone().connection(stream));
                             }
                             // Out of descriptors and the like: wait, don't spin.
                             Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
@@ -248,7 +247,7 @@ impl Server {
     }
 
     /// One connection: the page's files over HTTP, or a WebSocket.
-    async fn connection(self: Arc<Self>, mut stream: TcpStream, peer: SocketAddr) {
+    async fn connection(self: Arc<Self>, mut stream: TcpStream) {
         let mut head = Vec::with_capacity(1024);
         let mut buf = [0u8; 2048];
         let read = tokio::time::timeout(Duration::from_secs(10), async {
@@ -298,7 +297,7 @@ impl Server {
         }
         let ws = WebSocketStream::from_raw_socket(stream, WsRole::Server, None).await;
         self.stats.clients.fetch_add(1, Ordering::Relaxed);
-        self.clone().client(ws, peer).await;
+        self.clone().client(ws).await;
         self.stats.clients.fetch_sub(1, Ordering::Relaxed);
     }
 
@@ -329,7 +328,7 @@ impl Server {
     }
 
     /// One WebSocket client until it goes.
-    async fn client(self: Arc<Self>, ws: WebSocketStream<TcpStream>, peer: SocketAddr) {
+    async fn client(self: Arc<Self>, ws: WebSocketStream<TcpStream>) {
         let fd = std::os::fd::AsRawFd::as_raw_fd(ws.get_ref());
         let (mut sink, mut stream) = ws.split();
         let (events_tx, mut events) = mpsc::channel(self.setup.settings.client_queue);
@@ -410,7 +409,6 @@ impl Server {
             }
         }
         lock(&self.clients).retain(|c| !c.events.same_channel(&events_tx));
-        let _ = peer;
     }
 
     fn reply_text(&self, events: &mpsc::Sender<Event>, text: String) {
